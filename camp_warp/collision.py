@@ -1,0 +1,245 @@
+"""Batched forward kinematics and capsule distances: launches of the Warp kernels, NumPy in and out.
+
+Every function takes configurations of any batch shape (..., n) and runs one launch per kernel over the whole
+batch. ``world_distance_batch`` covers several scenes at once (scenes x candidates x waypoints in one launch).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import warp as wp
+
+from camp_warp.device import resolve_device
+from camp_warp.errors import InputError
+from camp_warp.io import ObstacleArrays, RobotArrays, check_q, put_obstacles, put_robot
+from camp_warp.kernels import distance as kd
+from camp_warp.kernels import fk as kfk
+from camp_warp.types import Robot, Scene
+
+
+@dataclass
+class Kinematics:
+    """Device results of forward kinematics for B configurations."""
+
+    xpos: wp.array     # (B, nbody) vec3 body positions
+    xquat: wp.array    # (B, nbody) quat (x, y, z, w) body orientations
+    janchor: wp.array  # (B, n) vec3 world anchor of each q entry's joint
+    jaxis: wp.array    # (B, n) vec3 world axis of each q entry's joint
+    p0: wp.array       # (B, ncapsule) vec3 world capsule endpoints
+    p1: wp.array       # (B, ncapsule) vec3
+
+
+def forward_kinematics_device(ra: RobotArrays, q: wp.array, ncapsule: int) -> Kinematics:
+    """FK on device arrays: q (B, n) float32 -> ``Kinematics``."""
+    nb = q.shape[0]
+    dev = ra.device
+    xpos = wp.empty((nb, ra.nbody), dtype=wp.vec3, device=dev)
+    xquat = wp.empty((nb, ra.nbody), dtype=wp.quat, device=dev)
+    janchor = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
+    jaxis = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
+    wp.launch(
+        kfk.fk_bodies_kernel,
+        dim=nb,
+        inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
+                ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, q],
+        outputs=[xpos, xquat, janchor, jaxis],
+        device=dev,
+    )
+    p0 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
+    p1 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
+    wp.launch(kfk.capsules_kernel, dim=(nb, ncapsule), inputs=[ra.capsule_body, ra.capsule_p0, ra.capsule_p1,
+                                                                xpos, xquat], outputs=[p0, p1], device=dev)
+    return Kinematics(xpos, xquat, janchor, jaxis, p0, p1)
+
+
+def _q_device(robot: Robot, q, device) -> tuple[wp.array, tuple[int, ...]]:
+    a = check_q(robot, q)
+    batch = a.shape[:-1]
+    flat = np.ascontiguousarray(a.reshape(-1, robot.n), dtype=np.float32)
+    return wp.array(flat, dtype=float, device=device), batch
+
+
+def forward_kinematics(robot: Robot, q, device: str | None = None) -> dict[str, np.ndarray]:
+    """Body, geom and capsule poses for configurations q (..., n).
+
+    Returns a dict of NumPy arrays: ``xpos`` (..., nbody, 3), ``xquat`` (..., nbody, 4) in MuJoCo's (w, x, y, z)
+    order, ``geom_xpos`` (..., ngeom, 3) and ``geom_xquat`` (..., ngeom, 4) for every geom of the model (geoms
+    not on robot bodies stay at their model pose), ``capsule_p0``/``capsule_p1`` (..., ncapsule, 3).
+    """
+    device = resolve_device(device)
+    ra = put_robot(robot, device)
+    qd, batch = _q_device(robot, q, device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    m = robot.model
+    key = f"geom_frames:{device}"
+    if key not in robot._cache:
+        from camp_warp.io import _wquat
+
+        robot._cache[key] = (
+            wp.array(m.geom_bodyid.astype(np.int32), dtype=int, device=device),
+            wp.array(m.geom_pos.astype(np.float32), dtype=wp.vec3, device=device),
+            wp.array(_wquat(m.geom_quat), dtype=wp.quat, device=device),
+        )
+    gb, gp, gq = robot._cache[key]
+    nb = qd.shape[0]
+    gpos = wp.empty((nb, m.ngeom), dtype=wp.vec3, device=device)
+    gquat = wp.empty((nb, m.ngeom), dtype=wp.quat, device=device)
+    wp.launch(kfk.frames_kernel, dim=(nb, m.ngeom), inputs=[gb, gp, gq, kin.xpos, kin.xquat],
+              outputs=[gpos, gquat], device=device)
+
+    def host(a, last):
+        return a.numpy().reshape(batch + a.shape[1:2] + (last,))
+
+    def mjq(a):
+        x = a.numpy()
+        return x[..., [3, 0, 1, 2]].reshape(batch + a.shape[1:2] + (4,))
+
+    return {
+        "xpos": host(kin.xpos, 3),
+        "xquat": mjq(kin.xquat),
+        "geom_xpos": host(gpos, 3),
+        "geom_xquat": mjq(gquat),
+        "capsule_p0": host(kin.p0, 3),
+        "capsule_p1": host(kin.p1, 3),
+    }
+
+
+def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: str | None = None) -> np.ndarray:
+    """World positions (..., nsite, 3) of the named robot sites (default: fingertips, then the palm)."""
+    names = list(names) if names is not None else list(robot.fingertip_sites) + [robot.palm_site]
+    unknown = [n for n in names if n not in robot.sites]
+    if unknown:
+        raise InputError(f"unknown sites {unknown}; the robot's sites are {sorted(robot.sites)}")
+    device = resolve_device(device)
+    ra = put_robot(robot, device)
+    qd, batch = _q_device(robot, q, device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    sb = wp.array(np.array([robot.sites[n][0] for n in names], np.int32), dtype=int, device=device)
+    sp = wp.array(np.array([robot.sites[n][1] for n in names], np.float32), dtype=wp.vec3, device=device)
+    sq = wp.array(np.tile(np.array([0, 0, 0, 1], np.float32), (len(names), 1)), dtype=wp.quat, device=device)
+    nb = qd.shape[0]
+    pos = wp.empty((nb, len(names)), dtype=wp.vec3, device=device)
+    quat = wp.empty((nb, len(names)), dtype=wp.quat, device=device)
+    wp.launch(kfk.frames_kernel, dim=(nb, len(names)), inputs=[sb, sp, sq, kin.xpos, kin.xquat],
+              outputs=[pos, quat], device=device)
+    return pos.numpy().reshape(batch + (len(names), 3))
+
+
+def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.array, kin: Kinematics,
+                          ncapsule: int, grad: bool):
+    """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n)."""
+    nb = kin.p0.shape[0]
+    dev = ra.device
+    dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
+    nearest = wp.empty((nb, ncapsule), dtype=int, device=dev)
+    g = wp.empty((nb, ncapsule, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
+    wp.launch(
+        kd.world_distance_kernel,
+        dim=(nb, ncapsule),
+        inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
+                obs.pos, obs.quat, obs.size, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
+        outputs=[dist, nearest, g],
+        device=dev,
+    )
+    return dist, nearest, g
+
+
+def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool):
+    nb = kin.p0.shape[0]
+    dev = ra.device
+    dist = wp.empty((nb, npair), dtype=float, device=dev)
+    g = wp.empty((nb, npair, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
+    if npair:
+        wp.launch(
+            kd.self_distance_kernel,
+            dim=(nb, npair),
+            inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs, kin.p0, kin.p1,
+                    kin.janchor, kin.jaxis, int(grad)],
+            outputs=[dist, g],
+            device=dev,
+        )
+    return dist, g
+
+
+def _scene_obstacles(scene: Scene, device: str) -> ObstacleArrays:
+    key = f"obstacles:{device}"
+    if key not in scene._cache:
+        scene._cache[key] = put_obstacles([scene.obstacles], device)
+    return scene._cache[key]
+
+
+def world_distance(scene: Scene, q, device: str | None = None, grad: bool = False):
+    """Signed distance from each robot capsule to the nearest obstacle of the scene.
+
+    Args:
+        scene: the scene whose obstacles are measured.
+        q: configurations (..., n).
+        device: Warp device (``None``: CUDA if available, else CPU).
+        grad: also return the gradient with respect to q.
+
+    Returns:
+        distances (..., ncapsule) [m], negative when penetrating; +1e10 where the scene has no obstacle. With
+        ``grad=True``, a tuple (distances, gradient (..., ncapsule, n)).
+    """
+    device = resolve_device(device)
+    robot = scene.robot
+    ra = put_robot(robot, device)
+    obs = _scene_obstacles(scene, device)
+    qd, batch = _q_device(robot, q, device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    item_scene = wp.zeros(qd.shape[0], dtype=int, device=device)
+    dist, _, g = world_distance_device(ra, obs, item_scene, kin, robot.ncapsule, grad)
+    d = dist.numpy().reshape(batch + (robot.ncapsule,))
+    if grad:
+        return d, g.numpy().reshape(batch + (robot.ncapsule, robot.n))
+    return d
+
+
+def world_distance_batch(scenes: Sequence[Scene], q, device: str | None = None, grad: bool = False):
+    """``world_distance`` for several scenes of one robot in one launch.
+
+    Args:
+        scenes: S scenes sharing one robot.
+        q: configurations (S, ..., n): q[s] are measured against scene s.
+
+    Returns:
+        distances (S, ..., ncapsule), and the gradient (S, ..., ncapsule, n) when ``grad``.
+    """
+    device = resolve_device(device)
+    robot = scenes[0].robot
+    if any(s.robot is not robot for s in scenes):
+        raise InputError("world_distance_batch needs scenes of one robot")
+    a = check_q(robot, q)
+    if a.ndim < 2 or a.shape[0] != len(scenes):
+        raise InputError(f"q has shape {a.shape}; expected ({len(scenes)}, ..., {robot.n}) for {len(scenes)} scenes")
+    ra = put_robot(robot, device)
+    obs = put_obstacles([s.obstacles for s in scenes], device)
+    per_scene = int(np.prod(a.shape[1:-1], dtype=int))
+    qd = wp.array(np.ascontiguousarray(a.reshape(-1, robot.n), dtype=np.float32), dtype=float, device=device)
+    item_scene = wp.array(np.repeat(np.arange(len(scenes), dtype=np.int32), per_scene), dtype=int, device=device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    dist, _, g = world_distance_device(ra, obs, item_scene, kin, robot.ncapsule, grad)
+    d = dist.numpy().reshape(a.shape[:-1] + (robot.ncapsule,))
+    if grad:
+        return d, g.numpy().reshape(a.shape[:-1] + (robot.ncapsule, robot.n))
+    return d
+
+
+def self_distance(robot: Robot, q, device: str | None = None, grad: bool = False):
+    """Signed distance of each checked self-collision pair (``robot.self_pairs``).
+
+    Returns distances (..., npair) [m], and with ``grad=True`` also the gradient (..., npair, n).
+    """
+    device = resolve_device(device)
+    ra = put_robot(robot, device)
+    qd, batch = _q_device(robot, q, device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    dist, g = self_distance_device(ra, kin, robot.npair, grad)
+    d = dist.numpy().reshape(batch + (robot.npair,)) if robot.npair else np.zeros(batch + (0,))
+    if grad:
+        gg = g.numpy().reshape(batch + (robot.npair, robot.n)) if robot.npair else np.zeros(batch + (0, robot.n))
+        return d, gg
+    return d

@@ -1,0 +1,36 @@
+"""Device selection: ``None`` means CUDA when Warp sees a GPU, else the CPU; explicit names are honoured."""
+
+from __future__ import annotations
+
+import warp as wp
+
+from camp_warp.errors import DeviceError
+
+# Warp's start-up banner is noise in a library; users who want it can set wp.config.quiet back.
+wp.config.quiet = True
+_initialised = False
+
+
+def init_warp() -> None:
+    global _initialised
+    if not _initialised:
+        wp.init()
+        _initialised = True
+
+
+def resolve_device(device: str | None = None) -> str:
+    """Returns the Warp device name to use.
+
+    Args:
+        device: ``None`` for the default (``"cuda:0"`` when a GPU is visible, else ``"cpu"``), or any name Warp
+            accepts, such as ``"cpu"`` or ``"cuda:1"``.
+    """
+    init_warp()
+    if device is None:
+        return "cuda:0" if wp.is_cuda_available() else "cpu"
+    names = [str(d) for d in wp.get_devices()]
+    if device == "cuda" and wp.is_cuda_available():
+        return "cuda:0"
+    if device not in names:
+        raise DeviceError(f"unknown device {device!r}; this machine has {names}")
+    return device

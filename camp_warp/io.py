@@ -1,0 +1,168 @@
+"""Host-to-device conversion, in one place: robots and obstacle sets become Warp arrays on a device.
+
+Inputs are checked here, before anything is launched, and rejected with a ``CampError`` that says what was found.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import warp as wp
+
+from camp_warp.device import resolve_device
+from camp_warp.errors import InputError
+from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot
+
+
+def _wquat(q_mj: np.ndarray) -> np.ndarray:
+    """MuJoCo (w, x, y, z) to Warp (x, y, z, w)."""
+    q = np.asarray(q_mj, float).reshape(-1, 4)
+    return np.ascontiguousarray(q[:, [1, 2, 3, 0]], dtype=np.float32)
+
+
+@dataclass
+class RobotArrays:
+    """The robot's kinematic tree and capsule model on one device."""
+
+    device: str
+    n: int
+    nbody: int
+    # Model: body tree
+    body_parent: wp.array     # (nbody,)
+    body_pos: wp.array        # (nbody,) vec3
+    body_quat: wp.array       # (nbody,) quat (x, y, z, w)
+    body_jntadr: wp.array     # (nbody,) first entry in the jnt_* arrays
+    body_jntnum: wp.array     # (nbody,) number of group joints on the body
+    jnt_type: wp.array        # (njnt,) mjtJoint
+    jnt_qidx: wp.array        # (njnt,) index of the joint in q
+    jnt_pos: wp.array         # (njnt,) vec3 anchor in the body frame
+    jnt_axis: wp.array        # (njnt,) vec3 axis in the body frame
+    jnt_qpos0: wp.array       # (njnt,) reference position
+    q_type: wp.array          # (n,) mjtJoint of each q entry
+    body_dofs: wp.array       # (nbody, n) uint8
+    # Model: capsules
+    capsule_body: wp.array    # (ncapsule,)
+    capsule_p0: wp.array      # (ncapsule,) vec3
+    capsule_p1: wp.array      # (ncapsule,) vec3
+    capsule_radius: wp.array  # (ncapsule,)
+    pairs: wp.array           # (npair,) vec2i
+
+
+def put_robot(robot: Robot, device: str | None = None) -> RobotArrays:
+    """The robot's arrays on ``device`` (cached on the robot per device)."""
+    device = resolve_device(device)
+    key = f"arrays:{device}"
+    if key in robot._cache:
+        return robot._cache[key]
+    m = robot.model
+    qidx_of_joint = {int(j): k for k, j in enumerate(robot.joint_ids)}
+    jadr, jnum, jtype, jq, jpos, jaxis, jq0 = [], [], [], [], [], [], []
+    for b in range(m.nbody):
+        jadr.append(len(jtype))
+        js = [j for j in range(m.body_jntadr[b], m.body_jntadr[b] + m.body_jntnum[b]) if j in qidx_of_joint]
+        for j in js:
+            jtype.append(int(m.jnt_type[j]))
+            jq.append(qidx_of_joint[j])
+            jpos.append(m.jnt_pos[j])
+            jaxis.append(m.jnt_axis[j])
+            jq0.append(m.qpos0[m.jnt_qposadr[j]])
+        jnum.append(len(js))
+
+    def arr(x, dtype):
+        return wp.array(np.asarray(x), dtype=dtype, device=device)
+
+    out = RobotArrays(
+        device=device,
+        n=robot.n,
+        nbody=m.nbody,
+        body_parent=arr(m.body_parentid.astype(np.int32), int),
+        body_pos=arr(m.body_pos.astype(np.float32), wp.vec3),
+        body_quat=arr(_wquat(m.body_quat), wp.quat),
+        body_jntadr=arr(np.array(jadr, np.int32), int),
+        body_jntnum=arr(np.array(jnum, np.int32), int),
+        jnt_type=arr(np.array(jtype, np.int32), int),
+        jnt_qidx=arr(np.array(jq, np.int32), int),
+        jnt_pos=arr(np.array(jpos, np.float32).reshape(-1, 3), wp.vec3),
+        jnt_axis=arr(np.array(jaxis, np.float32).reshape(-1, 3), wp.vec3),
+        jnt_qpos0=arr(np.array(jq0, np.float32), float),
+        q_type=arr(m.jnt_type[robot.joint_ids].astype(np.int32), int),
+        body_dofs=arr(robot.body_dofs.astype(np.uint8), wp.uint8),
+        capsule_body=arr(robot.capsule_body.astype(np.int32), int),
+        capsule_p0=arr(robot.capsule_p0.astype(np.float32), wp.vec3),
+        capsule_p1=arr(robot.capsule_p1.astype(np.float32), wp.vec3),
+        capsule_radius=arr(robot.capsule_radius.astype(np.float32), float),
+        pairs=arr(robot.self_pairs.astype(np.int32).reshape(-1, 2), wp.vec2i),
+    )
+    robot._cache[key] = out
+    return out
+
+
+@dataclass
+class ObstacleArrays:
+    """Obstacles of several scenes, packed: scene s owns entries ``start[s]:start[s+1]``."""
+
+    device: str
+    nscene: int
+    start: wp.array   # (nscene + 1,)
+    type: wp.array    # (nobs,)
+    pos: wp.array     # (nobs,) vec3
+    quat: wp.array    # (nobs,) quat (x, y, z, w)
+    size: wp.array    # (nobs,) vec3
+
+
+def check_obstacle(o: Obstacle) -> None:
+    if o.type not in OBSTACLE_TYPES:
+        raise InputError(f"obstacle {o.name!r} has type {o.type!r}; supported: {OBSTACLE_TYPES}")
+    for label, v, n in (("pos", o.pos, 3), ("quat", o.quat, 4), ("size", o.size, 3)):
+        a = np.asarray(v, float)
+        if a.shape != (n,) or not np.all(np.isfinite(a)):
+            raise InputError(f"obstacle {o.name!r}: {label} must be {n} finite numbers, got {v!r}")
+    if np.linalg.norm(o.quat) < 1e-9:
+        raise InputError(f"obstacle {o.name!r}: quat is zero")
+    if o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
+        raise InputError(f"obstacle {o.name!r}: a {o.type} needs positive sizes, got {o.size!r}")
+
+
+def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | None = None) -> ObstacleArrays:
+    """Packs the obstacles of several scenes into one set of arrays."""
+    device = resolve_device(device)
+    start, types, pos, quat, size = [0], [], [], [], []
+    for obstacles in obstacle_sets:
+        for o in obstacles:
+            check_obstacle(o)
+            types.append(OBSTACLE_TYPES.index(o.type))
+            pos.append(o.pos)
+            q = np.asarray(o.quat, float)
+            quat.append(q / np.linalg.norm(q))
+            size.append(o.size)
+        start.append(len(types))
+    n = len(types)
+    return ObstacleArrays(
+        device=device,
+        nscene=len(obstacle_sets),
+        start=wp.array(np.array(start, np.int32), dtype=int, device=device),
+        type=wp.array(np.array(types, np.int32).reshape(n), dtype=int, device=device),
+        pos=wp.array(np.array(pos, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
+        quat=wp.array(_wquat(np.array(quat).reshape(n, 4)), dtype=wp.quat, device=device),
+        size=wp.array(np.array(size, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
+    )
+
+
+def check_q(robot: Robot, q, name: str = "q") -> np.ndarray:
+    """Validates a configuration array (..., n): shape and finiteness. Returns it as float64."""
+    try:
+        a = np.asarray(q, dtype=float)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{name} must be a numeric array of shape (..., {robot.n}): {e}") from e
+    if a.ndim == 0 or a.shape[-1] != robot.n:
+        raise InputError(
+            f"{name} has shape {a.shape}; expected (..., {robot.n}) for this robot's {robot.n} joints "
+            f"({robot.n_arm} arm + {robot.n_hand} hand)"
+        )
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a.reshape(-1, robot.n)))[0]
+        raise InputError(f"{name} holds a non-finite value (first at row {bad[0]}, joint "
+                         f"{robot.joint_names[bad[1]]!r})")
+    return a

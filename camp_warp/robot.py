@@ -1,0 +1,356 @@
+"""Loading a robot from MJCF: joint groups, limits, the capsule model and the self-collision pair list."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from camp_warp import capsules as cap
+from camp_warp.errors import JointNameError, RobotModelError
+from camp_warp.geometry import quat_to_mat, segment_segment
+from camp_warp.types import Robot
+
+_DEFAULT_XML = Path(__file__).resolve().parent.parent / "robots" / "ur5e_hand.xml"
+_SUPPORTED_JOINTS = {int(mujoco.mjtJoint.mjJNT_HINGE): "hinge", int(mujoco.mjtJoint.mjJNT_SLIDE): "slide"}
+_GEOM_NAMES = {
+    mujoco.mjtGeom.mjGEOM_CAPSULE: "capsule",
+    mujoco.mjtGeom.mjGEOM_SPHERE: "sphere",
+    mujoco.mjtGeom.mjGEOM_CYLINDER: "cylinder",
+    mujoco.mjtGeom.mjGEOM_BOX: "box",
+    mujoco.mjtGeom.mjGEOM_MESH: "mesh",
+}
+SELF_PAIR_SAMPLES = 512
+DEFAULT_VELOCITY_LIMIT = np.pi
+
+
+def default_robot_path() -> Path:
+    """Path of the default robot's MJCF (installed as package data)."""
+    try:
+        from camp_warp.robots import default_robot
+
+        return default_robot.XML_PATH
+    except ImportError:  # running from a source tree without installing
+        return _DEFAULT_XML
+
+
+def _compile(path_or_spec) -> tuple[mujoco.MjModel, str]:
+    if isinstance(path_or_spec, mujoco.MjModel):
+        return path_or_spec, "MjModel"
+    if isinstance(path_or_spec, mujoco.MjSpec):
+        try:
+            return path_or_spec.compile(), f"MjSpec {path_or_spec.modelname!r}"
+        except Exception as e:  # MuJoCo raises ValueError with its compiler's message
+            raise RobotModelError(f"MuJoCo rejected the MjSpec: {e}") from e
+    if isinstance(path_or_spec, (str, Path)):
+        path = Path(path_or_spec)
+        if not path.is_file():
+            raise RobotModelError(f"robot model file not found: {str(path)!r}")
+        try:
+            return mujoco.MjModel.from_xml_path(str(path)), str(path)
+        except Exception as e:
+            raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e
+    raise RobotModelError(
+        f"cannot load a robot from {type(path_or_spec).__name__}; pass a path to an MJCF file, an mujoco.MjSpec "
+        "or an mujoco.MjModel"
+    )
+
+
+def _joint_names(model: mujoco.MjModel) -> list[str]:
+    return [model.joint(i).name for i in range(model.njnt)]
+
+
+def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str]]:
+    names = _joint_names(model)
+    movable = [n for i, n in enumerate(names) if int(model.jnt_type[i]) in _SUPPORTED_JOINTS]
+    if arm_joints is None and hand_joints is None:
+        raise JointNameError(
+            f"say which joints are the arm and which the hand: pass arm_joints=[...] and hand_joints=[...]; "
+            f"the model's hinge and slide joints are {movable}"
+        )
+    arm = list(arm_joints) if arm_joints is not None else None
+    hand = list(hand_joints) if hand_joints is not None else None
+    given = [n for g in (arm, hand) if g is not None for n in g]
+    for n in given:
+        if n not in names:
+            raise JointNameError(f"joint {n!r} does not exist in the model; its joints are {names}")
+        jtype = model.jnt_type[names.index(n)]
+        if int(jtype) not in _SUPPORTED_JOINTS:
+            raise JointNameError(
+                f"joint {n!r} is a {mujoco.mjtJoint(jtype).name} joint; arm and hand joints must be hinge or slide "
+                f"joints, such as {movable}"
+            )
+    if arm is not None and hand is not None:
+        both = sorted(set(arm) & set(hand))
+        if both:
+            raise JointNameError(f"joints {both} are in both the arm and the hand group; each joint goes in one")
+    for label, g in (("arm_joints", arm), ("hand_joints", hand)):
+        if g is not None and len(set(g)) != len(g):
+            raise JointNameError(f"{label} names a joint twice: {g}")
+    if arm is None:
+        arm = [n for n in movable if n not in hand]
+    if hand is None:
+        hand = [n for n in movable if n not in arm]
+    if not arm or not hand:
+        raise JointNameError(f"both groups need at least one joint (arm {arm}, hand {hand}); joints: {movable}")
+    return arm, hand
+
+
+def _ancestors(model, b: int) -> list[int]:
+    out = []
+    while b != 0:
+        out.append(b)
+        b = int(model.body_parentid[b])
+    return out
+
+
+def _robot_bodies(model, joint_ids) -> np.ndarray:
+    """Bodies of the subtree (below a child of the world) that holds every group joint."""
+    roots = {_ancestors(model, int(model.jnt_bodyid[j]))[-1] for j in joint_ids}
+    if len(roots) != 1:
+        names = [model.body(r).name for r in roots]
+        raise RobotModelError(f"the arm and hand joints lie in separate body trees {names}; they must form one robot")
+    root = roots.pop()
+    return np.array([b for b in range(1, model.nbody) if root in _ancestors(model, b)], int)
+
+
+def _body_capsules(model, robot_bodies):
+    """Capsules of every collision geom on the robot's bodies, in the body frame."""
+    bodies, geoms, p0s, p1s, radii, ratios = [], [], [], [], [], {}
+    memo: dict = {}
+    for g in range(model.ngeom):
+        b = int(model.geom_bodyid[g])
+        if b not in robot_bodies or (model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0):
+            continue
+        gtype = int(model.geom_type[g])
+        size = model.geom_size[g]
+        name = model.geom(g).name or f"geom{g}"
+        if gtype == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            shapes = [cap.CapsuleShape(np.array([0, 0, -size[1]]), np.array([0, 0, size[1]]), float(size[0]))]
+        elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
+            shapes = [cap.CapsuleShape(np.zeros(3), np.zeros(3), float(size[0]))]
+        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
+            key = ("box", tuple(np.round(size, 9)))
+            if key not in memo:
+                memo[key] = cap.cover_box(size.copy())
+            shapes = memo[key]
+            ratios[name] = cap.union_volume(shapes) / float(8 * np.prod(size))
+        elif gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
+            key = ("cyl", tuple(np.round(size[:2], 9)))
+            if key not in memo:
+                memo[key] = cap.cover_cylinder(float(size[0]), float(size[1]))
+            shapes = memo[key]
+            ratios[name] = cap.union_volume(shapes) / float(np.pi * size[0] ** 2 * 2 * size[1])
+        elif gtype == mujoco.mjtGeom.mjGEOM_MESH:
+            mid = int(model.geom_dataid[g])
+            adr, num = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
+            verts = np.array(model.mesh_vert[adr: adr + num], float)
+            shapes, _, _ = cap.cover_points(verts)
+            import trimesh
+
+            ratios[name] = cap.union_volume(shapes) / float(trimesh.Trimesh(vertices=verts).convex_hull.volume)
+        else:
+            raise RobotModelError(
+                f"robot geom {name!r} is a {mujoco.mjtGeom(gtype).name}; robot collision geoms must be one of "
+                f"{sorted(_GEOM_NAMES.values())} (set contype=conaffinity=0 on purely visual geoms)"
+            )
+        rot = quat_to_mat(model.geom_quat[g])
+        for s in shapes:
+            bodies.append(b)
+            geoms.append(g)
+            p0s.append(model.geom_pos[g] + rot @ s.p0)
+            p1s.append(model.geom_pos[g] + rot @ s.p1)
+            radii.append(s.radius)
+    if not bodies:
+        raise RobotModelError("the robot has no collision geoms (geoms with contype or conaffinity set)")
+    return (np.array(bodies), np.array(geoms), np.array(p0s), np.array(p1s), np.array(radii), ratios)
+
+
+def _rigid_root(model, b: int) -> int:
+    """The body that a chain of welded (jointless) bodies hangs from: bodies with the same root move together."""
+    while b != 0 and model.body_jntnum[b] == 0:
+        b = int(model.body_parentid[b])
+    return b
+
+
+def _excluded_bodies(model) -> set[tuple[int, int]]:
+    out = set()
+    for sig in model.exclude_signature[: model.nexclude]:
+        b1, b2 = (int(sig) >> 16) - 1, (int(sig) & 0xFFFF) - 1
+        out.add((min(b1, b2), max(b1, b2)))
+    return out
+
+
+def world_capsules_mujoco(robot_like, model, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """World capsule endpoints (B, ncap, 3) x2 for MuJoCo qpos rows (B, nq), through ``mj_kinematics``."""
+    data = mujoco.MjData(model)
+    body, p0, p1 = robot_like
+    out0 = np.empty((len(qpos), len(body), 3))
+    out1 = np.empty_like(out0)
+    for i, qp in enumerate(qpos):
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(model, data)
+        xmat = data.xmat[body].reshape(-1, 3, 3)
+        out0[i] = data.xpos[body] + np.einsum("cij,cj->ci", xmat, p0)
+        out1[i] = data.xpos[body] + np.einsum("cij,cj->ci", xmat, p1)
+    return out0, out1
+
+
+def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.ndarray:
+    ncap = len(body)
+    ii, jj = np.triu_indices(ncap, 1)
+    keep = body[ii] != body[jj]
+    roots = np.array([_rigid_root(model, int(b)) for b in range(model.nbody)])
+    parent_root = np.array([_rigid_root(model, int(model.body_parentid[r])) if r else 0 for r in roots])
+    ri, rj = roots[body[ii]], roots[body[jj]]
+    same_or_adjacent = (ri == rj) | (parent_root[ri] == rj) | (parent_root[rj] == ri)
+    keep &= ~same_or_adjacent
+    excl = _excluded_bodies(model)
+    keep &= np.array([(min(a, b), max(a, b)) not in excl for a, b in zip(body[ii], body[jj])], bool)
+    ii, jj = ii[keep], jj[keep]
+    # Pairs that touch in every sampled configuration touch by construction: checking them forbids everything.
+    qpos = np.tile(model.qpos0, (SELF_PAIR_SAMPLES, 1))
+    lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
+    qpos[:, qpos_adr] = rng.uniform(lo, hi, (SELF_PAIR_SAMPLES, len(qpos_adr)))
+    w0, w1 = world_capsules_mujoco((body, p0, p1), model, qpos)
+    _, _, dist = segment_segment(w0[:, ii], w1[:, ii], w0[:, jj], w1[:, jj])
+    always = np.all(dist - radius[ii] - radius[jj] <= 0.0, axis=0)
+    return np.stack([ii[~always], jj[~always]], axis=1).astype(np.int32)
+
+
+def _sites(model, robot_bodies, hand_bodies, capsule_body, capsule_p0, capsule_p1, capsule_radius):
+    sites = {}
+    for s in range(model.nsite):
+        b = int(model.site_bodyid[s])
+        if b in robot_bodies:
+            sites[model.site(s).name or f"site{s}"] = (b, np.array(model.site_pos[s], float))
+    tips = tuple(n for n in sites if n.endswith("tip") and sites[n][0] in hand_bodies)
+    if not tips:
+        # No tip sites: a site at the far end of each leaf body's collision capsules.
+        children = {int(model.body_parentid[b]) for b in range(1, model.nbody)}
+        leaves = [b for b in hand_bodies if b not in children and np.any(capsule_body == b)]
+        names = []
+        for b in leaves:
+            k = np.flatnonzero(capsule_body == b)
+            ends = np.vstack([capsule_p0[k], capsule_p1[k]])
+            far = ends[np.argmax(np.linalg.norm(ends, axis=1))]
+            direction = far / max(np.linalg.norm(far), 1e-9)
+            name = f"{model.body(b).name or 'body%d' % b}_tip"
+            sites[name] = (b, far + direction * float(capsule_radius[k].max()))
+            names.append(name)
+        tips = tuple(names)
+    palms = [n for n in sites if "palm" in n and sites[n][0] in hand_bodies]
+    if palms:
+        palm = palms[0]
+    else:
+        hand_root = min(hand_bodies)
+        palm = "palm"
+        sites[palm] = (hand_root, np.zeros(3))
+    return sites, tips, palm
+
+
+def load_robot(
+    path_or_spec=None,
+    arm_joints: Sequence[str] | None = None,
+    hand_joints: Sequence[str] | None = None,
+    velocity_limit: float | Sequence[float] | None = None,
+    seed: int = 0,
+) -> Robot:
+    """Loads an arm + hand robot.
+
+    Args:
+        path_or_spec: an MJCF path, an ``mujoco.MjSpec`` or an ``mujoco.MjModel``; ``None`` for the default
+            UR5e-class arm with a 16-joint five-finger hand (22 joints).
+        arm_joints: names of the arm joints, in q order. Required for models other than the default (one of the
+            two groups may be left out; it then takes the remaining hinge and slide joints).
+        hand_joints: names of the hand joints, in q order.
+        velocity_limit: per-joint velocity limits (or one value for all); by default the model's
+            ``camp_velocity_limit`` custom numeric, else pi rad/s.
+        seed: seed of the configurations sampled to find self pairs that touch by construction.
+
+    Raises:
+        RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom.
+        JointNameError: an unknown joint, a joint in both groups, a joint that is not a hinge or slide.
+    """
+    default = path_or_spec is None
+    if default:
+        from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
+
+        path_or_spec = default_robot_path()
+        arm_joints = ARM_JOINTS if arm_joints is None else arm_joints
+        hand_joints = hand_joint_names() if hand_joints is None else hand_joints
+    model, source = _compile(path_or_spec)
+    arm, hand = _resolve_groups(model, arm_joints, hand_joints)
+    names = arm + hand
+    all_names = _joint_names(model)
+    joint_ids = np.array([all_names.index(n) for n in names], int)
+    qpos_adr = model.jnt_qposadr[joint_ids].astype(int)
+    limited = model.jnt_limited[joint_ids].astype(bool)
+    rng_lo = np.where(limited, model.jnt_range[joint_ids, 0], -2 * np.pi)
+    rng_hi = np.where(limited, model.jnt_range[joint_ids, 1], 2 * np.pi)
+
+    if velocity_limit is None:
+        try:
+            data = np.asarray(model.numeric("camp_velocity_limit").data, float)
+            velocity = data[joint_ids] if len(data) == model.njnt else np.full(len(names), DEFAULT_VELOCITY_LIMIT)
+        except KeyError:
+            velocity = np.full(len(names), DEFAULT_VELOCITY_LIMIT)
+    else:
+        velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()
+    if np.any(~np.isfinite(velocity)) or np.any(velocity <= 0):
+        raise RobotModelError(f"velocity limits must be finite and positive, got {velocity}")
+
+    bodies = _robot_bodies(model, joint_ids)
+    for j in range(model.njnt):
+        if int(model.jnt_bodyid[j]) in bodies and int(model.jnt_type[j]) not in _SUPPORTED_JOINTS:
+            raise RobotModelError(
+                f"robot joint {model.joint(j).name!r} is a {mujoco.mjtJoint(model.jnt_type[j]).name} joint; the "
+                "robot's bodies may only carry hinge and slide joints"
+            )
+    body_dofs = np.zeros((model.nbody, len(names)), bool)
+    for b in bodies:
+        anc = set(_ancestors(model, int(b)))
+        body_dofs[b] = [int(model.jnt_bodyid[j]) in anc for j in joint_ids]
+
+    cb, cg, p0, p1, radius, ratios = _body_capsules(model, set(bodies.tolist()))
+    rng = np.random.default_rng(seed)
+    pairs = _self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, rng)
+
+    hand_bodies = sorted({b for b in bodies if any(body_dofs[b, len(arm):])} |
+                         {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
+    sites, tips, palm = _sites(model, set(bodies.tolist()), set(hand_bodies), cb, p0, p1, radius)
+
+    return Robot(
+        model=model,
+        joint_names=tuple(names),
+        n_arm=len(arm),
+        n_hand=len(hand),
+        lower=rng_lo.astype(float),
+        upper=rng_hi.astype(float),
+        velocity_limit=velocity,
+        joint_ids=joint_ids,
+        qpos_adr=qpos_adr,
+        body_names=tuple(model.body(b).name for b in range(model.nbody)),
+        body_dofs=body_dofs,
+        capsule_body=cb.astype(np.int32),
+        capsule_geom=cg.astype(np.int32),
+        capsule_p0=p0,
+        capsule_p1=p1,
+        capsule_radius=radius,
+        geom_volume_ratio=ratios,
+        self_pairs=pairs,
+        sites=sites,
+        fingertip_sites=tips,
+        palm_site=palm,
+        source="default" if default else source,
+    )
+
+
+def qpos_from_q(robot: Robot, q: np.ndarray) -> np.ndarray:
+    """MuJoCo qpos rows (..., nq) for robot configurations q (..., n); other joints at qpos0."""
+    q = np.asarray(q, float)
+    out = np.broadcast_to(robot.model.qpos0, q.shape[:-1] + (robot.model.nq,)).copy()
+    out[..., robot.qpos_adr] = q
+    return out

@@ -1,0 +1,116 @@
+"""The data camp-warp passes around. Every array field gives its shape."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import mujoco
+import numpy as np
+
+GEOM_CAPSULE_SOURCES = ("capsule", "sphere", "cylinder", "box", "mesh")
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """An arm + hand: joint groups, limits, its MuJoCo model and its capsule collision model.
+
+    The configuration vector ``q`` holds the ``n_arm`` arm joints followed by the ``n_hand`` hand joints, in the
+    order of ``joint_names``. Joints of the model that are in neither group are held at their reference position.
+    """
+
+    model: mujoco.MjModel = field(repr=False)
+    joint_names: tuple[str, ...]
+    n_arm: int
+    n_hand: int
+    lower: np.ndarray            # (n,) joint lower limits [rad or m]
+    upper: np.ndarray            # (n,) joint upper limits
+    velocity_limit: np.ndarray   # (n,) [rad/s or m/s]
+    joint_ids: np.ndarray        # (n,) MuJoCo joint id of each q entry
+    qpos_adr: np.ndarray         # (n,) address of each q entry in MuJoCo's qpos
+    # Kinematic tree of the robot's bodies (MuJoCo body ids; body 0 is the world).
+    body_names: tuple[str, ...]  # (nbody,) names of all model bodies
+    body_dofs: np.ndarray        # (nbody, n) bool: q entry k moves body b
+    # Capsule collision model, in body frames.
+    capsule_body: np.ndarray     # (ncapsule,) body id
+    capsule_geom: np.ndarray     # (ncapsule,) MuJoCo geom id the capsule covers
+    capsule_p0: np.ndarray       # (ncapsule, 3) first endpoint in the body frame
+    capsule_p1: np.ndarray       # (ncapsule, 3) second endpoint
+    capsule_radius: np.ndarray   # (ncapsule,)
+    geom_volume_ratio: dict[str, float]   # covered geom name -> volume(capsule union) / volume(geom)
+    self_pairs: np.ndarray       # (npair, 2) capsule indices checked for self-collision
+    sites: dict[str, tuple[int, np.ndarray]]  # name -> (body id, position (3,) in the body frame)
+    fingertip_sites: tuple[str, ...]
+    palm_site: str
+    source: str = "default"
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def n(self) -> int:
+        return self.n_arm + self.n_hand
+
+    @property
+    def ncapsule(self) -> int:
+        return len(self.capsule_radius)
+
+    @property
+    def npair(self) -> int:
+        return len(self.self_pairs)
+
+    @property
+    def arm_joint_names(self) -> tuple[str, ...]:
+        return self.joint_names[: self.n_arm]
+
+    @property
+    def hand_joint_names(self) -> tuple[str, ...]:
+        return self.joint_names[self.n_arm:]
+
+    def capsule_name(self, i: int) -> str:
+        return f"{self.model.geom(int(self.capsule_geom[i])).name or 'geom%d' % self.capsule_geom[i]}[{i}]"
+
+    def __repr__(self) -> str:
+        return (f"Robot({self.source}: {self.n_arm} arm + {self.n_hand} hand joints, {self.ncapsule} capsules, "
+                f"{self.npair} self pairs)")
+
+
+OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane")
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static primitive obstacle.
+
+    ``size`` by type: box (hx, hy, hz) half-extents; sphere (r, 0, 0); capsule (r, half_length, 0) along local z;
+    cylinder (r, half_height, 0) along local z; plane (0, 0, 0), the half-space below local z = 0 is solid.
+    """
+
+    type: str
+    pos: np.ndarray      # (3,) world position
+    quat: np.ndarray     # (4,) world orientation, MuJoCo order (w, x, y, z)
+    size: np.ndarray     # (3,)
+    name: str = ""
+    rgba: tuple[float, float, float, float] = (0.95, 0.55, 0.65, 0.6)
+
+
+@dataclass(frozen=True, eq=False)
+class Scene:
+    """A planning problem: a robot, obstacles, a start and a goal for all joints, and the task's witness."""
+
+    task: str
+    seed: int
+    robot: Robot = field(repr=False)
+    obstacles: tuple[Obstacle, ...]
+    q_start: np.ndarray   # (n,)
+    q_goal: np.ndarray    # (n,)
+    witness: np.ndarray   # (n,) a collision-free configuration at the task's key place
+    info: dict[str, Any] = field(default_factory=dict)
+    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def to_mjcf(self) -> str:
+        """Robot + obstacles as one MJCF string (joint names exactly ``robot.joint_names``)."""
+        from camp_warp.scene_io import scene_to_mjcf
+
+        return scene_to_mjcf(self)
+
+    def __repr__(self) -> str:
+        return f"Scene({self.task!r}, seed={self.seed}, {len(self.obstacles)} obstacles)"

@@ -1,0 +1,286 @@
+"""Signed distances from robot capsules to obstacle primitives and between robot capsules, with joint gradients.
+
+A capsule is a segment swept by a ball, so its distance to a convex obstacle is min over the segment of the
+obstacle's signed distance function, minus the radius. For spheres, capsules and planes the minimum is closed
+form; for boxes and cylinders the SDF along the segment is convex, and a golden-section search finds it. The
+gradient with respect to joint k follows from the envelope theorem: n . dp/dq_k at the closest point p, with n the
+SDF gradient there, and dp/dq_k = axis_k x (p - anchor_k) for a hinge, axis_k for a slide.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+OBS_BOX = wp.constant(0)
+OBS_SPHERE = wp.constant(1)
+OBS_CAPSULE = wp.constant(2)
+OBS_CYLINDER = wp.constant(3)
+OBS_PLANE = wp.constant(4)
+JOINT_HINGE = wp.constant(3)
+GOLDEN_ITERATIONS = wp.constant(40)
+FAR = wp.constant(1.0e10)
+
+
+@wp.struct
+class SegmentHit:
+    dist: float      # distance from the segment (radius 0) to the obstacle's surface, negative inside
+    point: wp.vec3   # closest point on the segment, world frame
+    normal: wp.vec3  # unit outward normal of the obstacle at that point (gradient of its SDF), world frame
+
+
+@wp.func
+def sdf_box(p: wp.vec3, half: wp.vec3) -> float:
+    """Signed distance [m] from local point p to a box of half-extents ``half``."""
+    d = wp.vec3(wp.abs(p[0]) - half[0], wp.abs(p[1]) - half[1], wp.abs(p[2]) - half[2])
+    outside = wp.length(wp.vec3(wp.max(d[0], 0.0), wp.max(d[1], 0.0), wp.max(d[2], 0.0)))
+    return outside + wp.min(wp.max(d[0], wp.max(d[1], d[2])), 0.0)
+
+
+@wp.func
+def sdf_box_grad(p: wp.vec3, half: wp.vec3) -> wp.vec3:
+    """Unit gradient of ``sdf_box`` at p."""
+    d = wp.vec3(wp.abs(p[0]) - half[0], wp.abs(p[1]) - half[1], wp.abs(p[2]) - half[2])
+    s = wp.vec3(wp.sign(p[0]), wp.sign(p[1]), wp.sign(p[2]))
+    if d[0] > 0.0 or d[1] > 0.0 or d[2] > 0.0:
+        o = wp.vec3(wp.max(d[0], 0.0) * s[0], wp.max(d[1], 0.0) * s[1], wp.max(d[2], 0.0) * s[2])
+        return wp.normalize(o)
+    if d[0] >= d[1] and d[0] >= d[2]:
+        return wp.vec3(s[0], 0.0, 0.0)
+    if d[1] >= d[2]:
+        return wp.vec3(0.0, s[1], 0.0)
+    return wp.vec3(0.0, 0.0, s[2])
+
+
+@wp.func
+def sdf_cylinder(p: wp.vec3, radius: float, half_height: float) -> float:
+    """Signed distance from local point p to a z-axis cylinder."""
+    dr = wp.sqrt(p[0] * p[0] + p[1] * p[1]) - radius
+    dz = wp.abs(p[2]) - half_height
+    outside = wp.sqrt(wp.max(dr, 0.0) * wp.max(dr, 0.0) + wp.max(dz, 0.0) * wp.max(dz, 0.0))
+    return outside + wp.min(wp.max(dr, dz), 0.0)
+
+
+@wp.func
+def sdf_cylinder_grad(p: wp.vec3, radius: float, half_height: float) -> wp.vec3:
+    """Unit gradient of ``sdf_cylinder`` at p."""
+    rxy = wp.sqrt(p[0] * p[0] + p[1] * p[1])
+    radial = wp.vec3(1.0, 0.0, 0.0)
+    if rxy > 1.0e-12:
+        radial = wp.vec3(p[0] / rxy, p[1] / rxy, 0.0)
+    axial = wp.vec3(0.0, 0.0, wp.sign(p[2]))
+    dr = rxy - radius
+    dz = wp.abs(p[2]) - half_height
+    if dr > 0.0 or dz > 0.0:
+        return wp.normalize(radial * wp.max(dr, 0.0) + axial * wp.max(dz, 0.0))
+    if dr >= dz:
+        return radial
+    return axial
+
+
+@wp.func
+def closest_segment_segment(p0: wp.vec3, p1: wp.vec3, q0: wp.vec3, q1: wp.vec3) -> wp.vec2:
+    """Parameters (s, t) in [0, 1] of the closest points of segments p0-p1 and q0-q1."""
+    d1 = p1 - p0
+    d2 = q1 - q0
+    r = p0 - q0
+    a = wp.dot(d1, d1)
+    e = wp.dot(d2, d2)
+    f = wp.dot(d2, r)
+    c = wp.dot(d1, r)
+    b = wp.dot(d1, d2)
+    eps = 1.0e-14
+    s = float(0.0)
+    denom = a * e - b * b
+    if a > eps and denom > eps * a * e:
+        s = wp.clamp((b * f - c * e) / denom, 0.0, 1.0)
+    t = float(0.0)
+    if e > eps:
+        t = (b * s + f) / e
+    if t < 0.0 or t > 1.0:
+        t = wp.clamp(t, 0.0, 1.0)
+        if a > eps:
+            s = wp.clamp((b * t - c) / a, 0.0, 1.0)
+    return wp.vec2(s, t)
+
+
+@wp.func
+def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3) -> float:
+    if otype == OBS_BOX:
+        return sdf_box(p, size)
+    return sdf_cylinder(p, size[0], size[1])
+
+
+@wp.func
+def segment_obstacle(a: wp.vec3, b: wp.vec3, otype: int, opos: wp.vec3, oquat: wp.quat, size: wp.vec3) -> SegmentHit:
+    """Closest approach of segment a-b (world) to one obstacle primitive."""
+    la = wp.quat_rotate_inv(oquat, a - opos)
+    lb = wp.quat_rotate_inv(oquat, b - opos)
+    hit = SegmentHit()
+    lp = la
+    ln = wp.vec3(0.0, 0.0, 1.0)
+    dist = float(0.0)
+    if otype == OBS_SPHERE or otype == OBS_CAPSULE:
+        h = float(0.0)
+        if otype == OBS_CAPSULE:
+            h = size[1]
+        st = closest_segment_segment(la, lb, wp.vec3(0.0, 0.0, -h), wp.vec3(0.0, 0.0, h))
+        lp = la + (lb - la) * st[0]
+        lq = wp.vec3(0.0, 0.0, -h + 2.0 * h * st[1])
+        diff = lp - lq
+        dlen = wp.length(diff)
+        if dlen > 1.0e-12:
+            ln = diff / dlen
+        dist = dlen - size[0]
+    elif otype == OBS_PLANE:
+        lp = la
+        if lb[2] < la[2]:
+            lp = lb
+        dist = lp[2]
+    else:
+        # Golden-section search of the convex function t -> sdf(a + t (b - a)).
+        g = float(0.6180339887)
+        lo = float(0.0)
+        hi = float(1.0)
+        x1 = hi - g * (hi - lo)
+        x2 = lo + g * (hi - lo)
+        f1 = _local_sdf(la + (lb - la) * x1, otype, size)
+        f2 = _local_sdf(la + (lb - la) * x2, otype, size)
+        for _it in range(GOLDEN_ITERATIONS):
+            if f1 < f2:
+                hi = x2
+                x2 = x1
+                f2 = f1
+                x1 = hi - g * (hi - lo)
+                f1 = _local_sdf(la + (lb - la) * x1, otype, size)
+            else:
+                lo = x1
+                x1 = x2
+                f1 = f2
+                x2 = lo + g * (hi - lo)
+                f2 = _local_sdf(la + (lb - la) * x2, otype, size)
+        t = 0.5 * (lo + hi)
+        lp = la + (lb - la) * t
+        dist = _local_sdf(lp, otype, size)
+        # The minimum of a convex function on [0, 1] may sit at an end the bracket approaches only slowly.
+        fa = _local_sdf(la, otype, size)
+        fb = _local_sdf(lb, otype, size)
+        if fa < dist:
+            lp = la
+            dist = fa
+        if fb < dist:
+            lp = lb
+            dist = fb
+        if otype == OBS_BOX:
+            ln = sdf_box_grad(lp, size)
+        else:
+            ln = sdf_cylinder_grad(lp, size[0], size[1])
+    hit.dist = dist
+    hit.point = opos + wp.quat_rotate(oquat, lp)
+    hit.normal = wp.quat_rotate(oquat, ln)
+    return hit
+
+
+@wp.func
+def point_velocity(p: wp.vec3, k: int, jtype: wp.array(dtype=int), anchor: wp.vec3, axis: wp.vec3) -> wp.vec3:
+    """dp/dq_k for a point p rigidly attached below joint k."""
+    if jtype[k] == JOINT_HINGE:
+        return wp.cross(axis, p - anchor)
+    return axis
+
+
+@wp.kernel
+def world_distance_kernel(
+    # Model:
+    capsule_body: wp.array(dtype=int),
+    capsule_radius: wp.array(dtype=float),
+    body_dofs: wp.array2d(dtype=wp.uint8),
+    q_type: wp.array(dtype=int),
+    # Scenes:
+    item_scene: wp.array(dtype=int),
+    obs_start: wp.array(dtype=int),
+    obs_type: wp.array(dtype=int),
+    obs_pos: wp.array(dtype=wp.vec3),
+    obs_quat: wp.array(dtype=wp.quat),
+    obs_size: wp.array(dtype=wp.vec3),
+    # Data in:
+    p0_in: wp.array2d(dtype=wp.vec3),
+    p1_in: wp.array2d(dtype=wp.vec3),
+    janchor_in: wp.array2d(dtype=wp.vec3),
+    jaxis_in: wp.array2d(dtype=wp.vec3),
+    compute_grad: int,
+    # Data out:
+    dist_out: wp.array2d(dtype=float),
+    obstacle_out: wp.array2d(dtype=int),
+    grad_out: wp.array3d(dtype=float),
+):
+    """Per (item, capsule): signed distance to the nearest obstacle of the item's scene, and d dist / d q."""
+    i, c = wp.tid()
+    s = item_scene[i]
+    a = p0_in[i, c]
+    b = p1_in[i, c]
+    best = SegmentHit()
+    best.dist = FAR
+    best_o = int(-1)
+    for o in range(obs_start[s], obs_start[s + 1]):
+        hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o])
+        if hit.dist < best.dist:
+            best = hit
+            best_o = o - obs_start[s]
+    r = capsule_radius[c]
+    dist_out[i, c] = best.dist - r
+    obstacle_out[i, c] = best_o
+    if compute_grad != 0:
+        body = capsule_body[c]
+        for k in range(q_type.shape[0]):
+            g = float(0.0)
+            if best_o >= 0 and body_dofs[body, k] != wp.uint8(0):
+                g = wp.dot(best.normal, point_velocity(best.point, k, q_type, janchor_in[i, k], jaxis_in[i, k]))
+            grad_out[i, c, k] = g
+
+
+@wp.kernel
+def self_distance_kernel(
+    # Model:
+    capsule_body: wp.array(dtype=int),
+    capsule_radius: wp.array(dtype=float),
+    body_dofs: wp.array2d(dtype=wp.uint8),
+    q_type: wp.array(dtype=int),
+    pairs: wp.array(dtype=wp.vec2i),
+    # Data in:
+    p0_in: wp.array2d(dtype=wp.vec3),
+    p1_in: wp.array2d(dtype=wp.vec3),
+    janchor_in: wp.array2d(dtype=wp.vec3),
+    jaxis_in: wp.array2d(dtype=wp.vec3),
+    compute_grad: int,
+    # Data out:
+    dist_out: wp.array2d(dtype=float),
+    grad_out: wp.array3d(dtype=float),
+):
+    """Per (item, self pair): signed distance between the two capsules, and its gradient."""
+    i, k = wp.tid()
+    ca = pairs[k][0]
+    cb = pairs[k][1]
+    a0 = p0_in[i, ca]
+    a1 = p1_in[i, ca]
+    b0 = p0_in[i, cb]
+    b1 = p1_in[i, cb]
+    st = closest_segment_segment(a0, a1, b0, b1)
+    pa = a0 + (a1 - a0) * st[0]
+    pb = b0 + (b1 - b0) * st[1]
+    diff = pb - pa
+    dlen = wp.length(diff)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    if dlen > 1.0e-12:
+        n = diff / dlen
+    dist_out[i, k] = dlen - capsule_radius[ca] - capsule_radius[cb]
+    if compute_grad != 0:
+        body_a = capsule_body[ca]
+        body_b = capsule_body[cb]
+        for j in range(q_type.shape[0]):
+            va = wp.vec3(0.0)
+            vb = wp.vec3(0.0)
+            if body_dofs[body_a, j] != wp.uint8(0):
+                va = point_velocity(pa, j, q_type, janchor_in[i, j], jaxis_in[i, j])
+            if body_dofs[body_b, j] != wp.uint8(0):
+                vb = point_velocity(pb, j, q_type, janchor_in[i, j], jaxis_in[i, j])
+            grad_out[i, k, j] = wp.dot(n, vb - va)
