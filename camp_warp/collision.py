@@ -243,3 +243,17 @@ def self_distance(robot: Robot, q, device: str | None = None, grad: bool = False
         gg = g.numpy().reshape(batch + (robot.npair, robot.n)) if robot.npair else np.zeros(batch + (0, robot.n))
         return d, gg
     return d
+
+
+def kinematics_numpy(robot: Robot, q, device: str | None = None) -> dict[str, np.ndarray]:
+    """FK for a flat batch q (B, n), as host arrays: ``xpos`` (B, nbody, 3), ``xmat`` (B, nbody, 3, 3),
+    ``janchor`` and ``jaxis`` (B, n, 3). Used off the hot path (IK for scene generation)."""
+    device = resolve_device(device)
+    ra = put_robot(robot, device)
+    qd, _ = _q_device(robot, np.asarray(q).reshape(-1, robot.n), device)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    from camp_warp.geometry import quat_to_mat
+
+    xq = kin.xquat.numpy()[..., [3, 0, 1, 2]]
+    return {"xpos": kin.xpos.numpy().astype(float), "xmat": quat_to_mat(xq),
+            "janchor": kin.janchor.numpy().astype(float), "jaxis": kin.jaxis.numpy().astype(float)}

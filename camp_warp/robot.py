@@ -36,20 +36,23 @@ def default_robot_path() -> Path:
         return _DEFAULT_XML
 
 
-def _compile(path_or_spec) -> tuple[mujoco.MjModel, str]:
+def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
+    """Compiles the input; returns the model, a description of the source, and MJCF text ('' if unknown)."""
     if isinstance(path_or_spec, mujoco.MjModel):
-        return path_or_spec, "MjModel"
+        return path_or_spec, "MjModel", ""
     if isinstance(path_or_spec, mujoco.MjSpec):
         try:
-            return path_or_spec.compile(), f"MjSpec {path_or_spec.modelname!r}"
+            model = path_or_spec.compile()
         except Exception as e:  # MuJoCo raises ValueError with its compiler's message
             raise RobotModelError(f"MuJoCo rejected the MjSpec: {e}") from e
+        return model, f"MjSpec {path_or_spec.modelname!r}", path_or_spec.to_xml()
     if isinstance(path_or_spec, (str, Path)):
         path = Path(path_or_spec)
         if not path.is_file():
             raise RobotModelError(f"robot model file not found: {str(path)!r}")
         try:
-            return mujoco.MjModel.from_xml_path(str(path)), str(path)
+            spec = mujoco.MjSpec.from_file(str(path))
+            return spec.compile(), str(path), spec.to_xml()
         except Exception as e:
             raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e
     raise RobotModelError(
@@ -281,7 +284,7 @@ def load_robot(
         path_or_spec = default_robot_path()
         arm_joints = ARM_JOINTS if arm_joints is None else arm_joints
         hand_joints = hand_joint_names() if hand_joints is None else hand_joints
-    model, source = _compile(path_or_spec)
+    model, source, mjcf = _compile(path_or_spec)
     arm, hand = _resolve_groups(model, arm_joints, hand_joints)
     names = arm + hand
     all_names = _joint_names(model)
@@ -345,6 +348,7 @@ def load_robot(
         fingertip_sites=tips,
         palm_site=palm,
         source="default" if default else source,
+        mjcf=mjcf,
     )
 
 

@@ -43,6 +43,7 @@ class Robot:
     fingertip_sites: tuple[str, ...]
     palm_site: str
     source: str = "default"
+    mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
 
     @property

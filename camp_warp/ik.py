@@ -1,0 +1,128 @@
+"""Batched inverse kinematics on the FK and distance kernels (damped Gauss-Newton).
+
+Residuals: site positions, body axes aligned with world directions, and a hinge penalty on every capsule distance
+(environment and self) below a margin. Joint limits are enforced by projection after each step. Many seeds are
+solved at once, in the spirit of IK-Beam: one FK launch per iteration covers the whole batch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from camp_warp.collision import kinematics_numpy, self_distance, world_distance
+from camp_warp.types import Robot, Scene
+
+
+@dataclass(frozen=True)
+class PointTarget:
+    """Site ``site`` should be at ``position`` (3,) [m]."""
+
+    site: str
+    position: np.ndarray
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class AxisTarget:
+    """The unit vector ``local_axis`` of ``body`` should point along ``direction`` (3,) in the world."""
+
+    body: str
+    local_axis: np.ndarray
+    direction: np.ndarray
+    weight: float = 0.3
+
+
+@dataclass
+class IKResult:
+    q: np.ndarray           # (B, n)
+    error: np.ndarray       # (B,) largest point-target error [m]
+    axis_error: np.ndarray  # (B,) largest axis-target error (1 - cos)
+    clearance: np.ndarray   # (B,) smallest capsule distance to obstacles and self [m]
+    info: dict = field(default_factory=dict)
+
+
+def _point_jacobian(kin, robot: Robot, body: int, p: np.ndarray) -> np.ndarray:
+    """dp/dq (B, 3, n) for world points p (B, 3) fixed in ``body``."""
+    qtype = robot.model.jnt_type[robot.joint_ids]
+    lever = p[:, None, :] - kin["janchor"]
+    v = np.where((qtype == 3)[None, :, None], np.cross(kin["jaxis"], lever), kin["jaxis"])
+    v = v * robot.body_dofs[body][None, :, None]
+    return np.transpose(v, (0, 2, 1))
+
+
+def solve_ik(
+    robot: Robot,
+    q_init: np.ndarray,
+    points: Sequence[PointTarget] = (),
+    axes: Sequence[AxisTarget] = (),
+    scene: Scene | None = None,
+    active: np.ndarray | None = None,
+    iterations: int = 120,
+    margin: float = 0.01,
+    collision_weight: float = 3.0,
+    damping: float = 1e-3,
+    self_margin: float = 0.0005,
+    device: str | None = "cpu",
+) -> IKResult:
+    """Solves a batch of IK problems from the initial guesses ``q_init`` (B, n).
+
+    Args:
+        active: (n,) bool, the joints IK may move (default all).
+        scene: obstacles for the collision penalty (the self penalty always applies).
+        margin: capsule distances below this are penalised.
+    """
+    q = np.array(q_init, float).reshape(-1, robot.n)
+    nb = len(q)
+    active = np.ones(robot.n, bool) if active is None else np.asarray(active, bool)
+    lo, hi = np.maximum(robot.lower, -2 * np.pi), np.minimum(robot.upper, 2 * np.pi)
+    body_id = {n: i for i, n in enumerate(robot.body_names)}
+    for it in range(iterations + 1):
+        kin = kinematics_numpy(robot, q, device)
+        rows, jacs = [], []
+        perr = np.zeros(nb)
+        aerr = np.zeros(nb)
+        for t in points:
+            b, local = robot.sites[t.site]
+            p = kin["xpos"][:, b] + np.einsum("bij,j->bi", kin["xmat"][:, b], local)
+            r = p - np.asarray(t.position)
+            perr = np.maximum(perr, np.linalg.norm(r, axis=1))
+            rows.append(t.weight * r)
+            jacs.append(t.weight * _point_jacobian(kin, robot, b, p))
+        for t in axes:
+            b = body_id[t.body]
+            v = np.einsum("bij,j->bi", kin["xmat"][:, b], np.asarray(t.local_axis, float))
+            d = np.asarray(t.direction, float) / np.linalg.norm(t.direction)
+            aerr = np.maximum(aerr, 1.0 - v @ d)
+            rows.append(t.weight * (v - d))
+            # d(R u)/dq_k = axis_k x (R u) for hinges above the body, zero for slides.
+            qtype = robot.model.jnt_type[robot.joint_ids]
+            dv = np.cross(kin["jaxis"], v[:, None, :]) * ((qtype == 3) * robot.body_dofs[b])[None, :, None]
+            jacs.append(t.weight * np.transpose(dv, (0, 2, 1)))
+        clearance = np.full(nb, np.inf)
+        penalties = []
+        if scene is not None and scene.obstacles:
+            d, g = world_distance(scene, q, device=device, grad=True)
+            clearance = np.minimum(clearance, d.min(axis=1))
+            penalties.append((margin - d, g))
+        if robot.npair:
+            # Self pairs only need to stay apart: adjacent fingers sit a millimetre apart by design.
+            d, g = self_distance(robot, q, device=device, grad=True)
+            clearance = np.minimum(clearance, d.min(axis=1))
+            penalties.append((self_margin - d, g))
+        if it == iterations:
+            break
+        for short, g in penalties:
+            pen = np.maximum(short, 0.0)
+            rows.append(collision_weight * pen)
+            jacs.append(-collision_weight * g * (pen > 0)[..., None])
+        r = np.concatenate(rows, axis=1)
+        jac = np.concatenate(jacs, axis=1)[:, :, active]
+        jtj = np.einsum("bri,brj->bij", jac, jac) + damping * np.eye(jac.shape[2])
+        step = -np.linalg.solve(jtj, np.einsum("bri,br->bi", jac, r)[..., None])[..., 0]
+        # Trust region: no joint moves more than 0.2 rad per iteration.
+        scale = np.minimum(1.0, 0.2 / np.maximum(np.abs(step).max(axis=1, keepdims=True), 1e-12))
+        q[:, active] = np.clip(q[:, active] + scale * step, lo[active], hi[active])
+    return IKResult(q=q, error=perr, axis_error=aerr, clearance=clearance)
