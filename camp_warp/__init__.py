@@ -1,7 +1,9 @@
 """camp-warp: cooperative arm-hand motion planning (CAMP) as a GPU-parallel batched planner on NVIDIA Warp."""
 
 from camp_warp.errors import CampError, DeviceError, InputError, JointNameError, RobotModelError, TaskError
+from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
+from camp_warp.scenes.tasks import TASKS, make_scene
 from camp_warp.types import Obstacle, Robot, Scene
 
 __all__ = [
@@ -13,6 +15,12 @@ __all__ = [
     "Robot",
     "RobotModelError",
     "Scene",
+    "TASKS",
     "TaskError",
+    "forward_kinematics",
     "load_robot",
+    "make_scene",
+    "self_distance",
+    "site_positions",
+    "world_distance",
 ]

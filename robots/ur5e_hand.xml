@@ -4,7 +4,7 @@
 
   <worldbody>
     <body name="base">
-      <geom name="base_col" size="0.075 0.025" pos="0 0 0.025" quat="0 1 0 0" type="capsule" rgba="0.55 0.6 0.65 1"/>
+      <geom name="base_col" size="0.075 0.01" pos="0 0 0.01" quat="0 1 0 0" type="capsule" rgba="0.55 0.6 0.65 1"/>
       <body name="shoulder_pan_link">
         <joint name="shoulder_pan" range="-6.28319 6.28319" armature="0.1" damping="50" limited="true"/>
         <geom name="shoulder_pan_col0" size="0.062 0.07125" pos="0 0 0.07125" quat="0 1 0 0" type="capsule" rgba="0.55 0.6 0.65 1"/>

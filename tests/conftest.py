@@ -1,0 +1,45 @@
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import warp as wp
+
+import camp_warp as cw
+
+MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "robots" / "menagerie"
+
+
+def devices():
+    wp.init()
+    out = ["cpu"]
+    if wp.is_cuda_available():
+        out.append("cuda:0")
+    return out
+
+
+@pytest.fixture(scope="session")
+def robot():
+    return cw.load_robot()
+
+
+def menagerie_spec():
+    arm = mujoco.MjSpec.from_file(str(MENAGERIE / "ur5e.xml"))
+    hand = mujoco.MjSpec.from_file(str(MENAGERIE / "allegro_right.xml"))
+    arm.attach(hand, prefix="hand/", site=arm.site("hand_mount"))
+    return arm
+
+
+@pytest.fixture(scope="session")
+def menagerie_robot():
+    if not MENAGERIE.is_dir():
+        pytest.skip("../shared/robots/menagerie is absent")
+    spec = menagerie_spec()
+    model = spec.compile()
+    names = [model.joint(i).name for i in range(model.njnt)]
+    return cw.load_robot(spec, arm_joints=names[:6], hand_joints=names[6:])
+
+
+def random_q(robot, n, seed):
+    rng = np.random.default_rng(seed)
+    return rng.uniform(np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi), (n, robot.n))

@@ -1,0 +1,190 @@
+import mujoco
+import numpy as np
+import pytest
+from conftest import MENAGERIE, menagerie_spec, random_q
+
+import camp_warp as cw
+from camp_warp.capsules import CapsuleShape, point_in_capsules
+from camp_warp.geometry import quat_to_mat
+from camp_warp.robot import qpos_from_q
+
+
+def test_default_robot_shape(robot):
+    assert robot.n_arm == 6 and robot.n_hand == 16 and robot.n == 22
+    assert robot.joint_names[:6] == ("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3")
+    assert len(set(robot.joint_names)) == 22
+    assert np.allclose(robot.lower[:6], -2 * np.pi) and np.allclose(robot.upper[:6], 2 * np.pi)
+    assert np.all(robot.lower[6:] < robot.upper[6:])
+    assert np.allclose(robot.velocity_limit[:6], np.pi, atol=1e-4)
+    assert set(robot.fingertip_sites) == {f"{f}_tip" for f in ("thumb", "index", "middle", "ring", "little")}
+    assert robot.palm_site == "palm_center"
+
+
+def test_default_robot_is_capsules_only_and_exact(robot):
+    m = robot.model
+    robot_geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] != 0]
+    assert {int(m.geom_type[g]) for g in robot_geoms} <= {int(mujoco.mjtGeom.mjGEOM_CAPSULE)}
+    # One capsule per geom, with the geom's own radius: the capsule model is the MJCF's collision model.
+    assert sorted(robot.capsule_geom.tolist()) == robot_geoms
+    assert np.allclose(robot.capsule_radius, m.geom_size[robot.capsule_geom, 0])
+
+
+def test_default_robot_dimensions(robot):
+    q = np.zeros(robot.n)
+    fk = cw.forward_kinematics(robot, q, device="cpu")
+    # UR5e DH: with all joints at zero the flange sits at (a2 + a3, -(d4 + d6), d1 - d5).
+    flange_body, flange_pos = robot.sites["flange"]
+    flange = fk["xpos"][flange_body] + quat_to_mat(fk["xquat"][flange_body]) @ flange_pos
+    assert np.allclose(flange, [-0.425 - 0.3922, -(0.1333 + 0.0996), 0.1625 - 0.0997], atol=1e-5)
+    tips = cw.site_positions(robot, q, robot.fingertip_sites + ("palm_center",), device="cpu")
+    palm = tips[-1]
+    middle = tips[robot.fingertip_sites.index("middle_tip")]
+    assert 0.14 < np.linalg.norm(middle - palm) < 0.17   # palm centre to middle fingertip, adult hand
+    m = robot.model
+    palm_caps = [c for c in range(robot.ncapsule) if robot.body_names[robot.capsule_body[c]] == "palm"]
+    ys = [robot.capsule_p0[c][1] for c in palm_caps]
+    width = max(ys) - min(ys) + 2 * robot.capsule_radius[palm_caps].max()
+    assert 0.085 <= width <= 0.10
+    assert np.all((robot.capsule_radius[[c for c in range(robot.ncapsule)
+                                         if "proximal" in robot.body_names[robot.capsule_body[c]]
+                                         or "distal" in robot.body_names[robot.capsule_body[c]]]] >= 0.008))
+    assert m.nbody > 0
+
+
+def test_mjcf_is_what_the_builder_writes(tmp_path):
+    from camp_warp.robots import default_robot
+
+    out = tmp_path / "robot.xml"
+    default_robot.write_xml(out)
+    assert out.read_text() == default_robot.XML_PATH.read_text()
+
+
+def test_self_pairs_rules(robot):
+    names = [robot.body_names[b] for b in robot.capsule_body]
+    pairs = {(names[a], names[b]) for a, b in robot.self_pairs} | {(names[b], names[a]) for a, b in robot.self_pairs}
+    assert ("index_proximal", "middle_proximal") in pairs          # adjacent fingers stay in
+    assert ("thumb_distal", "index_distal") in pairs
+    assert ("index_proximal", "index_distal") not in pairs         # joined directly
+    assert ("palm", "index_proximal") not in pairs
+    assert ("wrist_3_link", "index_proximal") not in pairs         # joined through the welded palm
+    assert ("shoulder_lift_link", "wrist_3_link") in pairs
+    assert all(robot.capsule_body[a] != robot.capsule_body[b] for a, b in robot.self_pairs)
+
+
+def test_menagerie_robot_loads(menagerie_robot):
+    r = menagerie_robot
+    assert r.n == 22 and r.n_arm == 6 and r.n_hand == 16
+    assert len(r.fingertip_sites) == 4
+    # The Allegro palm box (4 cm thick) becomes thin capsules, not one fat one.
+    palm = [c for c in range(r.ncapsule) if r.body_names[r.capsule_body[c]] == "hand/palm"]
+    assert len(palm) >= 2 and r.capsule_radius[palm].max() < 0.035
+    m = r.model
+    excluded = {((int(s) >> 16) - 1, (int(s) & 0xFFFF) - 1) for s in m.exclude_signature[: m.nexclude]}
+    for a, b in r.self_pairs:
+        ba, bb = int(r.capsule_body[a]), int(r.capsule_body[b])
+        assert (ba, bb) not in excluded and (bb, ba) not in excluded
+
+
+def _geom_points(model, g, n, rng):
+    """Points inside geom g, in the geom frame."""
+    t = int(model.geom_type[g])
+    size = model.geom_size[g]
+    if t == mujoco.mjtGeom.mjGEOM_BOX:
+        pts = rng.uniform(-1, 1, (n, 3)) * size
+        corners = np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T * size
+        return np.vstack([pts, corners])
+    if t == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        r = size[0] * np.sqrt(rng.uniform(0, 1, n))
+        a = rng.uniform(0, 2 * np.pi, n)
+        rim = np.c_[size[0] * np.cos(a), size[0] * np.sin(a), rng.choice([-1, 1], n) * size[1]]
+        return np.vstack([np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(-1, 1, n) * size[1]], rim])
+    raise AssertionError(t)
+
+
+def test_menagerie_capsule_cover_is_conservative_and_tight(menagerie_robot):
+    r = menagerie_robot
+    m = r.model
+    rng = np.random.default_rng(0)
+    covered = sorted(set(r.capsule_geom.tolist()))
+    ratios = []
+    for g in covered:
+        t = int(m.geom_type[g])
+        if t not in (mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER):
+            continue
+        idx = np.flatnonzero(r.capsule_geom == g)
+        rot = quat_to_mat(m.geom_quat[g])
+        # Back to the geom frame: p_geom = R^T (p_body - pos).
+        caps = [CapsuleShape(rot.T @ (r.capsule_p0[i] - m.geom_pos[g]), rot.T @ (r.capsule_p1[i] - m.geom_pos[g]),
+                             r.capsule_radius[i]) for i in idx]
+        pts = _geom_points(m, g, 4000, rng)
+        assert point_in_capsules(pts, caps).all(), m.geom(g).name
+        name = m.geom(g).name or f"geom{g}"
+        ratios.append((name, mujoco.mjtGeom(t).name, len(idx), r.geom_volume_ratio[name]))
+    print("\ncovered geom volume ratios (capsule union / geom):")
+    for name, t, n, ratio in ratios:
+        print(f"  {name:12s} {t:14s} {n} capsules  ratio {ratio:.2f}")
+    assert ratios and max(x[3] for x in ratios) < 2.5
+
+
+def test_mesh_geom_is_covered(tmp_path):
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(2, 0.04)
+    mesh.apply_scale([1.0, 0.6, 0.25])
+    mesh.export(tmp_path / "blob.stl")
+    xml = f"""<mujoco><compiler meshdir="{tmp_path}"/><asset><mesh name="blob" file="blob.stl"/></asset>
+    <worldbody><body name="a"><joint name="j1" axis="0 0 1"/><geom type="capsule" size="0.02 0.05"/>
+    <body name="b" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/><geom type="mesh" mesh="blob"/></body>
+    </body></worldbody></mujoco>"""
+    path = tmp_path / "m.xml"
+    path.write_text(xml)
+    r = cw.load_robot(path, arm_joints=["j1"], hand_joints=["j2"])
+    g = r.model.ngeom - 1
+    idx = np.flatnonzero(r.capsule_geom == g)
+    assert len(idx) >= 2   # a flat blob gets several capsules
+    m = r.model
+    rot = quat_to_mat(m.geom_quat[g])
+    verts = m.mesh_vert[m.mesh_vertadr[0]: m.mesh_vertadr[0] + m.mesh_vertnum[0]]
+    w = np.random.default_rng(1).dirichlet(np.ones(len(verts)) * 0.05, 3000)
+    pts = np.vstack([verts, w @ verts])   # points of the convex hull
+    caps = [CapsuleShape(rot.T @ (r.capsule_p0[i] - m.geom_pos[g]), rot.T @ (r.capsule_p1[i] - m.geom_pos[g]),
+                         r.capsule_radius[i]) for i in idx]
+    assert point_in_capsules(pts, caps).all()
+    print(f"\nmesh blob: {len(idx)} capsules, volume ratio {r.geom_volume_ratio['geom1']:.2f}")
+    assert r.geom_volume_ratio["geom1"] < 2.5
+
+
+def test_bad_inputs(tmp_path):
+    with pytest.raises(cw.RobotModelError, match="not found"):
+        cw.load_robot(tmp_path / "missing.xml", arm_joints=["a"])
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><geom type='capsule'/></worldbody></mujoco>")
+    with pytest.raises(cw.RobotModelError, match="MuJoCo rejected"):
+        cw.load_robot(bad, arm_joints=["a"])
+    from camp_warp.robot import default_robot_path
+
+    path = default_robot_path()
+    with pytest.raises(cw.JointNameError, match="does not exist.*shoulder_pan"):
+        cw.load_robot(path, arm_joints=["shoulder_pan", "nope"], hand_joints=["index_mcp"])
+    with pytest.raises(cw.JointNameError, match="both"):
+        cw.load_robot(path, arm_joints=["shoulder_pan", "elbow"], hand_joints=["elbow"])
+    with pytest.raises(cw.JointNameError, match="arm_joints"):
+        cw.load_robot(path)
+    ball = tmp_path / "ball.xml"
+    ball.write_text("<mujoco><worldbody><body><joint name='b' type='ball'/><geom size='0.1'/>"
+                    "<body pos='0 0 0.3'><joint name='h'/><geom size='0.1'/></body></body></worldbody></mujoco>")
+    with pytest.raises(cw.JointNameError, match="hinge or slide"):
+        cw.load_robot(ball, arm_joints=["b"], hand_joints=["h"])
+    ball.write_text("<mujoco><worldbody><body><joint name='b' type='ball'/><geom size='0.1'/>"
+                    "<body pos='0 0 0.3'><joint name='h1'/><geom size='0.1'/><body pos='0 0 0.3'><joint name='h2'/>"
+                    "<geom size='0.1'/></body></body></body></worldbody></mujoco>")
+    with pytest.raises(cw.RobotModelError, match="hinge and slide"):
+        cw.load_robot(ball, arm_joints=["h1"], hand_joints=["h2"])
+    assert issubclass(cw.JointNameError, cw.CampError) and issubclass(cw.RobotModelError, cw.CampError)
+
+
+def test_qpos_mapping(menagerie_robot):
+    q = random_q(menagerie_robot, 3, 0)
+    qp = qpos_from_q(menagerie_robot, q)
+    assert qp.shape == (3, menagerie_robot.model.nq)
+    assert np.allclose(qp[:, menagerie_robot.qpos_adr], q)
