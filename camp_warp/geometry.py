@@ -42,6 +42,9 @@ def segment_segment(p0, p1, q0, q1):
     s_re = np.where(a > eps, np.clip((b * t_cl - c) / np.maximum(a, eps), 0, 1), 0.0)
     s = np.where(t_cl != t, s_re, s)
     t = t_cl
+    # Degenerate segments (points): the closest point on the other segment is a projection.
+    s = np.where((e <= eps) & (a > eps), np.clip(-c / np.where(a > eps, a, 1.0), 0, 1), s)
+    t = np.where((a <= eps) & (e > eps), np.clip(f / np.where(e > eps, e, 1.0), 0, 1), t)
     cp = p0 + s[..., None] * d1
     cq = q0 + t[..., None] * d2
     return s, t, np.linalg.norm(cp - cq, axis=-1)

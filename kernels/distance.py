@@ -90,16 +90,20 @@ def closest_segment_segment(p0: wp.vec3, p1: wp.vec3, q0: wp.vec3, q1: wp.vec3) 
     b = wp.dot(d1, d2)
     eps = 1.0e-14
     s = float(0.0)
-    denom = a * e - b * b
-    if a > eps and denom > eps * a * e:
-        s = wp.clamp((b * f - c * e) / denom, 0.0, 1.0)
     t = float(0.0)
-    if e > eps:
-        t = (b * s + f) / e
+    if a <= eps and e <= eps:
+        return wp.vec2(0.0, 0.0)
+    if a <= eps:
+        return wp.vec2(0.0, wp.clamp(f / e, 0.0, 1.0))
+    if e <= eps:
+        return wp.vec2(wp.clamp(-c / a, 0.0, 1.0), 0.0)
+    denom = a * e - b * b
+    if denom > eps * a * e:
+        s = wp.clamp((b * f - c * e) / denom, 0.0, 1.0)
+    t = (b * s + f) / e
     if t < 0.0 or t > 1.0:
         t = wp.clamp(t, 0.0, 1.0)
-        if a > eps:
-            s = wp.clamp((b * t - c) / a, 0.0, 1.0)
+        s = wp.clamp((b * t - c) / a, 0.0, 1.0)
     return wp.vec2(s, t)
 
 

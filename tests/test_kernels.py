@@ -1,0 +1,176 @@
+import mujoco
+import numpy as np
+import pytest
+from conftest import devices, random_q
+
+import camp_warp as cw
+from camp_warp.collision import world_distance_batch
+from camp_warp.geometry import segment_segment
+from camp_warp.robot import qpos_from_q, world_capsules_mujoco
+from camp_warp.types import Obstacle, Scene
+
+DEVICES = devices()
+
+
+def _quat_close(a, b, atol):
+    return np.all(np.minimum(np.abs(a - b).max(-1), np.abs(a + b).max(-1)) < atol)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("which", ["default", "menagerie"])
+def test_fk_matches_mujoco(device, which, robot, request):
+    r = robot if which == "default" else request.getfixturevalue("menagerie_robot")
+    q = random_q(r, 256, seed=1)
+    fk = cw.forward_kinematics(r, q, device=device)
+    m = r.model
+    d = mujoco.MjData(m)
+    for i, qp in enumerate(qpos_from_q(r, q)):
+        d.qpos[:] = qp
+        mujoco.mj_kinematics(m, d)
+        np.testing.assert_allclose(fk["xpos"][i], d.xpos, atol=1e-5)
+        assert _quat_close(fk["xquat"][i], d.xquat, 1e-5)
+        np.testing.assert_allclose(fk["geom_xpos"][i], d.geom_xpos, atol=1e-5)
+        gx = np.array([mujoco.mju_quat2Mat_ret(x) if hasattr(mujoco, "mju_quat2Mat_ret") else _mat(x)
+                       for x in fk["geom_xquat"][i]])
+        np.testing.assert_allclose(gx.reshape(-1, 9), d.geom_xmat, atol=1e-5)
+    w0, w1 = world_capsules_mujoco((r.capsule_body, r.capsule_p0, r.capsule_p1), m, qpos_from_q(r, q[:16]))
+    np.testing.assert_allclose(fk["capsule_p0"][:16], w0, atol=1e-5)
+    np.testing.assert_allclose(fk["capsule_p1"][:16], w1, atol=1e-5)
+
+
+def _mat(quat):
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, np.asarray(quat, float))
+    return out
+
+
+def _random_obstacles(rng, n=8):
+    types = ["box", "sphere", "capsule", "cylinder", "plane"]
+    obs = []
+    for k in range(n):
+        t = types[k % len(types)]
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        pos = rng.uniform([-0.6, -0.6, 0.0], [0.6, 0.6, 0.8])
+        size = {"box": rng.uniform(0.03, 0.15, 3), "sphere": [rng.uniform(0.03, 0.12), 0, 0],
+                "capsule": [rng.uniform(0.02, 0.06), rng.uniform(0.03, 0.12), 0],
+                "cylinder": [rng.uniform(0.03, 0.1), rng.uniform(0.03, 0.12), 0], "plane": [0, 0, 0]}[t]
+        if t == "plane":
+            pos = np.array([0.0, 0.0, -0.3])
+        obs.append(Obstacle(t, pos, q, np.asarray(size, float), f"o{k}"))
+    return tuple(obs)
+
+
+def _mujoco_world_distance(scene, q):
+    """Reference: min over obstacles of mj_geomDistance for each robot geom (default robot: one capsule per geom)."""
+    model = mujoco.MjModel.from_xml_string(scene.to_mjcf())
+    data = mujoco.MjData(model)
+    r = scene.robot
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    obstacle_geoms = [g for g, n in enumerate(names) if n.startswith("obstacle_")]
+    robot_geoms = [names.index(r.model.geom(int(g)).name) for g in r.capsule_geom]
+    out = np.empty((len(q), len(robot_geoms)))
+    for i, qp in enumerate(qpos_from_q(r, q)):
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(model, data)
+        for c, g in enumerate(robot_geoms):
+            out[i, c] = min(mujoco.mj_geomDistance(model, data, g, o, 10.0, None) for o in obstacle_geoms)
+    return out
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_world_distance_matches_mujoco(device, robot):
+    rng = np.random.default_rng(2)
+    scene = Scene("test", 0, robot, _random_obstacles(rng), np.zeros(22), np.zeros(22), np.zeros(22))
+    q = random_q(robot, 48, seed=3)
+    ours = cw.world_distance(scene, q, device=device)
+    ref = _mujoco_world_distance(scene, q)
+    assert ours.shape == (48, robot.ncapsule)
+    apart = ref > 1e-3
+    assert apart.sum() > 500 and (~apart).sum() > 5   # both separated and penetrating pairs are exercised
+    np.testing.assert_allclose(ours[apart], ref[apart], atol=1e-4)
+    # Penetrating: the sign agrees (depths are defined differently inside, MuJoCo reports contact depth).
+    assert np.all(ours[ref < -1e-3] < 0)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_world_distance_gradient_matches_finite_differences(device, robot):
+    rng = np.random.default_rng(4)
+    scene = Scene("test", 0, robot, _random_obstacles(rng), np.zeros(22), np.zeros(22), np.zeros(22))
+    q = random_q(robot, 6, seed=5)
+    d, g = cw.world_distance(scene, q, device=device, grad=True)
+    assert g.shape == (6, robot.ncapsule, robot.n)
+    h = 1e-3
+    eye = np.eye(robot.n) * h
+    qp = (q[:, None, :] + eye[None]).reshape(-1, robot.n)
+    qm = (q[:, None, :] - eye[None]).reshape(-1, robot.n)
+    dp = cw.world_distance(scene, qp, device=device).reshape(6, robot.n, -1)
+    dm = cw.world_distance(scene, qm, device=device).reshape(6, robot.n, -1)
+    fd = np.transpose((dp - dm) / (2 * h), (0, 2, 1))
+    # Skip entries where the nearest obstacle switches inside the stencil (a kink of the min).
+    smooth = np.abs(dp + dm - 2 * d[:, None, :]).max(axis=1) < 2e-4
+    err = np.abs(fd - g)[smooth]
+    assert smooth.sum() > 0.8 * smooth.size
+    assert np.quantile(err, 0.99) < 2e-3 and np.median(err) < 1e-4
+    assert np.abs(g).max() > 0.1
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("which", ["default", "menagerie"])
+def test_self_distance_matches_float64_reference(device, which, robot, request):
+    r = robot if which == "default" else request.getfixturevalue("menagerie_robot")
+    q = random_q(r, 64, seed=6)
+    ours = cw.self_distance(r, q, device=device)
+    w0, w1 = world_capsules_mujoco((r.capsule_body, r.capsule_p0, r.capsule_p1), r.model, qpos_from_q(r, q))
+    a, b = r.self_pairs[:, 0], r.self_pairs[:, 1]
+    _, _, dist = segment_segment(w0[:, a], w1[:, a], w0[:, b], w1[:, b])
+    ref = dist - r.capsule_radius[a] - r.capsule_radius[b]
+    np.testing.assert_allclose(ours, ref, atol=2e-5)
+    assert (ref < 0).any() and (ref > 0).any()
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_self_distance_gradient(device, robot):
+    q = random_q(robot, 4, seed=7)
+    d, g = cw.self_distance(robot, q, device=device, grad=True)
+    h = 1e-3
+    k = np.arange(robot.n)
+    for j in k:
+        dq = np.zeros(robot.n)
+        dq[j] = h
+        fd = (cw.self_distance(robot, q + dq, device=device) - cw.self_distance(robot, q - dq, device=device)) / (2 * h)
+        smooth = np.abs(cw.self_distance(robot, q + dq, device=device) + cw.self_distance(robot, q - dq, device=device)
+                        - 2 * d) < 2e-4
+        assert np.quantile(np.abs(fd - g[..., j])[smooth], 0.99) < 2e-3
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_world_distance_batch_over_scenes(device, robot):
+    rng = np.random.default_rng(8)
+    scenes = [Scene("test", s, robot, _random_obstacles(rng, n), np.zeros(22), np.zeros(22), np.zeros(22))
+              for s, n in enumerate((3, 7, 5))]
+    q = random_q(robot, 3 * 2 * 5, seed=9).reshape(3, 2, 5, robot.n)
+    d, g = world_distance_batch(scenes, q, device=device, grad=True)
+    assert d.shape == (3, 2, 5, robot.ncapsule) and g.shape == (3, 2, 5, robot.ncapsule, robot.n)
+    for s, scene in enumerate(scenes):
+        ds, gs = cw.world_distance(scene, q[s], device=device, grad=True)
+        np.testing.assert_allclose(d[s], ds, atol=1e-6)
+        np.testing.assert_allclose(g[s], gs, atol=1e-6)
+    assert not np.allclose(d[0], d[1])
+
+
+def test_bad_configurations(robot):
+    scene = Scene("test", 0, robot, _random_obstacles(np.random.default_rng(0), 2), np.zeros(22), np.zeros(22),
+                  np.zeros(22))
+    with pytest.raises(cw.InputError, match="expected"):
+        cw.world_distance(scene, np.zeros((4, 21)), device="cpu")
+    bad = np.zeros((3, 22))
+    bad[1, 4] = np.nan
+    with pytest.raises(cw.InputError, match="non-finite.*wrist_2"):
+        cw.self_distance(robot, bad, device="cpu")
+    with pytest.raises(cw.DeviceError, match="unknown device"):
+        cw.world_distance(scene, np.zeros(22), device="tpu:3")
+    with pytest.raises(cw.InputError, match="type"):
+        cw.world_distance(Scene("t", 0, robot, (Obstacle("torus", np.zeros(3), np.array([1.0, 0, 0, 0]),
+                                                          np.ones(3)),), np.zeros(22), np.zeros(22), np.zeros(22)),
+                          np.zeros(22), device="cpu")
