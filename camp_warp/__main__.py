@@ -1,0 +1,5 @@
+import sys
+
+from camp_warp.cli import main
+
+sys.exit(main())
