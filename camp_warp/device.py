@@ -8,6 +8,8 @@ from camp_warp.errors import DeviceError
 
 # Warp's start-up banner is noise in a library; users who want it can set wp.config.quiet back.
 wp.config.quiet = True
+if wp.config.log_level == wp.LOG_INFO:  # kernel-module load lines
+    wp.config.log_level = wp.LOG_WARNING
 _initialised = False
 
 

@@ -93,6 +93,10 @@ class _Draw:
     witness_axes: list[AxisTarget]
     witness_hand: str
     info: dict = field(default_factory=dict)
+    # Where the key place is not sized from the hand, the witness is slid along this direction until it sits
+    # ``witness_gap`` from the nearest obstacle.
+    witness_approach: np.ndarray | None = None
+    witness_gap: float = 0.006
 
 
 def _orient(fingers, palm_normal) -> list[AxisTarget]:
@@ -131,19 +135,38 @@ def _hand_extent(robot: Robot, posture: str, skip: str = "") -> tuple[np.ndarray
 # --- the six tasks --------------------------------------------------------------------------------------------
 
 
+def _hand_rotation(fingers, palm_normal) -> np.ndarray:
+    """World rotation of the palm frame (columns: palm normal, thumb side, fingers)."""
+    z = np.asarray(fingers, float)
+    x = np.asarray(palm_normal, float)
+    return np.stack([x, np.cross(z, x), z], axis=1)
+
+
+def _palm_at(robot, origin, rot) -> PointTarget:
+    """A target putting the palm frame's origin (the flange) at ``origin``: through the ``palm_center`` site."""
+    return PointTarget("palm_center", np.asarray(origin, float) + rot @ robot.sites["palm_center"][1])
+
+
 def _wall_traversal(rng, robot) -> _Draw:
+    lo, hi = _hand_extent(robot, "relaxed")
     xw = rng.uniform(0.50, 0.56)
     yc, zc = rng.uniform(-0.12, 0.12), rng.uniform(0.28, 0.40)
     w, h = rng.uniform(0.24, 0.30), rng.uniform(0.24, 0.30)
     wall = _frame("wall", (xw, yc, zc), 0, (w, h), (1.2, 2 * zc), 0.02)
-    goal = np.array([xw + rng.uniform(0.08, 0.12), yc + rng.uniform(-0.03, 0.03), zc + rng.uniform(-0.03, 0.03)])
+    rot = _hand_rotation((1, 0, 0), (0, 0, -1))   # hand x -> world -z, hand y -> world y
     axes = _orient((1, 0, 0), (0, 0, -1))
-    witness = np.array([xw + 0.01, yc, zc])
+    goal = np.array([xw + rng.uniform(0.08, 0.12), yc + rng.uniform(-0.03, 0.03), zc + rng.uniform(-0.03, 0.03)])
+    # Key place: the hand in the opening; it starts well above the opening's lower edge and is slid down until it
+    # passes a few millimetres over it.
+    clear = rng.uniform(0.004, 0.008)
+    origin = np.array([xw - 0.03, yc - 0.5 * (lo[1] + hi[1]), zc - h / 2 + clear + 0.05])
     return _Draw(wall, [PointTarget("palm_center", goal)], axes, "relaxed",
-                 [PointTarget("palm_center", witness)], axes, "relaxed", {"opening": (w, h)})
+                 [_palm_at(robot, origin, rot)], axes, "relaxed", {"opening": (w, h)},
+                 witness_approach=np.array([0.0, 0.0, -1.0]), witness_gap=clear)
 
 
 def _multi_sphere(rng, robot) -> _Draw:
+    lo, hi = _hand_extent(robot, "relaxed")
     goal = np.array([rng.uniform(0.58, 0.68), rng.uniform(-0.25, 0.25), rng.uniform(0.22, 0.40)])
     start_palm = np.array([0.30, 0.0, 0.42])
     spheres = []
@@ -159,26 +182,22 @@ def _multi_sphere(rng, robot) -> _Draw:
         if any(np.linalg.norm(c - o.pos) < r + o.size[0] + 0.09 for o in spheres):
             continue
         spheres.append(Obstacle("sphere", c, _IDENTITY.copy(), np.array([r, 0, 0]), f"sphere{len(spheres)}"))
+    rot = _hand_rotation((1, 0, 0), (0, 0, -1))
     axes = _orient((1, 0, 0), (0, 0, -1))
-    # Key place: the hand beside the sphere nearest the middle of the reach.
+    # Key place: the hand passing beside the sphere nearest the middle of the reach, a few millimetres from it.
     mid = 0.5 * (start_palm + goal)
     near = min(spheres, key=lambda o: np.linalg.norm(o.pos - mid))
-    side = np.array([0.0, 1.0 if near.pos[1] < mid[1] else -1.0, 0.0])
-    witness = near.pos + side * (near.size[0] + 0.06)
+    clear = rng.uniform(0.004, 0.008)
+    r = near.size[0]
+    if near.pos[1] >= mid[1]:   # sphere on the thumb side (+y)
+        oy = near.pos[1] - r - clear - hi[1]
+    else:
+        oy = near.pos[1] + r + clear - lo[1]
+    origin = np.array([near.pos[0] - 0.12, oy, near.pos[2] + 0.5 * (lo[0] + hi[0])])
+    towards = np.array([0.0, 1.0 if near.pos[1] >= mid[1] else -1.0, 0.0])
     return _Draw(spheres, [PointTarget("palm_center", goal)], axes, "relaxed",
-                 [PointTarget("palm_center", witness, 0.5)], axes, "relaxed")
-
-
-def _hand_rotation(fingers, palm_normal) -> np.ndarray:
-    """World rotation of the palm frame (columns: palm normal, thumb side, fingers)."""
-    z = np.asarray(fingers, float)
-    x = np.asarray(palm_normal, float)
-    return np.stack([x, np.cross(z, x), z], axis=1)
-
-
-def _palm_at(robot, origin, rot) -> PointTarget:
-    """A target putting the palm frame's origin (the flange) at ``origin``: through the ``palm_center`` site."""
-    return PointTarget("palm_center", np.asarray(origin, float) + rot @ robot.sites["palm_center"][1])
+                 [_palm_at(robot, origin, rot)], axes, "relaxed",
+                 witness_approach=towards, witness_gap=clear)
 
 
 def _narrow_passage(rng, robot) -> _Draw:
@@ -405,14 +424,20 @@ def _screen(scene: Scene, draw: _Draw, rng, q_start):
     q_goal[robot.n_arm:] = POSTURES[draw.goal_hand]
     if not _free(scene, q_goal, START_GOAL_MARGIN)[0]:
         return "goal too close"
-    wit = _solve(robot, scene, draw.witness_points, draw.witness_axes, draw.witness_hand, rng, 0.001)
-    if wit is None:
-        return "witness IK failed"
-    witness, _ = wit
-    env = _clearance(scene, witness)[0][0]
+    points = list(draw.witness_points)
+    for _round in range(4):
+        wit = _solve(robot, scene, points, draw.witness_axes, draw.witness_hand, rng, 0.001)
+        if wit is None:
+            return "witness IK failed"
+        witness, _ = wit
+        env = _clearance(scene, witness)[0][0]
+        if draw.witness_approach is None or env <= WITNESS_MAX_CLEARANCE:
+            break
+        shift = (env - draw.witness_gap) * draw.witness_approach
+        points = [PointTarget(p.site, p.position + shift, p.weight) for p in points]
     if not _free(scene, witness)[0]:
         return "witness in collision"
-    if scene.task in CONSTRAINED_TASKS and env > WITNESS_MAX_CLEARANCE:
+    if env > WITNESS_MAX_CLEARANCE:
         return "witness clearance over 10 mm"
     if scene.task in CONSTRAINED_TASKS:
         if not _line_collides(scene, q_start, q_goal):

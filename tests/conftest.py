@@ -7,7 +7,11 @@ import warp as wp
 
 import camp_warp as cw
 
-MENAGERIE = Path(__file__).resolve().parents[2] / "shared" / "robots" / "menagerie"
+import os
+
+# The Menagerie models live in ../shared beside the checkout; CAMP_WARP_MENAGERIE points elsewhere.
+MENAGERIE = Path(os.environ.get("CAMP_WARP_MENAGERIE",
+                                Path(__file__).resolve().parents[2] / "shared" / "robots" / "menagerie"))
 
 
 def devices():

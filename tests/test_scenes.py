@@ -70,9 +70,8 @@ def test_scenes_are_free_by_mujoco(task):
         for label, q in (("start", sc.q_start), ("goal", sc.q_goal), ("witness", sc.witness)):
             env, own = check.clearance(q)
             assert env > 0 and own > 0, (task, seed, label, env, own)
-        if task in CONSTRAINED_TASKS:
-            env, _ = check.clearance(sc.witness)
-            assert env <= 0.010 + 1e-4, (task, seed, env)
+        env, _ = check.clearance(sc.witness)
+        assert env <= 0.010 + 1e-4, (task, seed, "witness clearance over 10 mm", env)
 
 
 @pytest.mark.parametrize("task", CONSTRAINED_TASKS)
