@@ -31,23 +31,34 @@ def bench(device, scenes, candidates, waypoints, repeats):
     qd = wp.array(q.astype(np.float32), dtype=float, device=device)
     item_scene = wp.array(np.repeat(np.arange(scenes, dtype=np.int32), per), dtype=int, device=device)
 
-    def step():
+    def full():
         kin = forward_kinematics_device(ra, qd, robot.ncapsule)
         world_distance_device(ra, obs, item_scene, kin, robot.ncapsule, True)
         self_distance_device(ra, kin, robot.npair, True)
 
-    step()
-    wp.synchronize_device(device)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        step()
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+
+    def world_only():
+        world_distance_device(ra, obs, item_scene, kin, robot.ncapsule, True)
+
+    def timed(fn):
+        fn()
         wp.synchronize_device(device)
-        times.append(time.perf_counter() - t)
+        out = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            fn()
+            wp.synchronize_device(device)
+            out.append(time.perf_counter() - t)
+        return out
+
+    times = timed(full)
+    world_times = timed(world_only)
     n_obs = sum(len(o) for o in obs_sets) / scenes
     return {"device": device, "name": wp.get_device(device).name, "configs": scenes * per,
             "capsules": robot.ncapsule, "pairs": robot.npair, "mean_obstacles": n_obs,
-            "median_s": float(np.median(times)), "min_s": float(np.min(times)), "repeats": repeats}
+            "median_s": float(np.median(times)), "min_s": float(np.min(times)),
+            "world_grad_median_s": float(np.median(world_times)), "repeats": repeats}
 
 
 def main():
@@ -64,11 +75,12 @@ def main():
             for d in devices]
     print(f"\n{a.scenes} scenes x {a.candidates} candidates x {a.waypoints} waypoints; FK + world distance + self "
           "distance, all with gradients")
-    print("| device | name | configurations | capsules | self pairs | obstacles/scene | median [ms] | min [ms] |")
+    print("| device | name | configurations | capsules | self pairs | obstacles/scene | FK+world+self [ms] | "
+          "world_distance + gradient launch [ms] |")
     print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['device']} | {r['name']} | {r['configs']} | {r['capsules']} | {r['pairs']} | "
-              f"{r['mean_obstacles']:.1f} | {r['median_s'] * 1e3:.2f} | {r['min_s'] * 1e3:.2f} |")
+              f"{r['mean_obstacles']:.1f} | {r['median_s'] * 1e3:.2f} | {r['world_grad_median_s'] * 1e3:.2f} |")
     out = Path(__file__).parent / "results"
     out.mkdir(exist_ok=True)
     (out / "distance_throughput.json").write_text(json.dumps({"host": platform.node(), "rows": rows}, indent=2))

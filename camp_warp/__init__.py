@@ -4,7 +4,8 @@ from camp_warp.errors import CampError, DeviceError, InputError, JointNameError,
 from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
 from camp_warp.scenes.tasks import TASKS, make_scene
-from camp_warp.types import Obstacle, Robot, Scene
+from camp_warp.types import Obstacle, Robot, Scene, ValidationOptions, ValidationReport
+from camp_warp.validation import validate, validate_batch
 
 __all__ = [
     "CampError",
@@ -17,10 +18,14 @@ __all__ = [
     "Scene",
     "TASKS",
     "TaskError",
+    "ValidationOptions",
+    "ValidationReport",
     "forward_kinematics",
     "load_robot",
     "make_scene",
     "self_distance",
     "site_positions",
+    "validate",
+    "validate_batch",
     "world_distance",
 ]

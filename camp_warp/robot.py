@@ -36,11 +36,19 @@ def default_robot_path() -> Path:
         return _DEFAULT_XML
 
 
+def _name_geoms(spec: mujoco.MjSpec) -> None:
+    """Gives unnamed geoms the name ``geom<id>``, so that scenes and validation can refer to every geom."""
+    for i, g in enumerate(spec.geoms):
+        if not g.name:
+            g.name = f"geom{i}"
+
+
 def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
     """Compiles the input; returns the model, a description of the source, and MJCF text ('' if unknown)."""
     if isinstance(path_or_spec, mujoco.MjModel):
         return path_or_spec, "MjModel", ""
     if isinstance(path_or_spec, mujoco.MjSpec):
+        _name_geoms(path_or_spec)
         try:
             model = path_or_spec.compile()
         except Exception as e:  # MuJoCo raises ValueError with its compiler's message
@@ -52,6 +60,7 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
             raise RobotModelError(f"robot model file not found: {str(path)!r}")
         try:
             spec = mujoco.MjSpec.from_file(str(path))
+            _name_geoms(spec)
             return spec.compile(), str(path), spec.to_xml()
         except Exception as e:
             raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e

@@ -115,3 +115,40 @@ class Scene:
 
     def __repr__(self) -> str:
         return f"Scene({self.task!r}, seed={self.seed}, {len(self.obstacles)} obstacles)"
+
+
+@dataclass(frozen=True)
+class ValidationOptions:
+    """How ``validate`` checks a trajectory."""
+
+    max_step: float = 0.002        # [m] no robot point moves more than this between checked configurations
+    clearance: float = 0.0         # [m] required distance; a distance <= clearance is a collision
+    margin: float = 0.02           # [m] geom margin: distances up to this are measured exactly
+    duration: float | None = None  # [s] trajectory duration for the velocity check; None skips it
+    goal_tolerance: float = 1e-3   # [rad or m] start and end must equal the scene's within this
+    max_configurations: int = 2_000_000  # densification refuses to produce more than this per call
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """The exact check of one trajectory (MuJoCo collision on every densified configuration)."""
+
+    env_collision_free: bool
+    self_collision_free: bool
+    collision_free: bool
+    min_distance: float            # [m] smallest of min_env_distance and min_self_distance
+    min_env_distance: float        # [m] robot to environment; equals ``margin`` when nothing came that close
+    min_self_distance: float       # [m] over the robot's self pairs; likewise bounded by ``margin``
+    first_bad_index: int | None    # index of the first colliding configuration in the densified sequence
+    first_bad_waypoint: int | None  # the waypoint that starts the segment holding it
+    first_bad_geoms: tuple[str, str] | None
+    within_limits: bool            # joint limits, and velocity limits when a duration is given
+    joint_limits_ok: bool
+    velocity_ok: bool | None       # None when no duration was given
+    reaches_goal: bool             # starts at q_start and ends at q_goal
+    n_checked: int                 # configurations checked
+    backend: str                   # "mujoco" (CPU) or "mujoco_warp"
+
+    @property
+    def success(self) -> bool:
+        return self.collision_free and self.within_limits and self.reaches_goal

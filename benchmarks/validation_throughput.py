@@ -1,0 +1,74 @@
+"""Configurations validated per second: MuJoCo-Warp (one batch) against plain MuJoCo on one CPU core.
+
+100 trajectories x 200 waypoints through the six task scenes (start -> witness -> goal, with noise), densified to
+2 mm. Prints a markdown table and writes benchmarks/results/validation_throughput.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+import camp_warp as cw
+from camp_warp.validation import densify
+
+
+def trajectories(n, waypoints, seed=0):
+    rng = np.random.default_rng(seed)
+    items = []
+    scenes = [cw.make_scene(t, s) for s in range(max(1, n // 12 + 1)) for t in cw.TASKS]
+    for i in range(n):
+        sc = scenes[i % len(scenes)]
+        knots = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.03, sc.robot.n), sc.q_goal])
+        s = np.linspace(0, 2, waypoints)
+        q = np.array([np.interp(s, [0, 1, 2], knots[:, j]) for j in range(sc.robot.n)]).T
+        items.append((sc, np.clip(q, sc.robot.lower, sc.robot.upper)))
+    return items
+
+
+def main():
+    p = argparse.ArgumentParser()
+    p.add_argument("--trajectories", type=int, default=100)
+    p.add_argument("--waypoints", type=int, default=200)
+    p.add_argument("--cpu-trajectories", type=int, default=12, help="plain MuJoCo is timed on this many")
+    a = p.parse_args()
+    wp.init()
+    items = trajectories(a.trajectories, a.waypoints)
+    nconf = sum(len(densify(sc.robot, t, 0.002)[0]) for sc, t in items)
+    rows = []
+    cpu_items = items[: a.cpu_trajectories]
+    cpu_conf = sum(len(densify(sc.robot, t, 0.002)[0]) for sc, t in cpu_items)
+    cw.validate_batch(cpu_items[:1], device="cpu")
+    t = time.perf_counter()
+    cpu = cw.validate_batch(cpu_items, device="cpu")
+    dt = time.perf_counter() - t
+    rows.append({"backend": "mujoco, 1 CPU core", "configurations": cpu_conf, "seconds": dt, "per_s": cpu_conf / dt})
+    if wp.is_cuda_available():
+        cw.validate_batch(items, device="cuda:0")   # warm-up: model upload and kernel compilation
+        times = []
+        for _ in range(3):
+            t = time.perf_counter()
+            gpu = cw.validate_batch(items, device="cuda:0")
+            times.append(time.perf_counter() - t)
+        dt = float(np.median(times))
+        rows.append({"backend": f"mujoco_warp, {wp.get_device('cuda:0').name}", "configurations": nconf,
+                     "seconds": dt, "per_s": nconf / dt})
+        agree = all(c.collision_free == g.collision_free for c, g in zip(cpu, gpu[: len(cpu)]))
+        rows[-1]["verdicts_agree_with_cpu"] = agree
+    print(f"\n{a.trajectories} trajectories x {a.waypoints} waypoints, densified to 2 mm: {nconf} configurations")
+    print("| backend | configurations | seconds | configurations / s |")
+    print("|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['backend']} | {r['configurations']} | {r['seconds']:.3f} | {r['per_s']:,.0f} |")
+    out = Path(__file__).parent / "results"
+    out.mkdir(exist_ok=True)
+    (out / "validation_throughput.json").write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

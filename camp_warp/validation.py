@@ -1,0 +1,312 @@
+"""Exact validation: MuJoCo's collision detection on every configuration of a densified trajectory.
+
+On CUDA every configuration of every trajectory becomes a world of one MuJoCo-Warp batch (trajectories of the same
+scene share a model; scenes are grouped by model). On the CPU the same check runs with plain ``mujoco``
+(``mj_kinematics`` + ``mj_collision`` per configuration).
+
+The validation model is the scene's MJCF with its contact filters rewritten: robot geoms collide with every
+environment geom (and never with each other through the filters), and the robot's self pairs are added as
+explicit ``<pair>``s, so that self-collision is exactly the planner's pair list. Every geom gets a margin so that
+near misses come back as contacts with their distance.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from camp_warp.device import resolve_device
+from camp_warp.errors import InputError
+from camp_warp.io import check_q
+from camp_warp.robot import qpos_from_q
+from camp_warp.scene_io import scene_spec
+from camp_warp.types import Robot, Scene, ValidationOptions, ValidationReport
+
+_ROBOT_CONTYPE, _ROBOT_CONAFFINITY = 1, 2
+_ENV_CONTYPE, _ENV_CONAFFINITY = 2, 1
+
+
+def lever_bounds(robot: Robot) -> np.ndarray:
+    """Upper bound (n,) on how far a robot point moves per unit of each joint (m/rad for hinges, 1 for slides).
+
+    For a hinge it bounds the distance from the joint's anchor to any capsule point of the bodies it moves, by
+    the triangle inequality along the body tree, so it holds in every configuration.
+    """
+    key = "lever_bounds"
+    if key in robot._cache:
+        return robot._cache[key]
+    m = robot.model
+    # reach[b]: bound on the distance from body b's origin to any capsule point of b or its descendants.
+    reach = np.zeros(m.nbody)
+    for c in range(robot.ncapsule):
+        b = robot.capsule_body[c]
+        ext = max(np.linalg.norm(robot.capsule_p0[c]), np.linalg.norm(robot.capsule_p1[c])) + robot.capsule_radius[c]
+        reach[b] = max(reach[b], ext)
+    for b in range(m.nbody - 1, 0, -1):   # children come after parents
+        p = int(m.body_parentid[b])
+        slide = sum(
+            abs(robot.upper[k] - robot.lower[k]) if np.isfinite(robot.upper[k] - robot.lower[k]) else 10.0
+            for k, j in enumerate(robot.joint_ids) if m.jnt_bodyid[j] == b and m.jnt_type[j] == 2)
+        reach[p] = max(reach[p], np.linalg.norm(m.body_pos[b]) + slide + reach[b])
+    out = np.ones(robot.n)
+    for k, j in enumerate(robot.joint_ids):
+        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
+            out[k] = np.linalg.norm(m.jnt_pos[j]) + reach[m.jnt_bodyid[j]]
+    robot._cache[key] = out
+    return out
+
+
+def densify(robot: Robot, trajectory: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Configurations (N, n) such that no robot point moves more than ``max_step`` between neighbours.
+
+    Returns them and, for each, the index of the waypoint that starts its segment.
+    """
+    lever = lever_bounds(robot)
+    dq = np.diff(trajectory, axis=0)
+    motion = np.abs(dq) @ lever
+    steps = np.maximum(1, np.ceil(motion / max_step).astype(int))
+    seg = np.repeat(np.arange(len(dq)), steps)
+    offset = np.arange(len(seg)) - np.repeat(np.cumsum(steps) - steps, steps)
+    s = (offset / np.repeat(steps, steps))[:, None]
+    configs = trajectory[seg] + s * dq[seg]
+    configs = np.vstack([configs, trajectory[-1:]])
+    return configs, np.append(seg, len(dq) - 1)
+
+
+@dataclass
+class _ValidationModel:
+    model: mujoco.MjModel
+    robot_geom: np.ndarray      # (ngeom,) bool
+    self_pair: dict             # frozenset(g1, g2) -> True for the explicit self pairs
+
+
+def validation_model(scene: Scene, margin: float) -> _ValidationModel:
+    """The scene's MJCF with rewritten filters, explicit self pairs and margins (cached per scene and margin)."""
+    key = f"validation_model:{margin}"
+    if key in scene._cache:
+        return scene._cache[key]
+    robot = scene.robot
+    spec = scene_spec(scene)
+    robot_names = {robot.model.geom(int(g)).name for g in robot.capsule_geom}
+    for g in spec.geoms:
+        if g.contype == 0 and g.conaffinity == 0:
+            continue
+        g.margin = margin
+        g.gap = 0.0
+        if g.name in robot_names:
+            g.contype, g.conaffinity = _ROBOT_CONTYPE, _ROBOT_CONAFFINITY
+        else:
+            g.contype, g.conaffinity = _ENV_CONTYPE, _ENV_CONAFFINITY
+    pairs = {frozenset((int(robot.capsule_geom[a]), int(robot.capsule_geom[b]))) for a, b in robot.self_pairs}
+    for pr in sorted(tuple(sorted(p)) for p in pairs):
+        p = spec.add_pair()
+        p.geomname1 = robot.model.geom(pr[0]).name
+        p.geomname2 = robot.model.geom(pr[1]).name
+        p.margin = margin
+        p.gap = 0.0
+    # MuJoCo never collides two static geoms, so robot geoms welded to the world (a base) would miss the world's
+    # obstacles: they get explicit pairs with every environment geom.
+    base = robot.model.body_weldid[robot.model.geom_bodyid[robot.capsule_geom]] == 0
+    env_names = [g.name for g in spec.geoms if g.name not in robot_names and (g.contype or g.conaffinity)]
+    for gid in sorted(set(robot.capsule_geom[base].tolist())):
+        for env_name in env_names:
+            p = spec.add_pair()
+            p.geomname1 = robot.model.geom(gid).name
+            p.geomname2 = env_name
+            p.margin = margin
+            p.gap = 0.0
+    model = spec.compile()
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    robot_geom = np.array([n in robot_names for n in names])
+    self_pairs = {frozenset((names.index(robot.model.geom(a).name), names.index(robot.model.geom(b).name)))
+                  for a, b in (tuple(p) for p in pairs)}
+    out = _ValidationModel(model, robot_geom, self_pairs)
+    scene._cache[key] = out
+    return out
+
+
+def _check_trajectory(robot: Robot, trajectory) -> np.ndarray:
+    traj = check_q(robot, trajectory, "trajectory")
+    if traj.ndim != 2 or traj.shape[0] < 2:
+        raise InputError(f"a trajectory has shape (T >= 2, {robot.n}); got {traj.shape}")
+    return traj
+
+
+def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
+    """Per configuration: min env distance, min self distance, first bad pair of geoms (or None) — plain MuJoCo."""
+    m = vm.model
+    d = mujoco.MjData(m)
+    n = len(qpos)
+    env = np.full(n, np.inf)
+    own = np.full(n, np.inf)
+    pair_env = np.full((n, 2), -1)
+    pair_self = np.full((n, 2), -1)
+    for i in range(n):
+        d.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        if d.ncon == 0:
+            continue
+        dist = d.contact.dist[: d.ncon]
+        geom = d.contact.geom[: d.ncon]
+        _reduce(vm, dist, geom, i, env, own, pair_env, pair_self)
+    return env, own, pair_env, pair_self
+
+
+def _reduce(vm, dist, geom, i, env, own, pair_env, pair_self):
+    is_self = vm.robot_geom[geom[:, 0]] & vm.robot_geom[geom[:, 1]]
+    if np.any(~is_self):
+        k = np.flatnonzero(~is_self)[np.argmin(dist[~is_self])]
+        env[i], pair_env[i] = dist[k], geom[k]
+    if np.any(is_self):
+        k = np.flatnonzero(is_self)[np.argmin(dist[is_self])]
+        own[i], pair_self[i] = dist[k], geom[k]
+
+
+_MJW_CACHE: dict = {}
+
+
+def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: int = 32768):
+    """The same reduction as ``_contacts_cpu``, with every configuration a world of one MuJoCo-Warp batch."""
+    import mujoco_warp as mjw
+    import warp as wp
+
+    m = vm.model
+    key = (id(m), device)
+    with wp.ScopedDevice(device):
+        if key not in _MJW_CACHE:
+            _MJW_CACHE[key] = (mjw.put_model(m), m)
+        mw, _ = _MJW_CACHE[key]
+        n = len(qpos)
+        env = np.full(n, np.inf)
+        own = np.full(n, np.inf)
+        pair_env = np.full((n, 2), -1)
+        pair_self = np.full((n, 2), -1)
+        per_world = 8
+        for start in range(0, n, chunk):
+            q = qpos[start: start + chunk]
+            nw = len(q)
+            while True:
+                d = mjw.make_data(m, nworld=nw, naconmax=per_world * nw, njmax=1)
+                d.qpos.assign(q.astype(np.float32))
+                mjw.kinematics(mw, d)
+                mjw.collision(mw, d)
+                nacon = int(d.nacon.numpy()[0])
+                if nacon <= per_world * nw:
+                    break
+                per_world *= 2   # overflow: MuJoCo-Warp dropped contacts; grow and redo this chunk
+            dist = d.contact.dist.numpy()[:nacon]
+            geom = d.contact.geom.numpy()[:nacon]
+            world = d.contact.worldid.numpy()[:nacon]
+            is_self = vm.robot_geom[geom[:, 0]] & vm.robot_geom[geom[:, 1]]
+            for mask, best, pairs in ((~is_self, env, pair_env), (is_self, own, pair_self)):
+                if not mask.any():
+                    continue
+                dd, gg, ww = dist[mask], geom[mask], world[mask] + start
+                order = np.lexsort((dd, ww))
+                ww, dd, gg = ww[order], dd[order], gg[order]
+                first = np.r_[True, ww[1:] != ww[:-1]]
+                best[ww[first]] = dd[first]
+                pairs[ww[first]] = gg[first]
+    return env, own, pair_env, pair_self
+
+
+def measure(scene: Scene, q, options: ValidationOptions | None = None, device: str | None = None):
+    """Exact distances for configurations q (N, n): (environment (N,), self (N,)), each capped at the margin."""
+    options = options or ValidationOptions()
+    q = check_q(scene.robot, q).reshape(-1, scene.robot.n)
+    vm = validation_model(scene, options.margin)
+    qpos = qpos_from_q(scene.robot, q)
+    device = resolve_device(device)
+    env, own, _, _ = _contacts_cpu(vm, qpos) if device == "cpu" else _contacts_warp(vm, qpos, device)
+    return np.minimum(env, options.margin), np.minimum(own, options.margin)
+
+
+def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: ValidationOptions | None = None,
+                   device: str | None = None) -> list[ValidationReport]:
+    """Validates many (scene, trajectory) pairs; on CUDA all configurations of a scene go in one batch.
+
+    Args:
+        items: pairs of a scene and a trajectory (T, n) for that scene's robot.
+        options: densification, clearance, margin, duration and goal tolerance.
+        device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
+    """
+    options = options or ValidationOptions()
+    if options.margin <= options.clearance:
+        raise InputError(f"margin ({options.margin}) must exceed the required clearance ({options.clearance})")
+    device = resolve_device(device)
+    prepared = []
+    for scene, trajectory in items:
+        traj = _check_trajectory(scene.robot, trajectory)
+        configs, seg = densify(scene.robot, traj, options.max_step)
+        if len(configs) > options.max_configurations:
+            raise InputError(f"the trajectory densifies to {len(configs)} configurations (limit "
+                             f"{options.max_configurations}); is it far longer than intended?")
+        prepared.append((scene, traj, configs, seg))
+    # Group by scene object: one model, one batch.
+    groups: dict[int, list[int]] = {}
+    for i, (scene, *_rest) in enumerate(prepared):
+        groups.setdefault(id(scene), []).append(i)
+    measured: dict[int, tuple] = {}
+    for idx in groups.values():
+        scene = prepared[idx[0]][0]
+        vm = validation_model(scene, options.margin)
+        qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][2]) for i in idx])
+        if device == "cpu":
+            out = _contacts_cpu(vm, qpos)
+        else:
+            out = _contacts_warp(vm, qpos, device)
+        bounds = np.cumsum([0] + [len(prepared[i][2]) for i in idx])
+        for k, i in enumerate(idx):
+            measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)
+    backend = "mujoco" if device == "cpu" else "mujoco_warp"
+    return [_report(prepared[i], measured[i], options, backend) for i in range(len(prepared))]
+
+
+def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationReport:
+    scene, traj, configs, seg = prep
+    vm, env, own, pair_env, pair_self = meas
+    robot = scene.robot
+    env_bad = env <= options.clearance
+    self_bad = own <= options.clearance
+    bad = env_bad | self_bad
+    first = int(np.argmax(bad)) if bad.any() else None
+    geoms = None
+    if first is not None:
+        pair = pair_env[first] if env_bad[first] else pair_self[first]
+        geoms = (vm.model.geom(int(pair[0])).name, vm.model.geom(int(pair[1])).name)
+    min_env = float(min(np.min(env), options.margin))
+    min_self = float(min(np.min(own), options.margin))
+    joint_ok = bool(np.all(traj >= robot.lower - 1e-9) and np.all(traj <= robot.upper + 1e-9))
+    velocity_ok = None
+    if options.duration is not None:
+        dt = options.duration / (len(traj) - 1)
+        velocity_ok = bool(np.all(np.abs(np.diff(traj, axis=0)) / dt <= robot.velocity_limit + 1e-9))
+    reaches = bool(np.all(np.abs(traj[0] - scene.q_start) <= options.goal_tolerance)
+                   and np.all(np.abs(traj[-1] - scene.q_goal) <= options.goal_tolerance))
+    return ValidationReport(
+        env_collision_free=not bool(env_bad.any()),
+        self_collision_free=not bool(self_bad.any()),
+        collision_free=not bool(bad.any()),
+        min_distance=min(min_env, min_self),
+        min_env_distance=min_env,
+        min_self_distance=min_self,
+        first_bad_index=first,
+        first_bad_waypoint=int(seg[first]) if first is not None else None,
+        first_bad_geoms=geoms,
+        within_limits=joint_ok and velocity_ok is not False,
+        joint_limits_ok=joint_ok,
+        velocity_ok=velocity_ok,
+        reaches_goal=reaches,
+        n_checked=len(configs),
+        backend=backend,
+    )
+
+
+def validate(scene: Scene, trajectory, options: ValidationOptions | None = None,
+             device: str | None = None) -> ValidationReport:
+    """Checks one trajectory (T, n) exactly; see ``validate_batch``. Collisions are reported, never raised."""
+    return validate_batch([(scene, trajectory)], options, device)[0]

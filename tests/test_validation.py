@@ -1,0 +1,192 @@
+import dataclasses
+
+import mujoco
+import numpy as np
+import pytest
+from conftest import devices
+
+import camp_warp as cw
+from camp_warp.robot import qpos_from_q
+from camp_warp.types import Obstacle, Scene
+from camp_warp.validation import densify, lever_bounds, measure
+
+MARGIN = cw.ValidationOptions().margin
+
+
+def _reference(scene, q):
+    """mj_geomDistance over every robot x obstacle geom pair (blind to contype/conaffinity), capped at the margin."""
+    model = mujoco.MjModel.from_xml_string(scene.to_mjcf())
+    data = mujoco.MjData(model)
+    names = [model.geom(g).name for g in range(model.ngeom)]
+    obstacles = [g for g, n in enumerate(names) if n.startswith("obstacle_")]
+    robot_geoms = [names.index(scene.robot.model.geom(int(g)).name) for g in sorted(set(scene.robot.capsule_geom))]
+    out = np.empty(len(q))
+    for i, qp in enumerate(qpos_from_q(scene.robot, q)):
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(model, data)
+        out[i] = min(mujoco.mj_geomDistance(model, data, g, o, MARGIN, None) for g in robot_geoms for o in obstacles)
+    return np.minimum(out, MARGIN)
+
+
+@pytest.mark.parametrize("task", cw.TASKS)
+def test_agrees_with_mj_geom_distance(task):
+    sc = cw.make_scene(task, 5)
+    rng = np.random.default_rng(11)
+    # Random trajectories through the scene: start -> near the witness -> goal, with noise.
+    knots = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.05, 22), sc.q_goal])
+    s = np.linspace(0, 2, 60)
+    q = np.array([np.interp(s, [0, 1, 2], knots[:, j]) for j in range(22)]).T
+    q = np.clip(q + rng.normal(0, 0.02, q.shape), sc.robot.lower, sc.robot.upper)
+    env, _ = measure(sc, q, device="cpu")
+    ref = _reference(sc, q)
+    assert np.array_equal(env <= 0, ref <= 0)
+    np.testing.assert_allclose(env, ref, atol=1e-4)
+    assert (ref < MARGIN).any()
+
+
+@pytest.mark.parametrize("task", cw.TASKS)
+def test_robot_inside_each_obstacle_fails(task):
+    from camp_warp.ik import PointTarget, solve_ik
+
+    sc = cw.make_scene(task, 0)
+    r = sc.robot
+    for k, o in enumerate(sc.obstacles):
+        single = Scene("one", 0, r, (o,), sc.q_start, sc.q_goal, sc.witness)
+        q0 = np.tile(sc.q_start, (16, 1))
+        q0[1:, :6] += np.random.default_rng(k).normal(0, 0.4, (15, 6))
+        # Put a point of the hand at the obstacle's centre (no collision penalty): the hand is then inside it.
+        res = solve_ik(r, q0, [PointTarget("palm_center", o.pos)], scene=None, iterations=60)
+        inside = cw.world_distance(single, res.q, device="cpu").min(axis=1)
+        q = res.q[np.argmin(inside)]
+        assert inside.min() < 0, (task, o.name)
+        rep = cw.validate(sc, np.stack([q, q]), device="cpu")
+        assert not rep.env_collision_free and not rep.collision_free, (task, o.name)
+        assert rep.first_bad_index == 0 and any(n.startswith("obstacle_") for n in rep.first_bad_geoms)
+
+
+def _free_scene(robot, obstacles, qa, qb):
+    return Scene("test", 0, robot, tuple(obstacles), qa, qb, qa)
+
+
+def test_passing_through_an_obstacle_is_rejected_at_the_right_index(robot):
+    qa = cw.make_scene("wall_traversal", 0).q_start
+    qb = qa.copy()
+    qb[0] += 1.2   # swing the arm about the base
+    traj = np.linspace(qa, qb, 30)
+    palm = cw.site_positions(robot, traj[15], ["palm_center"], device="cpu")[0]
+    box = Obstacle("box", palm, np.array([1.0, 0, 0, 0]), np.array([0.03, 0.03, 0.03]), "block")
+    sc = _free_scene(robot, [box], qa, qb)
+    rep = cw.validate(sc, traj, device="cpu")
+    assert not rep.collision_free and rep.reaches_goal
+    configs, seg = densify(robot, traj, 0.002)
+    ref = _reference(sc, configs)
+    first = int(np.argmax(ref <= 0))
+    assert ref[first] <= 0 and rep.first_bad_index == first
+    assert rep.first_bad_waypoint == seg[first] < 15
+    assert rep.first_bad_geoms[1] == "obstacle_0_block"
+
+
+def test_a_touch_between_waypoints_is_caught(robot):
+    qa = cw.make_scene("wall_traversal", 0).q_start
+    qb = qa.copy()
+    qb[0] += 0.6
+    mid = 0.5 * (qa + qb)
+    palm = cw.site_positions(robot, mid, ["palm_center"], device="cpu")[0]
+    ball = Obstacle("sphere", palm, np.array([1.0, 0, 0, 0]), np.array([0.012, 0, 0]), "pebble")
+    sc = _free_scene(robot, [ball], qa, qb)
+    traj = np.stack([qa, qb])
+    assert (cw.world_distance(sc, traj, device="cpu").min(axis=1) > 0.02).all()   # both waypoints are free
+    rep = cw.validate(sc, traj, device="cpu")
+    assert not rep.env_collision_free
+    assert 0 < rep.first_bad_index < rep.n_checked - 1 and rep.first_bad_waypoint == 0
+
+
+def test_densification_bounds_point_motion(robot):
+    rng = np.random.default_rng(3)
+    traj = rng.uniform(-1, 1, (4, 22)) * 0.3 + cw.make_scene("wall_traversal", 0).q_start
+    configs, _ = densify(robot, traj, 0.002)
+    fk = cw.forward_kinematics(robot, configs, device="cpu")
+    pts = np.concatenate([fk["capsule_p0"], fk["capsule_p1"]], axis=1)
+    step = np.linalg.norm(np.diff(pts, axis=0), axis=-1).max()
+    # Bounded; the bound is conservative (worst-case alignment of every joint), but not absurdly so.
+    assert step <= 0.002 and step > 0.0002
+    assert np.all(lever_bounds(robot) > 0)
+
+
+def test_free_trajectory_is_accepted_and_limits_are_checked(robot):
+    sc = cw.make_scene("narrow_passage_traversal", 1)
+    far = Obstacle("sphere", np.array([-0.8, -0.8, 0.3]), np.array([1.0, 0, 0, 0]), np.array([0.05, 0, 0]), "far")
+    free = _free_scene(robot, [far], sc.q_start, sc.q_goal)
+    traj = np.linspace(sc.q_start, sc.q_goal, 40)
+    rep = cw.validate(free, traj, cw.ValidationOptions(duration=10.0), device="cpu")
+    assert rep.success and rep.collision_free and rep.within_limits and rep.velocity_ok and rep.reaches_goal
+    assert rep.min_env_distance == MARGIN and rep.min_self_distance > 0
+    short = cw.validate(free, traj, cw.ValidationOptions(duration=0.05), device="cpu")
+    assert short.velocity_ok is False and not short.within_limits and not short.success
+    off = cw.validate(free, traj[:-5], device="cpu")
+    assert not off.reaches_goal and not off.success
+    beyond = traj.copy()
+    beyond[10, 10] = robot.upper[10] + 0.1
+    rep = cw.validate(free, beyond, device="cpu")
+    assert not rep.joint_limits_ok and not rep.within_limits
+    # The same scene with its real obstacles: the straight line collides (the task is constrained).
+    assert not cw.validate(sc, traj, device="cpu").collision_free
+
+
+def test_required_clearance(robot):
+    sc = cw.make_scene("display_button_press", 2)
+    traj = np.stack([sc.witness, sc.witness])
+    rep = cw.validate(dataclasses.replace(sc, q_start=sc.witness, q_goal=sc.witness), traj, device="cpu")
+    assert rep.collision_free and 0 < rep.min_env_distance <= 0.010
+    strict = cw.validate(sc, traj, cw.ValidationOptions(clearance=0.011), device="cpu")
+    assert not strict.collision_free
+
+
+def test_self_collision_uses_the_pair_list(robot):
+    sc = cw.make_scene("wall_traversal", 0)
+    q = sc.q_start.copy()
+    q[10], q[13] = 0.35, -0.26   # index and middle finger abducted into each other
+    d = cw.self_distance(robot, q, device="cpu")
+    assert d.min() < 0
+    rep = cw.validate(dataclasses.replace(sc, q_start=q, q_goal=q), np.stack([q, q]), device="cpu")
+    assert not rep.self_collision_free and rep.env_collision_free
+    _, own = measure(sc, q[None], device="cpu")
+    assert abs(own[0] - d.min()) < 1e-4
+
+
+def test_bad_input(robot):
+    sc = cw.make_scene("wall_traversal", 0)
+    with pytest.raises(cw.InputError, match="22 joints"):
+        cw.validate(sc, np.zeros((10, 16)), device="cpu")
+    with pytest.raises(cw.InputError, match="T >= 2"):
+        cw.validate(sc, np.zeros(22), device="cpu")
+    bad = np.linspace(sc.q_start, sc.q_goal, 5)
+    bad[2, 3] = np.nan
+    with pytest.raises(cw.InputError, match="non-finite"):
+        cw.validate(sc, bad, device="cpu")
+    with pytest.raises(cw.InputError, match="margin"):
+        cw.validate(sc, np.stack([sc.q_start] * 2), cw.ValidationOptions(clearance=0.05), device="cpu")
+
+
+@pytest.mark.skipif("cuda:0" not in devices(), reason="needs a CUDA device")
+def test_mujoco_warp_matches_mujoco():
+    items = []
+    for k, task in enumerate(cw.TASKS):
+        sc = cw.make_scene(task, k)
+        items.append((sc, np.linspace(sc.q_start, sc.q_goal, 30)))
+        items.append((sc, np.linspace(sc.q_start, sc.witness, 20)))
+    cpu = cw.validate_batch(items, device="cpu")
+    gpu = cw.validate_batch(items, device="cuda:0")
+    for a, b in zip(cpu, gpu):
+        assert b.backend == "mujoco_warp"
+        assert (a.collision_free, a.env_collision_free, a.self_collision_free) == \
+            (b.collision_free, b.env_collision_free, b.self_collision_free)
+        assert abs(a.min_env_distance - b.min_env_distance) < 1e-4
+        assert abs(a.min_self_distance - b.min_self_distance) < 1e-4
+        assert a.first_bad_index == b.first_bad_index and a.n_checked == b.n_checked
+    for sc, traj in items[:4]:
+        configs, _ = densify(sc.robot, traj, 0.002)
+        e1, s1 = measure(sc, configs, device="cpu")
+        e2, s2 = measure(sc, configs, device="cuda:0")
+        np.testing.assert_allclose(e1, e2, atol=1e-4)
+        np.testing.assert_allclose(s1, s2, atol=1e-4)
