@@ -140,7 +140,7 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
         kd.world_distance_kernel,
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
-                obs.pos, obs.quat, obs.size, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
+                obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
         outputs=[dist, nearest, g],
         device=dev,
     )

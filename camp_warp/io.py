@@ -110,6 +110,8 @@ class ObstacleArrays:
     pos: wp.array     # (nobs,) vec3
     quat: wp.array    # (nobs,) quat (x, y, z, w)
     size: wp.array    # (nobs,) vec3
+    plane_start: wp.array  # (nobs + 1,) mesh obstacle o owns planes plane_start[o]:plane_start[o+1]
+    planes: wp.array       # (nplane,) vec4 (n, d): n . x <= d inside, local frame
 
 
 def check_obstacle(o: Obstacle) -> None:
@@ -121,17 +123,47 @@ def check_obstacle(o: Obstacle) -> None:
             raise InputError(f"obstacle {o.name!r}: {label} must be {n} finite numbers, got {v!r}")
     if np.linalg.norm(o.quat) < 1e-9:
         raise InputError(f"obstacle {o.name!r}: quat is zero")
-    if o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
+    if o.type == "mesh":
+        mesh_planes(o)
+    elif o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
         raise InputError(f"obstacle {o.name!r}: a {o.type} needs positive sizes, got {o.size!r}")
+
+
+def mesh_planes(o: Obstacle) -> np.ndarray:
+    """Face planes (P, 4) as (n, d) with n . x <= d inside, of a convex mesh obstacle; rejects non-convex ones."""
+    import trimesh
+
+    v = np.asarray(o.vertices, float) if o.vertices is not None else None
+    if v is None or v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
+        raise InputError(f"mesh obstacle {o.name!r} needs vertices (V >= 4, 3) of finite numbers")
+    if o.faces is None:
+        raise InputError(f"mesh obstacle {o.name!r} needs faces (F, 3)")
+    mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(o.faces, int), process=True)
+    hull = mesh.convex_hull
+    if not mesh.is_watertight or abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
+        raise InputError(
+            f"mesh obstacle {o.name!r} is not convex (volume {mesh.volume:.4g} vs its convex hull {hull.volume:.4g} "
+            "m^3): MuJoCo collides meshes as their convex hulls, so split it into convex parts (for example with "
+            "trimesh's convex_decomposition) and pass one mesh obstacle per part")
+    n = hull.face_normals
+    d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
+    planes = np.c_[n, d]
+    # Merge coplanar triangles: one plane per face of the polytope.
+    _, keep = np.unique(np.round(planes, 9), axis=0, return_index=True)
+    return planes[np.sort(keep)]
 
 
 def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | None = None) -> ObstacleArrays:
     """Packs the obstacles of several scenes into one set of arrays."""
     device = resolve_device(device)
     start, types, pos, quat, size = [0], [], [], [], []
+    plane_start, planes = [0], []
     for obstacles in obstacle_sets:
         for o in obstacles:
             check_obstacle(o)
+            if o.type == "mesh":
+                planes.extend(mesh_planes(o))
+            plane_start.append(len(planes))
             types.append(OBSTACLE_TYPES.index(o.type))
             pos.append(o.pos)
             q = np.asarray(o.quat, float)
@@ -147,6 +179,8 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
         pos=wp.array(np.array(pos, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
         quat=wp.array(_wquat(np.array(quat).reshape(n, 4)), dtype=wp.quat, device=device),
         size=wp.array(np.array(size, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
+        plane_start=wp.array(np.array(plane_start, np.int32), dtype=int, device=device),
+        planes=wp.array(np.array(planes, np.float32).reshape(-1, 4), dtype=wp.vec4, device=device),
     )
 
 

@@ -14,6 +14,7 @@ _OBSTACLE_GEOMS = {
     "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
     "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER,
     "plane": mujoco.mjtGeom.mjGEOM_PLANE,
+    "mesh": mujoco.mjtGeom.mjGEOM_MESH,
 }
 
 
@@ -31,7 +32,17 @@ def scene_spec(scene: Scene) -> mujoco.MjSpec:
         size = np.asarray(o.size, float).copy()
         if o.type == "plane":
             size = np.array([0.0, 0.0, 1.0])
-        g.size = size
+        if o.type == "mesh":
+            from camp_warp.io import check_obstacle
+
+            check_obstacle(o)   # rejects a non-convex mesh, which MuJoCo would replace by its hull
+            mesh = spec.add_mesh()
+            mesh.name = f"{g.name}_mesh"
+            mesh.uservert = np.asarray(o.vertices, float).ravel().tolist()
+            mesh.userface = np.asarray(o.faces, int).ravel().tolist()
+            g.meshname = mesh.name
+        else:
+            g.size = size
         g.rgba = list(o.rgba)
         g.contype = 1
         g.conaffinity = 1

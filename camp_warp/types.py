@@ -74,7 +74,7 @@ class Robot:
                 f"{self.npair} self pairs)")
 
 
-OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane")
+OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane", "mesh")
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,9 @@ class Obstacle:
     """A static primitive obstacle.
 
     ``size`` by type: box (hx, hy, hz) half-extents; sphere (r, 0, 0); capsule (r, half_length, 0) along local z;
-    cylinder (r, half_height, 0) along local z; plane (0, 0, 0), the half-space below local z = 0 is solid.
+    cylinder (r, half_height, 0) along local z; plane (0, 0, 0), the half-space below local z = 0 is solid;
+    mesh: ``vertices`` (V, 3) and ``faces`` (F, 3) in the local frame, convex (MuJoCo collides a mesh as its convex
+    hull, so a non-convex mesh is rejected: split it into convex parts, one obstacle each).
     """
 
     type: str
@@ -91,6 +93,8 @@ class Obstacle:
     size: np.ndarray     # (3,)
     name: str = ""
     rgba: tuple[float, float, float, float] = (0.95, 0.55, 0.65, 0.6)
+    vertices: np.ndarray | None = None   # (V, 3) mesh vertices, local frame
+    faces: np.ndarray | None = None      # (F, 3) mesh triangles
 
 
 @dataclass(frozen=True, eq=False)

@@ -135,58 +135,76 @@ def _check_trajectory(robot: Robot, trajectory) -> np.ndarray:
     return traj
 
 
-def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
-    """Per configuration: min env distance, min self distance, first bad pair of geoms (or None) — plain MuJoCo."""
+# Pairs that MuJoCo (and MuJoCo-Warp) collide with closed-form primitives; the rest go through the general
+# convex path, whose margin contacts are approximate (measured: up to 3.4 cm off for capsule-mesh, with verdicts
+# flipped, and 4 mm for capsule-cylinder), so those distances are recomputed with mj_geomDistance.
+_G = mujoco.mjtGeom
+_ANALYTIC = {frozenset((int(a), int(b))) for a, b in [
+    (_G.mjGEOM_SPHERE, _G.mjGEOM_SPHERE), (_G.mjGEOM_SPHERE, _G.mjGEOM_CAPSULE), (_G.mjGEOM_SPHERE, _G.mjGEOM_CYLINDER),
+    (_G.mjGEOM_SPHERE, _G.mjGEOM_BOX), (_G.mjGEOM_CAPSULE, _G.mjGEOM_CAPSULE), (_G.mjGEOM_CAPSULE, _G.mjGEOM_BOX)]}
+
+
+def _needs_refinement(model: mujoco.MjModel, geom: np.ndarray) -> np.ndarray:
+    t1, t2 = model.geom_type[geom[:, 0]], model.geom_type[geom[:, 1]]
+    plane = (t1 == _G.mjGEOM_PLANE) | (t2 == _G.mjGEOM_PLANE)
+    analytic = np.array([frozenset((int(a), int(b))) in _ANALYTIC for a, b in zip(t1, t2)], bool)
+    return ~(plane | analytic)
+
+
+def _refine(vm: _ValidationModel, qpos: np.ndarray, world: np.ndarray, geom: np.ndarray, dist: np.ndarray,
+            margin: float) -> np.ndarray:
+    """Exact distances (mj_geomDistance) for the contacts of convex-path pairs."""
+    idx = np.flatnonzero(_needs_refinement(vm.model, geom)) if len(geom) else np.zeros(0, int)
+    if not len(idx):
+        return dist
+    dist = dist.copy()
     m = vm.model
     d = mujoco.MjData(m)
-    n = len(qpos)
-    env = np.full(n, np.inf)
-    own = np.full(n, np.inf)
-    pair_env = np.full((n, 2), -1)
-    pair_self = np.full((n, 2), -1)
-    for i in range(n):
+    last = -1
+    for k in idx[np.argsort(world[idx], kind="stable")]:
+        if world[k] != last:
+            d.qpos[:] = qpos[world[k]]
+            mujoco.mj_kinematics(m, d)
+            last = world[k]
+        dist[k] = mujoco.mj_geomDistance(m, d, int(geom[k, 0]), int(geom[k, 1]), margin, None)
+    return dist
+
+
+def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
+    """Every contact within the margin, over configurations: (world (K,), geom pairs (K, 2), distance (K,))."""
+    m = vm.model
+    d = mujoco.MjData(m)
+    worlds, geoms, dists = [], [], []
+    for i in range(len(qpos)):
         d.qpos[:] = qpos[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
-        if d.ncon == 0:
-            continue
-        dist = d.contact.dist[: d.ncon]
-        geom = d.contact.geom[: d.ncon]
-        _reduce(vm, dist, geom, i, env, own, pair_env, pair_self)
-    return env, own, pair_env, pair_self
-
-
-def _reduce(vm, dist, geom, i, env, own, pair_env, pair_self):
-    is_self = vm.robot_geom[geom[:, 0]] & vm.robot_geom[geom[:, 1]]
-    if np.any(~is_self):
-        k = np.flatnonzero(~is_self)[np.argmin(dist[~is_self])]
-        env[i], pair_env[i] = dist[k], geom[k]
-    if np.any(is_self):
-        k = np.flatnonzero(is_self)[np.argmin(dist[is_self])]
-        own[i], pair_self[i] = dist[k], geom[k]
+        if d.ncon:
+            worlds.append(np.full(d.ncon, i))
+            geoms.append(d.contact.geom[: d.ncon].copy())
+            dists.append(d.contact.dist[: d.ncon].copy())
+    if not worlds:
+        return np.zeros(0, int), np.zeros((0, 2), int), np.zeros(0)
+    return np.concatenate(worlds), np.concatenate(geoms), np.concatenate(dists)
 
 
 _MJW_CACHE: dict = {}
 
 
 def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: int = 32768):
-    """The same reduction as ``_contacts_cpu``, with every configuration a world of one MuJoCo-Warp batch."""
+    """The same contacts as ``_contacts_cpu``, with every configuration a world of one MuJoCo-Warp batch."""
     import mujoco_warp as mjw
     import warp as wp
 
     m = vm.model
     key = (id(m), device)
+    worlds, geoms, dists = [], [], []
     with wp.ScopedDevice(device):
         if key not in _MJW_CACHE:
             _MJW_CACHE[key] = (mjw.put_model(m), m)
         mw, _ = _MJW_CACHE[key]
-        n = len(qpos)
-        env = np.full(n, np.inf)
-        own = np.full(n, np.inf)
-        pair_env = np.full((n, 2), -1)
-        pair_self = np.full((n, 2), -1)
         per_world = 8
-        for start in range(0, n, chunk):
+        for start in range(0, len(qpos), chunk):
             q = qpos[start: start + chunk]
             nw = len(q)
             while True:
@@ -197,20 +215,33 @@ def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: i
                 nacon = int(d.nacon.numpy()[0])
                 if nacon <= per_world * nw:
                     break
-                per_world *= 2   # overflow: MuJoCo-Warp dropped contacts; grow and redo this chunk
-            dist = d.contact.dist.numpy()[:nacon]
-            geom = d.contact.geom.numpy()[:nacon]
-            world = d.contact.worldid.numpy()[:nacon]
-            is_self = vm.robot_geom[geom[:, 0]] & vm.robot_geom[geom[:, 1]]
-            for mask, best, pairs in ((~is_self, env, pair_env), (is_self, own, pair_self)):
-                if not mask.any():
-                    continue
-                dd, gg, ww = dist[mask], geom[mask], world[mask] + start
-                order = np.lexsort((dd, ww))
-                ww, dd, gg = ww[order], dd[order], gg[order]
-                first = np.r_[True, ww[1:] != ww[:-1]]
-                best[ww[first]] = dd[first]
-                pairs[ww[first]] = gg[first]
+                per_world *= 2   # overflow: MuJoCo-Warp dropped contacts; grow the pool and redo this chunk
+            worlds.append(d.contact.worldid.numpy()[:nacon] + start)
+            geoms.append(d.contact.geom.numpy()[:nacon])
+            dists.append(d.contact.dist.numpy()[:nacon].astype(float))
+    return np.concatenate(worlds), np.concatenate(geoms), np.concatenate(dists)
+
+
+def _per_configuration(vm: _ValidationModel, qpos: np.ndarray, device: str, margin: float):
+    """Per configuration: min env distance, min self distance and the geom pair of each (-1 where none)."""
+    if device == "cpu":
+        world, geom, dist = _contacts_cpu(vm, qpos)
+    else:
+        world, geom, dist = _contacts_warp(vm, qpos, device)
+    dist = _refine(vm, qpos, world, geom, dist, margin)
+    n = len(qpos)
+    env, own = np.full(n, np.inf), np.full(n, np.inf)
+    pair_env, pair_self = np.full((n, 2), -1), np.full((n, 2), -1)
+    is_self = vm.robot_geom[geom[:, 0]] & vm.robot_geom[geom[:, 1]] if len(geom) else np.zeros(0, bool)
+    for mask, best, pairs in ((~is_self, env, pair_env), (is_self, own, pair_self)):
+        if not mask.any():
+            continue
+        dd, gg, ww = dist[mask], geom[mask], world[mask]
+        order = np.lexsort((dd, ww))
+        ww, dd, gg = ww[order], dd[order], gg[order]
+        first = np.r_[True, ww[1:] != ww[:-1]]
+        best[ww[first]] = dd[first]
+        pairs[ww[first]] = gg[first]
     return env, own, pair_env, pair_self
 
 
@@ -221,7 +252,7 @@ def measure(scene: Scene, q, options: ValidationOptions | None = None, device: s
     vm = validation_model(scene, options.margin)
     qpos = qpos_from_q(scene.robot, q)
     device = resolve_device(device)
-    env, own, _, _ = _contacts_cpu(vm, qpos) if device == "cpu" else _contacts_warp(vm, qpos, device)
+    env, own, _, _ = _per_configuration(vm, qpos, device, options.margin)
     return np.minimum(env, options.margin), np.minimum(own, options.margin)
 
 
@@ -255,10 +286,7 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         scene = prepared[idx[0]][0]
         vm = validation_model(scene, options.margin)
         qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][2]) for i in idx])
-        if device == "cpu":
-            out = _contacts_cpu(vm, qpos)
-        else:
-            out = _contacts_warp(vm, qpos, device)
+        out = _per_configuration(vm, qpos, device, options.margin)
         bounds = np.cumsum([0] + [len(prepared[i][2]) for i in idx])
         for k, i in enumerate(idx):
             measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)

@@ -16,6 +16,7 @@ OBS_SPHERE = wp.constant(1)
 OBS_CAPSULE = wp.constant(2)
 OBS_CYLINDER = wp.constant(3)
 OBS_PLANE = wp.constant(4)
+OBS_MESH = wp.constant(5)
 JOINT_HINGE = wp.constant(3)
 GOLDEN_ITERATIONS = wp.constant(40)
 FAR = wp.constant(1.0e10)
@@ -108,15 +109,56 @@ def closest_segment_segment(p0: wp.vec3, p1: wp.vec3, q0: wp.vec3, q1: wp.vec3) 
 
 
 @wp.func
-def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3) -> float:
+def sdf_polytope(p: wp.vec3, planes: wp.array(dtype=wp.vec4), start: int, end: int) -> float:
+    """Largest signed plane distance max_i(n_i . p - d_i) of a convex polytope given by its face planes.
+
+    Exact inside and in front of a face; smaller than the true distance near edges and corners outside, so a
+    collision check on it is conservative.
+    """
+    best = float(-1.0e10)
+    for i in range(start, end):
+        pl = planes[i]
+        best = wp.max(best, pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] - pl[3])
+    return best
+
+
+@wp.func
+def sdf_polytope_grad(p: wp.vec3, planes: wp.array(dtype=wp.vec4), start: int, end: int) -> wp.vec3:
+    """Normal of the face plane that attains ``sdf_polytope`` at p."""
+    best = float(-1.0e10)
+    n = wp.vec3(0.0, 0.0, 1.0)
+    for i in range(start, end):
+        pl = planes[i]
+        v = pl[0] * p[0] + pl[1] * p[1] + pl[2] * p[2] - pl[3]
+        if v > best:
+            best = v
+            n = wp.vec3(pl[0], pl[1], pl[2])
+    return n
+
+
+@wp.func
+def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3, planes: wp.array(dtype=wp.vec4), pstart: int,
+               pend: int) -> float:
     if otype == OBS_BOX:
         return sdf_box(p, size)
+    if otype == OBS_MESH:
+        return sdf_polytope(p, planes, pstart, pend)
     return sdf_cylinder(p, size[0], size[1])
 
 
 @wp.func
-def segment_obstacle(a: wp.vec3, b: wp.vec3, otype: int, opos: wp.vec3, oquat: wp.quat, size: wp.vec3) -> SegmentHit:
-    """Closest approach of segment a-b (world) to one obstacle primitive."""
+def segment_obstacle(
+    a: wp.vec3,
+    b: wp.vec3,
+    otype: int,
+    opos: wp.vec3,
+    oquat: wp.quat,
+    size: wp.vec3,
+    planes: wp.array(dtype=wp.vec4),
+    pstart: int,
+    pend: int,
+) -> SegmentHit:
+    """Closest approach of segment a-b (world) to one obstacle primitive (or convex mesh, by its face planes)."""
     la = wp.quat_rotate_inv(oquat, a - opos)
     lb = wp.quat_rotate_inv(oquat, b - opos)
     hit = SegmentHit()
@@ -147,27 +189,27 @@ def segment_obstacle(a: wp.vec3, b: wp.vec3, otype: int, opos: wp.vec3, oquat: w
         hi = float(1.0)
         x1 = hi - g * (hi - lo)
         x2 = lo + g * (hi - lo)
-        f1 = _local_sdf(la + (lb - la) * x1, otype, size)
-        f2 = _local_sdf(la + (lb - la) * x2, otype, size)
+        f1 = _local_sdf(la + (lb - la) * x1, otype, size, planes, pstart, pend)
+        f2 = _local_sdf(la + (lb - la) * x2, otype, size, planes, pstart, pend)
         for _it in range(GOLDEN_ITERATIONS):
             if f1 < f2:
                 hi = x2
                 x2 = x1
                 f2 = f1
                 x1 = hi - g * (hi - lo)
-                f1 = _local_sdf(la + (lb - la) * x1, otype, size)
+                f1 = _local_sdf(la + (lb - la) * x1, otype, size, planes, pstart, pend)
             else:
                 lo = x1
                 x1 = x2
                 f1 = f2
                 x2 = lo + g * (hi - lo)
-                f2 = _local_sdf(la + (lb - la) * x2, otype, size)
+                f2 = _local_sdf(la + (lb - la) * x2, otype, size, planes, pstart, pend)
         t = 0.5 * (lo + hi)
         lp = la + (lb - la) * t
-        dist = _local_sdf(lp, otype, size)
+        dist = _local_sdf(lp, otype, size, planes, pstart, pend)
         # The minimum of a convex function on [0, 1] may sit at an end the bracket approaches only slowly.
-        fa = _local_sdf(la, otype, size)
-        fb = _local_sdf(lb, otype, size)
+        fa = _local_sdf(la, otype, size, planes, pstart, pend)
+        fb = _local_sdf(lb, otype, size, planes, pstart, pend)
         if fa < dist:
             lp = la
             dist = fa
@@ -176,6 +218,8 @@ def segment_obstacle(a: wp.vec3, b: wp.vec3, otype: int, opos: wp.vec3, oquat: w
             dist = fb
         if otype == OBS_BOX:
             ln = sdf_box_grad(lp, size)
+        elif otype == OBS_MESH:
+            ln = sdf_polytope_grad(lp, planes, pstart, pend)
         else:
             ln = sdf_cylinder_grad(lp, size[0], size[1])
     hit.dist = dist
@@ -206,6 +250,8 @@ def world_distance_kernel(
     obs_pos: wp.array(dtype=wp.vec3),
     obs_quat: wp.array(dtype=wp.quat),
     obs_size: wp.array(dtype=wp.vec3),
+    obs_plane_start: wp.array(dtype=int),
+    obs_planes: wp.array(dtype=wp.vec4),
     # Data in:
     p0_in: wp.array2d(dtype=wp.vec3),
     p1_in: wp.array2d(dtype=wp.vec3),
@@ -226,7 +272,8 @@ def world_distance_kernel(
     best.dist = FAR
     best_o = int(-1)
     for o in range(obs_start[s], obs_start[s + 1]):
-        hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o])
+        hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                               obs_plane_start[o], obs_plane_start[o + 1])
         if hit.dist < best.dist:
             best = hit
             best_o = o - obs_start[s]

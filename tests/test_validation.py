@@ -190,3 +190,49 @@ def test_mujoco_warp_matches_mujoco():
         e2, s2 = measure(sc, configs, device="cuda:0")
         np.testing.assert_allclose(e1, e2, atol=1e-4)
         np.testing.assert_allclose(s1, s2, atol=1e-4)
+
+
+def _mesh_scenes(robot):
+    import trimesh
+
+    base = cw.make_scene("wall_traversal", 0)
+    box = trimesh.creation.box([0.2, 0.1, 0.16])
+    quat = np.array([0.9239, 0.0, 0.3827, 0.0])
+    pos = np.array([0.45, 0.05, 0.4])
+    mesh = Obstacle("mesh", pos, quat, np.zeros(3), "mbox", vertices=box.vertices, faces=box.faces)
+    prim = Obstacle("box", pos, quat, np.array([0.1, 0.05, 0.08]), "pbox")
+    q = base.q_start
+    return base, Scene("m", 0, robot, (mesh,), q, q, q), Scene("p", 0, robot, (prim,), q, q, q)
+
+
+def test_convex_mesh_obstacles(robot):
+    base, mesh, prim = _mesh_scenes(robot)
+    q = base.q_start + np.random.default_rng(0).normal(0, 0.4, (120, 22))
+    # Planning distance: the face-plane SDF is exact inside and never above the true distance.
+    dm = cw.world_distance(mesh, q, device="cpu")
+    dp = cw.world_distance(prim, q, device="cpu")
+    assert np.all(dm <= dp + 1e-6)
+    axis_inside = dp + robot.capsule_radius < 0
+    assert axis_inside.sum() > 10
+    np.testing.assert_allclose(dm[axis_inside], dp[axis_inside], atol=1e-5)
+    # Validation: MuJoCo's mesh collision agrees with mj_geomDistance and with the box's verdicts.
+    env, _ = measure(mesh, q, device="cpu")
+    np.testing.assert_allclose(env, _reference(mesh, q), atol=1e-4)
+    env_box, _ = measure(prim, q, device="cpu")
+    assert np.array_equal(env <= 0, env_box <= 0)
+    apart = env_box > 0
+    np.testing.assert_allclose(env[apart], env_box[apart], atol=1e-5)
+
+
+def test_non_convex_mesh_is_rejected(robot):
+    import trimesh
+
+    base = cw.make_scene("wall_traversal", 0)
+    torus = trimesh.creation.torus(0.1, 0.03)
+    o = Obstacle("mesh", np.array([0.5, 0, 0.3]), np.array([1.0, 0, 0, 0]), np.zeros(3), "ring",
+                 vertices=torus.vertices, faces=torus.faces)
+    sc = Scene("t", 0, robot, (o,), base.q_start, base.q_start, base.q_start)
+    with pytest.raises(cw.InputError, match="not convex.*convex parts"):
+        cw.world_distance(sc, base.q_start, device="cpu")
+    with pytest.raises(cw.InputError, match="not convex"):
+        cw.validate(sc, np.stack([base.q_start] * 2), device="cpu")
