@@ -44,7 +44,7 @@ class Robot:
     palm_site: str
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
-    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def n(self) -> int:
@@ -109,7 +109,7 @@ class Scene:
     q_goal: np.ndarray    # (n,)
     witness: np.ndarray   # (n,) a collision-free configuration at the task's key place
     info: dict[str, Any] = field(default_factory=dict)
-    _cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+    _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def to_mjcf(self) -> str:
         """Robot + obstacles as one MJCF string (joint names exactly ``robot.joint_names``)."""
