@@ -156,3 +156,72 @@ class ValidationReport:
     @property
     def success(self) -> bool:
         return self.collision_free and self.within_limits and self.reaches_goal
+
+
+@dataclass(frozen=True)
+class PlanOptions:
+    """CAMP's settings; defaults are the paper's (section V) where it gives them.
+
+    Cost weights are ours (the paper gives no values); their rationale is in ``docs`` of each field below.
+    """
+
+    # Arm guides (OMPL RRT-Connect in the arm space, fingers removed).
+    n_guides: int = 16                 # parallel RRT-Connect instances
+    guide_time_limit: float = 10.0     # [s] per instance
+    guide_iterations: int | None = None  # if set, stop each search after this many planner iterations (tests)
+    guide_range: float = 0.3           # [rad] RRT-Connect step
+    guide_resolution: float = 0.02     # [rad] edge-check resolution
+    guide_processes: int | None = None  # worker processes (None: min(n_guides, CPU count))
+    # Layered Hand-RRT.
+    n_layers: int = 20                 # L
+    hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
+    hand_samples: int = 64             # samples per layer per round
+    hand_rounds: int = 6               # growth rounds before giving up on a guide
+    # Local arm relaxation.
+    arm_relaxation: bool = True
+    arm_offset_bound: float = 0.1      # b_a [rad]
+    relaxation_samples: int = 256      # joint (hand, arm offset) samples per blocked window
+    # VMP.
+    representation: str = "vmp"       # "vmp" | "joint"
+    n_waypoints: int = 200             # T
+    arm_basis: int = 30                # K_a
+    hand_basis: int = 20               # K_h
+    encode_weight_reg: float = 1e-6    # lambda_w in eq. (9)
+    encode_smooth_reg: float = 1e-3    # lambda_c in eq. (9)
+    # Optimisation.
+    optimization: str = "coarse_to_fine"  # "coarse_to_fine" | "fine_only"
+    max_candidates: int = 8            # candidates per scene into the coarse stage
+    coarse_iterations: int = 100       # K_c
+    fine_candidates: int = 3           # N_f
+    fine_iterations: int = 200         # K_f
+    learning_rate: float = 0.01        # Adam step on the weights [rad]
+    collision_margin: float = 0.01     # [m] soft collision penalty starts below this distance
+    collision_weight: float = 1000.0   # lambda_col: dominates so that collisions are removed first
+    quality_weight_coarse: float = 1.0  # lambda_qual, coarse
+    quality_weight_fine: float = 3.0   # lambda_qual, fine (more quality weight, as in the paper)
+    arm_anchor_coarse: float = 10.0    # J_dev arm weight, coarse: strong, hand-dominant corrections
+    arm_anchor_fine: float = 1.0       # J_dev arm weight, fine: weaker
+    hand_anchor: float = 0.5           # J_dev hand weight, both stages
+    limit_weight: float = 1000.0       # penalty on joint and velocity limit violations
+    # Whole plan.
+    duration: float = 10.0             # [s] trajectory duration, for the velocity limits
+    clearance: float = 0.0             # [m] required clearance in the exact check
+    time_limit: float = 300.0          # [s] for the whole plan
+    seed: int = 0
+
+
+@dataclass
+class PlanResult:
+    """The outcome of planning one scene."""
+
+    success: bool
+    trajectory: np.ndarray | None      # (T, n) float64, validated; None on failure
+    planning_time: float               # [s] solver time (the paper's P.T.)
+    stage_times: dict[str, float]
+    failure: str | None                # which stage failed, or None
+    counts: dict[str, int] = field(default_factory=dict)
+    report: ValidationReport | None = None
+
+    @property
+    def n_valid_initial(self) -> int:
+        return self.counts.get("n_valid_initial", 0)

@@ -1,0 +1,150 @@
+"""Batched trajectory optimisation over the VMP weights of every candidate of every scene (Adam).
+
+One iteration is a fixed sequence of launches (decode, FK, witness distances, waypoint gradient, weight gradient,
+Adam, step counter) with no host read, so on CUDA it is captured once as a graph and replayed.
+
+Objective per candidate (weights per candidate, so coarse and fine candidates can share a launch):
+    J = lambda_qual J_qual + lambda_col J_col + lambda_limit J_limit + sum_r anchor_r ||w_r - w_r0||^2
+J_qual: squared adjacent differences plus squared five-point accelerations of the decoded waypoints;
+J_col: sum over waypoints of (margin - d)^2 for every capsule-obstacle pair and self pair whose distance d is below
+the margin (every obstacle, not only the nearest, so the cost stays smooth where two obstacles are equally near);
+J_limit: squared violations of the joint limits and of the per-step velocity bound (v_max * dt).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from camp_warp.collision import forward_kinematics_device
+from camp_warp.io import ObstacleArrays, RobotArrays
+from camp_warp.kernels import trajectory as kt
+from camp_warp.types import Robot
+from camp_warp.vmp import Basis
+
+
+@dataclass
+class StageWeights:
+    """Objective weights of one stage, per candidate."""
+
+    quality: float
+    collision: float
+    limit: float
+    arm_anchor: float
+    hand_anchor: float
+
+
+class TrajectoryOptimizer:
+    """Holds the device state of C candidates and runs iterations on it."""
+
+    def __init__(self, robot: Robot, ra: RobotArrays, obstacles: ObstacleArrays, basis: Basis,
+                 cand_scene: np.ndarray, q_first: np.ndarray, q_last: np.ndarray, w0: np.ndarray,
+                 weights: list[StageWeights], margin: float, duration: float, learning_rate: float):
+        dev = ra.device
+        self.device = dev
+        self.robot, self.ra, self.obs, self.basis = robot, ra, obstacles, basis
+        self.margin = float(margin)
+        self.lr = float(learning_rate)
+        c, k, n = w0.shape
+        t = len(basis.phase)
+        self.shape = (c, t, n)
+
+        def arr(x, dtype=float):
+            return wp.array(np.ascontiguousarray(x, dtype=np.float32 if dtype is float else None), dtype=dtype,
+                            device=dev)
+
+        self.basis_d = arr(basis.matrices)
+        self.joint_basis = wp.array(basis.joint_basis.astype(np.int32), dtype=int, device=dev)
+        self.n_basis = wp.array(basis.n_basis.astype(np.int32), dtype=int, device=dev)
+        self.phase = arr(basis.phase)
+        self.q_first = arr(q_first)
+        self.q_last = arr(q_last)
+        self.w0 = arr(w0)
+        self.w = arr(w0)
+        self.m = wp.zeros_like(self.w)
+        self.v = wp.zeros_like(self.w)
+        self.wgrad = wp.zeros_like(self.w)
+        self.q = wp.zeros(self.shape, dtype=float, device=dev)
+        self.qgrad = wp.zeros(self.shape, dtype=float, device=dev)
+        self.step = wp.zeros(1, dtype=int, device=dev)
+        self.item_scene = wp.array(np.repeat(cand_scene.astype(np.int32), t), dtype=int, device=dev)
+        nslot = robot.ncapsule + robot.npair
+        self.penalty = wp.zeros((c * t, nslot), dtype=float, device=dev)
+        self.wrench = [wp.zeros((c * t, nslot), dtype=wp.vec3, device=dev) for _ in range(4)]
+        self.cand_weights = arr([[s.quality, s.collision, s.limit] for s in weights])
+        self.anchor = arr([[s.arm_anchor, s.hand_anchor] for s in weights])
+        self.lower = arr(robot.lower)
+        self.upper = arr(robot.upper)
+        self.vmax_step = arr(robot.velocity_limit * duration / (t - 1))
+        self._graph = None
+        self.launches = 0
+
+    # -- one iteration -------------------------------------------------------------------------------------------
+    def _decode(self):
+        c, t, n = self.shape
+        wp.launch(kt.decode_kernel, dim=(c, t, n), inputs=[self.basis_d, self.joint_basis, self.phase, self.q_first,
+                                                           self.q_last, self.w], outputs=[self.q], device=self.device)
+
+    def _iteration(self):
+        c, t, n = self.shape
+        ra, obs = self.ra, self.obs
+        self._decode()
+        kin = self._kin = forward_kinematics_device(ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
+        wp.launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
+                  inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
+                          obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
+                  outputs=[self.penalty, *self.wrench], device=self.device)
+        wp.launch(kt.waypoint_grad_kernel, dim=(c, t, n),
+                  inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
+                          self.vmax_step, self.cand_weights, self.q, *self.wrench, kin.janchor, kin.jaxis],
+                  outputs=[self.qgrad], device=self.device)
+        wp.launch(kt.weight_grad_kernel, dim=self.w.shape,
+                  inputs=[self.basis_d, self.joint_basis, self.n_basis, self.anchor, self.w, self.w0, self.qgrad],
+                  outputs=[self.wgrad], device=self.device)
+        wp.launch(kt.increment_kernel, dim=1, inputs=[self.step], device=self.device)
+        wp.launch(kt.adam_kernel, dim=self.w.shape,
+                  inputs=[self.lr, 0.9, 0.999, self.step, self.wgrad, self.m, self.v, self.w], device=self.device)
+
+    LAUNCHES_PER_ITERATION = 8   # decode, FK bodies, FK capsules, wrench, waypoint grad, weight grad, step, Adam
+
+    def run(self, iterations: int) -> None:
+        """``iterations`` optimiser steps: a captured graph on CUDA, plain launches on the CPU."""
+        if iterations <= 0:
+            return
+        if wp.get_device(self.device).is_cuda:
+            if self._graph is None:
+                with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
+                    self._iteration()
+                self._graph = cap.graph
+            for _ in range(iterations):
+                wp.capture_launch(self._graph)
+        else:
+            for _ in range(iterations):
+                self._iteration()
+        self.launches += iterations * self.LAUNCHES_PER_ITERATION
+
+    def gradient(self) -> np.ndarray:
+        """dJ/dw at the current weights (C, K, n), without stepping (for tests)."""
+        self._iteration_no_step()
+        return self.wgrad.numpy().astype(float)
+
+    def _iteration_no_step(self):
+        lr = self.lr
+        self.lr = 0.0
+        w = self.w.numpy()
+        m, v, s = self.m.numpy(), self.v.numpy(), self.step.numpy()
+        self._iteration()
+        self.w.assign(w)
+        self.m.assign(m)
+        self.v.assign(v)
+        self.step.assign(s)
+        self.lr = lr
+
+    def decoded(self) -> np.ndarray:
+        self._decode()
+        return self.q.numpy().astype(float)
+
+    def weights(self) -> np.ndarray:
+        return self.w.numpy().astype(float)

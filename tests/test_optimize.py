@@ -1,0 +1,104 @@
+import numpy as np
+import pytest
+from conftest import devices
+
+import camp_warp as cw
+from camp_warp.io import put_obstacles, put_robot
+from camp_warp.optimize import StageWeights, TrajectoryOptimizer
+from camp_warp.types import Scene
+from camp_warp.vmp import decode, encode, make_basis, resample
+
+MARGIN = 0.03
+
+
+def _objective(robot, scene, basis, w, w0, q_first, q_last, sw, duration):
+    """Float64 NumPy reference of the objective (distances from the public distance functions)."""
+    q = decode(w, q_first, q_last, basis)
+    dq = np.diff(q, axis=1)
+    acc = (-q[:, :-4] + 16 * q[:, 1:-3] - 30 * q[:, 2:-2] + 16 * q[:, 3:-1] - q[:, 4:]) / 12.0
+    qual = np.sum(dq ** 2) + np.sum(acc ** 2)
+    # Every capsule against every obstacle (one single-obstacle scene each), and every self pair.
+    col = np.sum(np.maximum(MARGIN - cw.self_distance(robot, q, device="cpu"), 0) ** 2)
+    for o in scene.obstacles:
+        one = Scene("one", 0, robot, (o,), scene.q_start, scene.q_goal, scene.witness)
+        col += np.sum(np.maximum(MARGIN - cw.world_distance(one, q, device="cpu"), 0) ** 2)
+    vstep = robot.velocity_limit * duration / (q.shape[1] - 1)
+    lim = np.sum(np.maximum(q - robot.upper, 0) ** 2) + np.sum(np.maximum(robot.lower - q, 0) ** 2) \
+        + np.sum(np.maximum(np.abs(dq) - vstep, 0) ** 2)
+    dev = sw.arm_anchor * np.sum((w - w0)[:, :, :robot.n_arm] ** 2) \
+        + sw.hand_anchor * np.sum((w - w0)[:, :, robot.n_arm:] ** 2)
+    return sw.quality * qual + sw.collision * col + sw.limit * lim + dev
+
+
+def _setup(device, robot, representation="vmp", T=40):
+    # Spheres and a hand posture perturbed off symmetry: distances here are differentiable (a capsule parallel to
+    # a box face, or two parallel fingers, has a kink where the closest point jumps along it).
+    sc = cw.make_scene("multi_sphere_avoidance", 0)
+    basis = make_basis(robot.n_arm, robot.n_hand, T, 8, 6, representation)
+    rng = np.random.default_rng(0)
+    nodes = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.08, 22), sc.q_goal])
+    traj = resample(np.stack([nodes, nodes[::-1]]), np.array([0.0, 0.5, 1.0]), T)
+    w0 = encode(traj, basis, 1e-6, 1e-3)
+    w = w0 + rng.normal(0, 0.05, w0.shape) * (np.arange(w0.shape[1]) < 6)[None, :, None]
+    sw = StageWeights(quality=0.7, collision=50.0, limit=20.0, arm_anchor=3.0, hand_anchor=0.5)
+    ra = put_robot(robot, device)
+    obs = put_obstacles([sc.obstacles], device)
+    opt = TrajectoryOptimizer(robot, ra, obs, basis, np.zeros(2, int), traj[:, 0], traj[:, -1], w0, [sw, sw],
+                              MARGIN, duration=0.4, learning_rate=0.01)
+    opt.w.assign(w.astype(np.float32))
+    return sc, basis, traj, w0, w.astype(np.float32).astype(float), sw, opt
+
+
+def test_vmp_endpoints_are_exact_and_encoding_fits(robot):
+    basis = make_basis(6, 16, 200, 30, 20)
+    rng = np.random.default_rng(1)
+    nodes = rng.uniform(-1, 1, (3, 7, 22))
+    traj = resample(nodes, np.linspace(0, 1, 7), 200)
+    w = encode(traj, basis, 1e-6, 1e-3)
+    for weights in (w, w + rng.normal(0, 1.0, w.shape)):
+        q = decode(weights, traj[:, 0], traj[:, -1], basis)
+        np.testing.assert_allclose(q[:, 0], traj[:, 0], atol=1e-12)
+        np.testing.assert_allclose(q[:, -1], traj[:, -1], atol=1e-12)
+    fit = decode(w, traj[:, 0], traj[:, -1], basis)
+    # A random 7-knot polyline (corners of up to 2 rad) is fitted closely; the error sits at its corners.
+    assert np.sqrt(np.mean((fit - traj) ** 2)) < 0.03 and np.abs(fit - traj).max() < 0.15
+    assert basis.matrices[0, :, :30].shape == (200, 30) and basis.n_basis.tolist() == [30, 20]
+    assert 30 * 6 + 20 * 16 == 500
+
+
+@pytest.mark.parametrize("device", devices())
+def test_decode_kernel_matches_numpy(device, robot):
+    sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
+    np.testing.assert_allclose(opt.decoded(), decode(w, traj[:, 0], traj[:, -1], basis), atol=1e-5)
+
+
+@pytest.mark.parametrize("device", devices())
+@pytest.mark.parametrize("representation", ["vmp", "joint"])
+def test_weight_gradient_matches_finite_differences(device, representation, robot):
+    sc, basis, traj, w0, w, sw, opt = _setup(device, robot, representation, T=24 if representation == "joint" else 40)
+    g = opt.gradient()
+    rng = np.random.default_rng(2)
+    # Directional derivatives along random directions (float64 reference objective).
+    for _ in range(4):
+        u = rng.normal(size=w.shape) * (np.arange(w.shape[1]) < basis.n_basis.max())[None, :, None]
+        for r in (0, 1):
+            u[:, basis.n_basis[r]:, basis.joint_basis == r] = 0.0
+        h = 1e-4
+        jp = _objective(robot, sc, basis, w + h * u, w0, traj[:, 0], traj[:, -1], sw, 0.4)
+        jm = _objective(robot, sc, basis, w - h * u, w0, traj[:, 0], traj[:, -1], sw, 0.4)
+        fd = (jp - jm) / (2 * h)
+        an = float(np.sum(g * u))
+        assert abs(fd - an) <= 2e-2 * max(1.0, abs(fd)), (fd, an)
+    assert np.abs(g).max() > 0
+
+
+@pytest.mark.parametrize("device", devices())
+def test_iterations_reduce_the_objective(device, robot):
+    sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
+    before = _objective(robot, sc, basis, w, w0, traj[:, 0], traj[:, -1], sw, 0.4)
+    opt.run(60)
+    after = _objective(robot, sc, basis, opt.weights(), w0, traj[:, 0], traj[:, -1], sw, 0.4)
+    assert after < 0.8 * before
+    q = opt.decoded()
+    np.testing.assert_allclose(q[:, 0], traj[:, 0], atol=1e-5)
+    np.testing.assert_allclose(q[:, -1], traj[:, -1], atol=1e-5)
