@@ -4,7 +4,8 @@ from camp_warp.errors import CampError, DeviceError, InputError, JointNameError,
 from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
 from camp_warp.scenes.tasks import TASKS, make_scene
-from camp_warp.types import Obstacle, Robot, Scene, ValidationOptions, ValidationReport
+from camp_warp.planner import plan, plan_batch
+from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
 
 __all__ = [
@@ -13,6 +14,8 @@ __all__ = [
     "InputError",
     "JointNameError",
     "Obstacle",
+    "PlanOptions",
+    "PlanResult",
     "Robot",
     "RobotModelError",
     "Scene",
@@ -23,6 +26,8 @@ __all__ = [
     "forward_kinematics",
     "load_robot",
     "make_scene",
+    "plan",
+    "plan_batch",
     "self_distance",
     "site_positions",
     "validate",

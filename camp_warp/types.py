@@ -66,6 +66,11 @@ class Robot:
     def hand_joint_names(self) -> tuple[str, ...]:
         return self.joint_names[self.n_arm:]
 
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_cache"] = {}   # device arrays do not travel to other processes
+        return state
+
     def capsule_name(self, i: int) -> str:
         return f"{self.model.geom(int(self.capsule_geom[i])).name or 'geom%d' % self.capsule_geom[i]}[{i}]"
 
@@ -110,6 +115,11 @@ class Scene:
     witness: np.ndarray   # (n,) a collision-free configuration at the task's key place
     info: dict[str, Any] = field(default_factory=dict)
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_cache"] = {}
+        return state
 
     def to_mjcf(self) -> str:
         """Robot + obstacles as one MJCF string (joint names exactly ``robot.joint_names``)."""

@@ -1,0 +1,180 @@
+"""Arm guides: OMPL RRT-Connect in the arm space with the fingers removed, in parallel processes.
+
+A state is valid when the arm and palm capsules (every capsule whose body no hand joint moves) are clear of the
+obstacles and of each other: a necessary condition for a non-empty hand fiber. Edges are checked by one batched
+call per edge (a Python ``ob.MotionValidator``), at a fixed joint resolution. OMPL types stay in this module.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from camp_warp.types import PlanOptions, Scene
+
+_POOLS: dict[int, ProcessPoolExecutor] = {}
+
+
+@dataclass
+class GuideResult:
+    path: np.ndarray | None   # (M, n_arm) simplified path, or None
+    solve_time: float         # [s] inside OMPL's solve
+    simplify_time: float      # [s]
+    seed: int
+
+
+def arm_capsule_mask(robot) -> np.ndarray:
+    """(ncapsule,) bool: capsules that no hand joint moves (arm links, palm)."""
+    return ~robot.body_dofs[robot.capsule_body][:, robot.n_arm:].any(axis=1)
+
+
+class ArmChecker:
+    """Batched validity of arm configurations for one scene (hand at a fixed posture, fingers ignored)."""
+
+    def __init__(self, scene: Scene, hand: np.ndarray, margin: float = 0.0, device: str = "cpu"):
+        from camp_warp.io import put_obstacles, put_robot
+
+        self.scene = scene
+        self.robot = scene.robot
+        self.hand = np.asarray(hand, float)
+        self.margin = margin
+        self.device = device
+        mask = arm_capsule_mask(self.robot)
+        self.caps = np.flatnonzero(mask)
+        pairs = self.robot.self_pairs
+        self.pairs = np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]])
+        self.ra = put_robot(self.robot, device)
+        self.obs = put_obstacles([scene.obstacles], device)
+        self.calls = 0
+
+    def valid(self, arm: np.ndarray) -> np.ndarray:
+        """(B,) bool for arm configurations (B, n_arm)."""
+        import warp as wp
+
+        from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
+
+        arm = np.atleast_2d(arm)
+        q = np.empty((len(arm), self.robot.n), np.float32)
+        q[:, : self.robot.n_arm] = arm
+        q[:, self.robot.n_arm:] = self.hand
+        within = np.all((arm >= self.robot.lower[: self.robot.n_arm]) & (arm <= self.robot.upper[: self.robot.n_arm]),
+                        axis=1)
+        qd = wp.array(q, dtype=float, device=self.device)
+        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
+        item = wp.zeros(len(q), dtype=int, device=self.device)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
+        ds, _ = self_distance_device(self.ra, kin, self.robot.npair, False)
+        self.calls += 1
+        env_ok = d.numpy()[:, self.caps].min(axis=1) > self.margin
+        own_ok = ds.numpy()[:, self.pairs].min(axis=1) > 0.0 if len(self.pairs) else np.ones(len(q), bool)
+        return within & env_ok & own_ok
+
+
+def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
+    import time
+
+    from ompl import base as ob
+    from ompl import geometric as og
+    from ompl import util as ou
+
+    robot = scene.robot
+    na = robot.n_arm
+    checker = ArmChecker(scene, scene.q_start[na:])
+    ou.setLogLevel(ou.LOG_ERROR)
+    ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
+    space = ob.RealVectorStateSpace(na)
+    bounds = ob.RealVectorBounds(na)
+    lo = np.maximum(robot.lower[:na], -np.pi)
+    hi = np.minimum(robot.upper[:na], np.pi)
+    lo = np.minimum(lo, np.minimum(scene.q_start[:na], scene.q_goal[:na]))
+    hi = np.maximum(hi, np.maximum(scene.q_start[:na], scene.q_goal[:na]))
+    for i in range(na):
+        bounds.setLow(i, float(lo[i]))
+        bounds.setHigh(i, float(hi[i]))
+    space.setBounds(bounds)
+    ss = og.SimpleSetup(space)
+    si = ss.getSpaceInformation()
+
+    def to_np(s):
+        return np.array([s[i] for i in range(na)])
+
+    ss.setStateValidityChecker(lambda s: bool(checker.valid(to_np(s)[None])[0]))
+    resolution = options.guide_resolution
+
+    class EdgeValidator(ob.MotionValidator):
+        def checkMotion(self, s1, s2, *args):
+            a, b = to_np(s1), to_np(s2)
+            n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
+            pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+            return bool(checker.valid(pts).all())
+
+    validator = EdgeValidator(si)
+    si.setMotionValidator(validator)
+    si.setStateValidityCheckingResolution(resolution / max(space.getMaximumExtent(), 1e-9))
+    planner = og.RRTConnect(si)
+    planner.setRange(options.guide_range)
+    ss.setPlanner(planner)
+    start, goal = space.allocState(), space.allocState()
+    for i in range(na):
+        start[i] = float(scene.q_start[i])
+        goal[i] = float(scene.q_goal[i])
+    ss.setStartAndGoalStates(start, goal)
+    ss.setup()
+    if options.guide_iterations is not None:
+        budget = [int(options.guide_iterations)]
+
+        def done():
+            budget[0] -= 1
+            return budget[0] < 0
+
+        ptc = ob.PlannerTerminationCondition(done)
+    else:
+        ptc = ob.timedPlannerTerminationCondition(float(options.guide_time_limit))
+    t0 = time.perf_counter()
+    ss.solve(ptc)
+    solve_time = time.perf_counter() - t0
+    if not ss.haveExactSolutionPath():
+        return GuideResult(None, solve_time, 0.0, seed)
+    t0 = time.perf_counter()
+    ss.simplifySolution()
+    path = ss.getSolutionPath()
+    states = np.array([to_np(s) for s in path.getStates()])
+    return GuideResult(states, solve_time, time.perf_counter() - t0, seed)
+
+
+def _worker(args):
+    scene, options, seed = args
+    return _solve_one(scene, options, seed)
+
+
+def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
+    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed, in worker processes."""
+    jobs = [(s, options, options.seed * 1000 + si * 100 + g) for si, s in enumerate(scenes)
+            for g in range(options.n_guides)]
+    nproc = options.guide_processes or min(len(jobs), os.cpu_count() or 1)
+    if nproc <= 1:
+        results = [_worker(j) for j in jobs]
+    else:
+        if nproc not in _POOLS:
+            import multiprocessing as mp
+
+            _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
+        results = list(_POOLS[nproc].map(_worker, jobs))
+    out, k = [], 0
+    for _ in scenes:
+        out.append(results[k: k + options.n_guides])
+        k += options.n_guides
+    return out
+
+
+def layer_path(path: np.ndarray, n_layers: int) -> np.ndarray:
+    """Resamples a path (M, n_arm) into ``n_layers`` configurations equally spaced in joint-space arc length."""
+    seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    s = np.r_[0.0, np.cumsum(seg)]
+    if s[-1] <= 0:
+        return np.repeat(path[:1], n_layers, axis=0)
+    u = np.linspace(0.0, s[-1], n_layers)
+    return np.stack([np.interp(u, s, path[:, j]) for j in range(path.shape[1])], axis=1)

@@ -1,0 +1,244 @@
+"""Layered Hand-RRT, midpoint checks and local arm relaxation, batched over every guide of every scene.
+
+A guide is L arm configurations (layers). The hand search grows a forward tree from the start hand at layer 0
+and a backward tree from the goal hand at layer L-1; a node at layer l is a hand configuration that is collision
+free with the arm at layer l, and edges join adjacent layers when no hand joint changes by more than the step
+bound. Each growth step samples ``hand_samples`` children per guide for one layer and checks all guides' samples
+in one launch. The trees meet when a forward node at layer l and a backward node at layer l+1 are within a step.
+
+Then each segment's midpoint (the average of its two ends) is checked; where it collides, local arm relaxation
+jointly samples (hand, arm offset |delta| <= b_a) at l, l+1/2 and l+1 and keeps the first sample whose three
+configurations and four connecting midpoints are free. The first and last layers keep delta = 0.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import warp as wp
+
+from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
+from camp_warp.io import ObstacleArrays, RobotArrays
+from camp_warp.types import PlanOptions, Robot
+
+NODE_MARGIN = 0.002   # [m] nodes keep this clearance from obstacles, for robustness against the exact check
+
+
+class BatchChecker:
+    """Collision-free test for configurations of many scenes in one launch (capsule model)."""
+
+    def __init__(self, robot: Robot, ra: RobotArrays, obs: ObstacleArrays, margin: float = NODE_MARGIN):
+        self.robot, self.ra, self.obs, self.margin = robot, ra, obs, margin
+        self.launches = 0
+
+    def free(self, q: np.ndarray, scene_index: np.ndarray) -> np.ndarray:
+        """(B,) bool for configurations q (B, n) of scenes ``scene_index`` (B,)."""
+        if len(q) == 0:
+            return np.zeros(0, bool)
+        dev = self.ra.device
+        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
+        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
+        ds, _ = self_distance_device(self.ra, kin, self.robot.npair, False)
+        self.launches += 4
+        r = self.robot
+        within = np.all((q >= r.lower) & (q <= r.upper), axis=1)
+        own = ds.numpy().min(axis=1) > 0.0 if r.npair else np.ones(len(q), bool)
+        return within & (d.numpy().min(axis=1) > self.margin) & own
+
+
+@dataclass
+class HandSearchResult:
+    """Per guide: the candidate path as 2L-1 nodes (layers and midpoints), or None."""
+
+    nodes: list[np.ndarray | None]           # (2L-1, n) per guide
+    layer_success: np.ndarray                # (G,) bool: the hand search connected the trees
+    repaired: np.ndarray                     # (G,) windows repaired by arm relaxation
+    blocked: np.ndarray                      # (G,) windows whose midpoint collided
+    stats: dict = field(default_factory=dict)
+
+
+def _grow(rng, layers, scene_of, h_root, lo, hi, step, samples, rounds, checker, forward: bool, other_trees=None):
+    """Grows layered trees for all guides at once; returns per-layer node lists and parents (lists of arrays)."""
+    g_count, n_layers, _ = layers.shape
+    nh = h_root.shape[1]
+    nodes = [[np.zeros((0, nh)) for _ in range(n_layers)] for _ in range(g_count)]
+    parents = [[np.zeros(0, int) for _ in range(n_layers)] for _ in range(g_count)]
+    root_layer = 0 if forward else n_layers - 1
+    for g in range(g_count):
+        nodes[g][root_layer] = h_root[g][None]
+        parents[g][root_layer] = np.array([-1])
+    order = range(n_layers - 1) if forward else range(n_layers - 1, 0, -1)
+    for _round in range(rounds):
+        for layer in order:
+            nxt = layer + 1 if forward else layer - 1
+            batch_g, batch_parent, batch_h = [], [], []
+            for g in range(g_count):
+                cur = nodes[g][layer]
+                if not len(cur):
+                    continue
+                pidx = rng.integers(0, len(cur), samples)
+                target = rng.uniform(lo, hi, (samples, nh))
+                # Bias: towards the other tree's root hand, and straight ahead (the parent itself).
+                kind = rng.random(samples)
+                target[kind < 0.3] = other_trees[g] if other_trees is not None else target[kind < 0.3]
+                stay = kind > 0.85
+                target[stay] = cur[pidx[stay]]
+                child = cur[pidx] + np.clip(target - cur[pidx], -step, step)
+                child += np.where(stay[:, None], rng.normal(0, 0.25 * step, child.shape), 0.0)
+                child = np.clip(child, lo, hi)
+                batch_g.append(np.full(samples, g))
+                batch_parent.append(pidx)
+                batch_h.append(child)
+            if not batch_g:
+                continue
+            bg = np.concatenate(batch_g)
+            bp = np.concatenate(batch_parent)
+            bh = np.concatenate(batch_h)
+            q = np.concatenate([layers[bg, nxt], bh], axis=1)
+            ok = checker.free(q, scene_of[bg])
+            for g in np.unique(bg[ok]):
+                sel = ok & (bg == g)
+                keep = 48 - len(nodes[g][nxt])   # cap the tree width per layer
+                if keep <= 0:
+                    continue
+                idx = np.flatnonzero(sel)[:keep]
+                nodes[g][nxt] = np.vstack([nodes[g][nxt], bh[idx]])
+                parents[g][nxt] = np.concatenate([parents[g][nxt], bp[idx]])
+    return nodes, parents
+
+
+def _trace(nodes, parents, g, layer, index, forward: bool):
+    """Hand configurations from the root to node ``index`` at ``layer`` (in layer order)."""
+    out = []
+    while index >= 0:
+        out.append(nodes[g][layer][index])
+        index = parents[g][layer][index]
+        layer = layer - 1 if forward else layer + 1
+    return out[::-1] if forward else out
+
+
+def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
+                        robot: Robot, checker: BatchChecker, options: PlanOptions, rng) -> list[np.ndarray | None]:
+    """Hand paths (L, n_hand) per guide, or None where the trees did not meet.
+
+    Args:
+        layers: (G, L, n_arm) arm configurations of each guide's layers.
+        scene_of: (G,) scene index of each guide.
+        h_start, h_goal: (G, n_hand) hands at the first and last layer.
+    """
+    na = robot.n_arm
+    lo, hi = robot.lower[na:], robot.upper[na:]
+    step = options.hand_step
+    g_count, n_layers, _ = layers.shape
+    found: list[np.ndarray | None] = [None] * g_count
+    fw, fp = _grow(rng, layers, scene_of, h_start, lo, hi, step, options.hand_samples, options.hand_rounds,
+                   checker, True, h_goal)
+    bw, bp = _grow(rng, layers, scene_of, h_goal, lo, hi, step, options.hand_samples, options.hand_rounds,
+                   checker, False, h_start)
+    for g in range(g_count):
+        for layer in range(n_layers - 1):
+            a, b = fw[g][layer], bw[g][layer + 1]
+            if not len(a) or not len(b):
+                continue
+            gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+            if gap.min() > step:
+                continue
+            i, j = np.unravel_index(np.argmin(gap), gap.shape)
+            path = _trace(fw, fp, g, layer, i, True) + _trace(bw, bp, g, layer + 1, j, False)
+            found[g] = np.array(path)
+            break
+    return found
+
+
+def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
+                       checker: BatchChecker, options: PlanOptions, rng) -> HandSearchResult:
+    """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints)."""
+    na = robot.n_arm
+    g_count, n_layers, _ = layers.shape
+    paths: list[np.ndarray | None] = []
+    for g in range(g_count):
+        if hands[g] is None:
+            paths.append(None)
+            continue
+        q = np.concatenate([layers[g], hands[g]], axis=1)
+        nodes = np.empty((2 * n_layers - 1, robot.n))
+        nodes[0::2] = q
+        nodes[1::2] = 0.5 * (q[:-1] + q[1:])
+        paths.append(nodes)
+    blocked = np.zeros(g_count, int)
+    repaired = np.zeros(g_count, int)
+    # All midpoints of all guides in one check.
+    live = [g for g in range(g_count) if paths[g] is not None]
+    if live:
+        mids = np.concatenate([paths[g][1::2] for g in live])
+        mid_scene = np.repeat(scene_of[live], n_layers - 1)
+        ok = checker.free(mids, mid_scene).reshape(len(live), n_layers - 1)
+    windows = [(g, w) for k, g in enumerate(live) for w in np.flatnonzero(~ok[k])]
+    for g, _w in windows:
+        blocked[g] += 1
+    if windows:
+        fixes = _relax(paths, windows, scene_of, robot, checker, options, rng, n_layers)
+        for (g, w), fix in zip(windows, fixes):
+            if fix is not None:
+                paths[g][2 * w: 2 * w + 3] = fix
+                repaired[g] += 1
+    # A candidate is complete when every node and the midpoint between every two consecutive nodes is free
+    # (repairs of two adjacent windows share a layer, so the spliced path is checked whole).
+    live = [g for g in range(g_count) if paths[g] is not None and repaired[g] == blocked[g]]
+    complete = set()
+    if live:
+        q = np.concatenate([np.vstack([paths[g], 0.5 * (paths[g][:-1] + paths[g][1:])]) for g in live])
+        per = 2 * (2 * n_layers - 1) - 1
+        ok = checker.free(q, np.repeat(scene_of[live], per)).reshape(len(live), per).all(axis=1)
+        complete = {g for g, good in zip(live, ok) if good}
+    paths = [p if g in complete else None for g, p in enumerate(paths)]
+    return HandSearchResult(paths, np.array([h is not None for h in hands]), repaired, blocked)
+
+
+def _relax(paths, windows, scene_of, robot, checker, options, rng, n_layers):
+    """For each blocked window, the first joint (hand, arm offset) sample that clears it, or None."""
+    na = robot.n_arm
+    m = options.relaxation_samples
+    bound = options.arm_offset_bound if options.arm_relaxation else 0.0
+    lo, hi = robot.lower, robot.upper
+    cands, scen, checks = [], [], []
+    for g, w in windows:
+        nodes = paths[g]
+        base = nodes[2 * w: 2 * w + 3]                       # l, l+1/2, l+1
+        x = np.repeat(base[None], m, axis=0).copy()
+        # Perturbations of every size from none to the full bound, so that small repairs are found too.
+        scale = rng.uniform(0.0, 1.0, (m, 1, 1))
+        x[:, :, na:] += scale * rng.normal(0, 0.5 * options.hand_step, (m, 3, robot.n_hand))
+        delta = scale * rng.uniform(-bound, bound, (m, 3, na))
+        if w == 0:
+            delta[:, 0] = 0.0
+            x[:, 0, na:] = base[0, na:]
+        if w == n_layers - 2:
+            delta[:, 2] = 0.0
+            x[:, 2, na:] = base[2, na:]
+        x[:, :, :na] += delta
+        x = np.clip(x, lo, hi)
+        prev = nodes[2 * w - 2] if w > 0 else x[:, 0]
+        nxt = nodes[2 * w + 4] if w < n_layers - 2 else x[:, 2]
+        prev = np.broadcast_to(prev, (m, robot.n))
+        nxt = np.broadcast_to(nxt, (m, robot.n))
+        # The three window configurations and the midpoints of the four connections.
+        test = np.stack([x[:, 0], x[:, 1], x[:, 2], 0.5 * (prev + x[:, 0]), 0.5 * (x[:, 0] + x[:, 1]),
+                         0.5 * (x[:, 1] + x[:, 2]), 0.5 * (x[:, 2] + nxt)], axis=1)
+        steps_ok = (np.abs(x[:, 0, na:] - prev[:, na:]).max(1) <= options.hand_step) & \
+                   (np.abs(x[:, 2, na:] - nxt[:, na:]).max(1) <= options.hand_step)
+        cands.append(x)
+        checks.append(steps_ok)
+        scen.append(np.full(m * 7, scene_of[g]))
+        test_all = test.reshape(-1, robot.n)
+        cands[-1] = (x, test_all)
+    q = np.concatenate([c[1] for c in cands])
+    ok = checker.free(q, np.concatenate(scen)).reshape(len(windows), m, 7).all(axis=2)
+    out = []
+    for k, ((x, _), steps_ok) in enumerate(zip(cands, checks)):
+        good = np.flatnonzero(ok[k] & steps_ok)
+        out.append(x[good[0]] if len(good) else None)
+    return out

@@ -1,0 +1,259 @@
+"""CAMP (the paper's Algorithm 1) over a batch of scenes.
+
+guides (OMPL, processes) -> layering -> layered Hand-RRT -> midpoint checks + arm relaxation -> candidates
+-> VMP encode -> coarse optimisation of all candidates -> rank, keep the top N_f per scene -> fine optimisation
+-> decode -> one exact validation of every survivor -> the valid trajectory of best quality per scene.
+
+Every stage after the guides handles all scenes' candidates together: one launch per kernel covers them all.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Sequence
+
+import numpy as np
+
+from camp_warp.collision import self_distance, world_distance
+from camp_warp.device import resolve_device
+from camp_warp.errors import CampError, InputError
+from camp_warp.guides import layer_path, plan_guides
+from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
+from camp_warp.io import check_q, put_obstacles, put_robot
+from camp_warp.optimize import StageWeights, TrajectoryOptimizer
+from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
+from camp_warp.validation import validate_batch
+from camp_warp.vmp import encode, make_basis, resample
+
+METHODS = ("camp",)
+
+
+class PlanInputError(InputError):
+    """A scene or option that planning cannot start from."""
+
+
+def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
+    if not scenes:
+        raise PlanInputError("plan_batch needs at least one scene; got an empty list")
+    robot = scenes[0].robot
+    for s in scenes:
+        if s.robot is not robot:
+            raise PlanInputError("every scene of one batch must use the same Robot object; load the robot once and "
+                                 "pass it to make_scene(..., robot=robot)")
+    if not options.time_limit > 0:
+        raise PlanInputError(f"time_limit must be positive, got {options.time_limit}")
+    if options.representation not in ("vmp", "joint"):
+        raise PlanInputError(f"representation must be 'vmp' or 'joint', got {options.representation!r}")
+    if options.optimization not in ("coarse_to_fine", "fine_only"):
+        raise PlanInputError(f"optimization must be 'coarse_to_fine' or 'fine_only', got {options.optimization!r}")
+    for s in scenes:
+        for label, q in (("start", s.q_start), ("goal", s.q_goal)):
+            q = check_q(robot, q, f"{s.task} seed {s.seed} {label}")
+            bad = np.flatnonzero((q < robot.lower) | (q > robot.upper))
+            if len(bad):
+                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is outside the joint limits at "
+                                     f"{[robot.joint_names[i] for i in bad]}")
+            env = world_distance(s, q, device="cpu").min() if s.obstacles else np.inf
+            own = self_distance(robot, q, device="cpu").min() if robot.npair else np.inf
+            if env <= 0 or own <= 0:
+                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is in collision (environment "
+                                     f"{env * 1000:.1f} mm, self {own * 1000:.1f} mm)")
+
+
+def _quality(q: np.ndarray) -> np.ndarray:
+    """Trajectory quality of decoded candidates (C, T, n): adjacent differences + five-point accelerations."""
+    dq = np.diff(q, axis=1)
+    acc = (-q[:, :-4] + 16 * q[:, 1:-3] - 30 * q[:, 2:-2] + 16 * q[:, 3:-1] - q[:, 4:]) / 12.0
+    return np.sum(dq ** 2, axis=(1, 2)) + np.sum(acc ** 2, axis=(1, 2))
+
+
+def _violation(robot, scenes, scene_of, q, device) -> np.ndarray:
+    """Largest constraint violation per candidate on the capsule model (penetration [m], limits [rad])."""
+    c, t, n = q.shape
+    from camp_warp.collision import world_distance_batch
+
+    worst = np.zeros(c)
+    by_scene: dict[int, list[int]] = {}
+    for i, s in enumerate(scene_of):
+        by_scene.setdefault(int(s), []).append(i)
+    for s, idx in by_scene.items():
+        d = world_distance(scenes[s], q[idx].reshape(-1, n), device=device).reshape(len(idx), t, -1)
+        worst[idx] = np.maximum(worst[idx], np.maximum(-d.min(axis=(1, 2)), 0.0))
+    ds = self_distance(robot, q.reshape(-1, n), device=device).reshape(c, t, -1)
+    worst = np.maximum(worst, np.maximum(-ds.min(axis=(1, 2)), 0.0))
+    lim = np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
+    return worst + lim
+
+
+def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
+               device: str | None = None) -> list[PlanResult]:
+    """Plans every scene; all stages after the arm guides run the scenes' candidates together.
+
+    Args:
+        scenes: scenes of one robot.
+        options: the planner's settings (``PlanOptions()``: the paper's).
+        method: ``"camp"``.
+        device: Warp device (``None``: CUDA if available, else the CPU).
+
+    Returns:
+        One ``PlanResult`` per scene; a trajectory is returned only when the exact validator passes it.
+    """
+    options = options or PlanOptions()
+    if method not in METHODS:
+        raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
+    scenes = list(scenes)
+    _check_inputs(scenes, options)
+    device = resolve_device(device)
+    robot = scenes[0].robot
+    na = robot.n_arm
+    rng = np.random.default_rng(options.seed)
+    times: dict[str, float] = {}
+    counts = [dict() for _ in scenes]
+    failures: list[str | None] = [None] * len(scenes)
+    t_start = time.perf_counter()
+
+    # 1. Arm guides.
+    t0 = time.perf_counter()
+    guides = plan_guides(scenes, options)
+    times["guides"] = time.perf_counter() - t0
+    solve_guides = sum(g.solve_time for gs in guides for g in gs)
+    layers, scene_of, h0, h1 = [], [], [], []
+    for si, (s, gs) in enumerate(zip(scenes, guides)):
+        ok = [g for g in gs if g.path is not None]
+        counts[si]["n_guides_found"] = len(ok)
+        if not ok:
+            failures[si] = "arm guides: no RRT-Connect search found an arm path"
+        for g in ok:
+            lp = layer_path(g.path, options.n_layers)
+            lp[0], lp[-1] = s.q_start[:na], s.q_goal[:na]
+            layers.append(lp)
+            scene_of.append(si)
+            h0.append(s.q_start[na:])
+            h1.append(s.q_goal[na:])
+
+    ra = put_robot(robot, device)
+    obs = put_obstacles([s.obstacles for s in scenes], device)
+    checker = BatchChecker(robot, ra, obs)
+    scene_of = np.array(scene_of, int)
+
+    # 2-3. Layered Hand-RRT, midpoint checks, local arm relaxation.
+    t0 = time.perf_counter()
+    if layers:
+        layers_a = np.stack(layers)
+        hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rng)
+        times["hand_search"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        assembled = relax_and_assemble(layers_a, hands, scene_of, robot, checker, options, rng)
+        times["arm_relaxation"] = time.perf_counter() - t0
+        paths = assembled.nodes
+    else:
+        times["hand_search"] = times["arm_relaxation"] = 0.0
+        paths, assembled = [], None
+    cand, cand_scene = [], []
+    for si in range(len(scenes)):
+        mine = [g for g in range(len(paths)) if scene_of[g] == si]
+        complete = [g for g in mine if paths[g] is not None]
+        counts[si]["n_hand_connected"] = int(sum(assembled.layer_success[g] for g in mine)) if mine else 0
+        counts[si]["n_windows_blocked"] = int(sum(assembled.blocked[g] for g in mine)) if mine else 0
+        counts[si]["n_windows_repaired"] = int(sum(assembled.repaired[g] for g in mine)) if mine else 0
+        counts[si]["n_valid_initial"] = len(complete)
+        if not complete and failures[si] is None:
+            failures[si] = "initialisation: no guide gave a complete collision-free arm-hand candidate"
+        for g in complete[: options.max_candidates]:
+            cand.append(paths[g])
+            cand_scene.append(si)
+    if not cand:
+        total = time.perf_counter() - t_start
+        return [PlanResult(False, None, total, dict(times), failures[i], counts[i]) for i in range(len(scenes))]
+    cand_scene = np.array(cand_scene, int)
+
+    # 4. VMP encode.
+    t0 = time.perf_counter()
+    n_nodes = cand[0].shape[0]
+    traj0 = resample(np.stack(cand), np.linspace(0.0, 1.0, n_nodes), options.n_waypoints)
+    basis = make_basis(na, robot.n_hand, options.n_waypoints, options.arm_basis, options.hand_basis,
+                       options.representation)
+    w0 = encode(traj0, basis, options.encode_weight_reg, options.encode_smooth_reg)
+    times["encode"] = time.perf_counter() - t0
+
+    coarse = StageWeights(options.quality_weight_coarse, options.collision_weight, options.limit_weight,
+                          options.arm_anchor_coarse, options.hand_anchor)
+    fine = StageWeights(options.quality_weight_fine, options.collision_weight, options.limit_weight,
+                        options.arm_anchor_fine, options.hand_anchor)
+
+    def optimizer(idx, w_start, stage):
+        opt = TrajectoryOptimizer(robot, ra, obs, basis, cand_scene[idx], traj0[idx, 0], traj0[idx, -1], w0[idx],
+                                  [stage] * len(idx), options.collision_margin, options.duration,
+                                  options.learning_rate)
+        opt.w.assign(np.ascontiguousarray(w_start, np.float32))
+        return opt
+
+    # 5. Coarse optimisation of every candidate, ranking, fine optimisation of the best N_f per scene.
+    all_idx = np.arange(len(cand))
+    t0 = time.perf_counter()
+    if options.optimization == "coarse_to_fine":
+        opt = optimizer(all_idx, w0, coarse)
+        opt.run(options.coarse_iterations)
+        w_coarse = opt.weights()
+        q_coarse = opt.decoded()
+    else:
+        w_coarse, q_coarse = w0, traj0
+    times["coarse"] = time.perf_counter() - t0
+    finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))
+    viol = _violation(robot, scenes, cand_scene, np.nan_to_num(q_coarse), device)
+    qual = _quality(np.nan_to_num(q_coarse))
+    keep = []
+    for si in range(len(scenes)):
+        mine = np.flatnonzero((cand_scene == si) & finite)
+        order = mine[np.lexsort((qual[mine], viol[mine] > 0))]
+        keep.extend(order[: options.fine_candidates].tolist())
+        counts[si]["n_candidates"] = int(np.sum(cand_scene == si))
+        counts[si]["n_dropped_invalid"] = int(np.sum((cand_scene == si) & ~finite))
+    keep = np.array(keep, int)
+    t0 = time.perf_counter()
+    opt = optimizer(keep, w_coarse[keep], fine)
+    opt.run(options.fine_iterations)
+    q_fine = opt.decoded()
+    times["fine"] = time.perf_counter() - t0
+    planning_time = time.perf_counter() - t_start - times["guides"] + solve_guides / max(1, len(scenes))
+
+    # 6. One exact validation of every survivor, then the valid one of best quality per scene.
+    t0 = time.perf_counter()
+    vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
+    items = [(scenes[cand_scene[k]], q_fine[i].astype(float)) for i, k in enumerate(keep)]
+    # The decoded endpoints equal the scene's start and goal up to float32 rounding: pin them exactly.
+    for (s, q) in items:
+        q[0], q[-1] = s.q_start, s.q_goal
+    reports = validate_batch(items, vopts, device=device)
+    times["validation"] = time.perf_counter() - t0
+    fine_quality = _quality(q_fine)
+    results = []
+    for si, s in enumerate(scenes):
+        mine = [i for i, k in enumerate(keep) if cand_scene[k] == si]
+        valid = [i for i in mine if reports[i].success]
+        counts[si]["n_fine"] = len(mine)
+        counts[si]["n_valid_final"] = len(valid)
+        stage_times = dict(times)
+        if valid:
+            best = min(valid, key=lambda i: fine_quality[i])
+            results.append(PlanResult(True, items[best][1], planning_time, stage_times, None, counts[si],
+                                      reports[best]))
+        else:
+            why = failures[si]
+            if why is None:
+                r = min((reports[i] for i in mine), key=lambda r: -r.min_distance) if mine else None
+                why = "optimisation: no optimised candidate passed the exact check"
+                if r is not None and not r.collision_free:
+                    why += f" (best: first collision {r.first_bad_geoms} at waypoint {r.first_bad_waypoint})"
+                elif r is not None and not r.within_limits:
+                    why += " (best: limits violated)"
+            results.append(PlanResult(False, None, planning_time, stage_times, why, counts[si],
+                                      reports[mine[0]] if mine else None))
+    return results
+
+
+def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",
+         device: str | None = None) -> PlanResult:
+    """Plans one scene; see ``plan_batch``."""
+    return plan_batch([scene], options, method, device)[0]
