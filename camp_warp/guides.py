@@ -150,10 +150,17 @@ def _worker(args):
     return _solve_one(scene, options, seed)
 
 
+def scene_key(scene: Scene) -> int:
+    """A number that identifies a scene by its task and seed (not by its place in a batch)."""
+    import zlib
+
+    return zlib.crc32(scene.task.encode()) % 100_000 * 100_000 + int(scene.seed) % 100_000
+
+
 def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
     """``options.n_guides`` RRT-Connect searches per scene, each with its own seed, in worker processes."""
-    jobs = [(s, options, options.seed * 1000 + si * 100 + g) for si, s in enumerate(scenes)
-            for g in range(options.n_guides)]
+    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]))
+            for s in scenes for g in range(options.n_guides)]
     nproc = options.guide_processes or min(len(jobs), os.cpu_count() or 1)
     if nproc <= 1:
         results = [_worker(j) for j in jobs]

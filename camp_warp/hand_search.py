@@ -60,101 +60,105 @@ class HandSearchResult:
     stats: dict = field(default_factory=dict)
 
 
-def _grow(rng, layers, scene_of, h_root, lo, hi, step, samples, rounds, checker, forward: bool, other_trees=None):
-    """Grows layered trees for all guides at once; returns per-layer node lists and parents (lists of arrays)."""
-    g_count, n_layers, _ = layers.shape
-    nh = h_root.shape[1]
-    nodes = [[np.zeros((0, nh)) for _ in range(n_layers)] for _ in range(g_count)]
-    parents = [[np.zeros(0, int) for _ in range(n_layers)] for _ in range(g_count)]
-    root_layer = 0 if forward else n_layers - 1
-    for g in range(g_count):
-        nodes[g][root_layer] = h_root[g][None]
-        parents[g][root_layer] = np.array([-1])
-    order = range(n_layers - 1) if forward else range(n_layers - 1, 0, -1)
-    for _round in range(rounds):
-        for layer in order:
-            nxt = layer + 1 if forward else layer - 1
-            batch_g, batch_parent, batch_h = [], [], []
-            for g in range(g_count):
-                cur = nodes[g][layer]
-                if not len(cur):
-                    continue
-                pidx = rng.integers(0, len(cur), samples)
-                target = rng.uniform(lo, hi, (samples, nh))
-                # Bias: towards the other tree's root hand, and straight ahead (the parent itself).
-                kind = rng.random(samples)
-                target[kind < 0.3] = other_trees[g] if other_trees is not None else target[kind < 0.3]
-                stay = kind > 0.85
-                target[stay] = cur[pidx[stay]]
-                child = cur[pidx] + np.clip(target - cur[pidx], -step, step)
-                child += np.where(stay[:, None], rng.normal(0, 0.25 * step, child.shape), 0.0)
-                child = np.clip(child, lo, hi)
-                batch_g.append(np.full(samples, g))
-                batch_parent.append(pidx)
-                batch_h.append(child)
-            if not batch_g:
+class _LayeredTree:
+    """Nodes per (guide, layer) with parent indices into the previous layer of the growth direction."""
+
+    def __init__(self, g_count: int, n_layers: int, n_hand: int, roots: np.ndarray, forward: bool):
+        self.forward = forward
+        self.nodes = [[np.zeros((0, n_hand)) for _ in range(n_layers)] for _ in range(g_count)]
+        self.parents = [[np.zeros(0, int) for _ in range(n_layers)] for _ in range(g_count)]
+        root = 0 if forward else n_layers - 1
+        for g in range(g_count):
+            self.nodes[g][root] = roots[g][None]
+            self.parents[g][root] = np.array([-1])
+
+    def trace(self, g: int, layer: int, index: int) -> list[np.ndarray]:
+        """Hand configurations between the root and a node, in increasing layer order."""
+        out = []
+        while index >= 0:
+            out.append(self.nodes[g][layer][index])
+            index = self.parents[g][layer][index]
+            layer = layer - 1 if self.forward else layer + 1
+        return out[::-1] if self.forward else out
+
+
+MAX_NODES_PER_LAYER = 160
+
+
+def _sweep(tree: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, bias, lo, hi, step, samples, checker):
+    """One growth sweep over all layers (away from the root) for the active guides; one check per layer."""
+    n_layers = layers.shape[1]
+    nh = lo.shape[0]
+    order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
+    for layer in order:
+        nxt = layer + 1 if tree.forward else layer - 1
+        batch_g, batch_parent, batch_h = [], [], []
+        for g in np.flatnonzero(active):
+            cur = tree.nodes[g][layer]
+            if not len(cur) or len(tree.nodes[g][nxt]) >= MAX_NODES_PER_LAYER:
                 continue
-            bg = np.concatenate(batch_g)
-            bp = np.concatenate(batch_parent)
-            bh = np.concatenate(batch_h)
-            q = np.concatenate([layers[bg, nxt], bh], axis=1)
-            ok = checker.free(q, scene_of[bg])
-            for g in np.unique(bg[ok]):
-                sel = ok & (bg == g)
-                keep = 48 - len(nodes[g][nxt])   # cap the tree width per layer
-                if keep <= 0:
-                    continue
-                idx = np.flatnonzero(sel)[:keep]
-                nodes[g][nxt] = np.vstack([nodes[g][nxt], bh[idx]])
-                parents[g][nxt] = np.concatenate([parents[g][nxt], bp[idx]])
-    return nodes, parents
-
-
-def _trace(nodes, parents, g, layer, index, forward: bool):
-    """Hand configurations from the root to node ``index`` at ``layer`` (in layer order)."""
-    out = []
-    while index >= 0:
-        out.append(nodes[g][layer][index])
-        index = parents[g][layer][index]
-        layer = layer - 1 if forward else layer + 1
-    return out[::-1] if forward else out
+            rng = rngs[g]
+            pidx = rng.integers(0, len(cur), samples)
+            target = rng.uniform(lo, hi, (samples, nh))
+            kind = rng.random(samples)
+            target[kind < 0.25] = bias[g]                  # towards the other tree's root hand
+            stay = kind > 0.8                              # small moves around the parent
+            target[stay] = cur[pidx[stay]] + rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
+            child = np.clip(cur[pidx] + np.clip(target - cur[pidx], -step, step), lo, hi)
+            batch_g.append(np.full(samples, g))
+            batch_parent.append(pidx)
+            batch_h.append(child)
+        if not batch_g:
+            continue
+        bg, bp, bh = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_h)
+        ok = checker.free(np.concatenate([layers[bg, nxt], bh], axis=1), scene_of[bg])
+        for g in np.unique(bg[ok]):
+            room = MAX_NODES_PER_LAYER - len(tree.nodes[g][nxt])
+            idx = np.flatnonzero(ok & (bg == g))[:room]
+            tree.nodes[g][nxt] = np.vstack([tree.nodes[g][nxt], bh[idx]])
+            tree.parents[g][nxt] = np.concatenate([tree.parents[g][nxt], bp[idx]])
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
-                        robot: Robot, checker: BatchChecker, options: PlanOptions, rng) -> list[np.ndarray | None]:
+                        robot: Robot, checker: BatchChecker, options: PlanOptions, rngs) -> list[np.ndarray | None]:
     """Hand paths (L, n_hand) per guide, or None where the trees did not meet.
 
     Args:
         layers: (G, L, n_arm) arm configurations of each guide's layers.
         scene_of: (G,) scene index of each guide.
         h_start, h_goal: (G, n_hand) hands at the first and last layer.
+        rngs: one random generator per guide, so that a guide's search does not depend on the rest of the batch.
     """
     na = robot.n_arm
     lo, hi = robot.lower[na:], robot.upper[na:]
     step = options.hand_step
     g_count, n_layers, _ = layers.shape
     found: list[np.ndarray | None] = [None] * g_count
-    fw, fp = _grow(rng, layers, scene_of, h_start, lo, hi, step, options.hand_samples, options.hand_rounds,
-                   checker, True, h_goal)
-    bw, bp = _grow(rng, layers, scene_of, h_goal, lo, hi, step, options.hand_samples, options.hand_rounds,
-                   checker, False, h_start)
-    for g in range(g_count):
-        for layer in range(n_layers - 1):
-            a, b = fw[g][layer], bw[g][layer + 1]
-            if not len(a) or not len(b):
-                continue
-            gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
-            if gap.min() > step:
-                continue
-            i, j = np.unravel_index(np.argmin(gap), gap.shape)
-            path = _trace(fw, fp, g, layer, i, True) + _trace(bw, bp, g, layer + 1, j, False)
-            found[g] = np.array(path)
+    fw = _LayeredTree(g_count, n_layers, robot.n_hand, h_start, True)
+    bw = _LayeredTree(g_count, n_layers, robot.n_hand, h_goal, False)
+    active = np.ones(g_count, bool)
+    for _round in range(options.hand_rounds):
+        _sweep(fw, active, rngs, layers, scene_of, h_goal, lo, hi, step, options.hand_samples, checker)
+        _sweep(bw, active, rngs, layers, scene_of, h_start, lo, hi, step, options.hand_samples, checker)
+        for g in np.flatnonzero(active):
+            for layer in range(n_layers - 1):
+                a, b = fw.nodes[g][layer], bw.nodes[g][layer + 1]
+                if not len(a) or not len(b):
+                    continue
+                gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+                if gap.min() > step:
+                    continue
+                i, j = np.unravel_index(np.argmin(gap), gap.shape)
+                found[g] = np.array(fw.trace(g, layer, i) + bw.trace(g, layer + 1, j))
+                active[g] = False
+                break
+        if not active.any():
             break
     return found
 
 
 def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
-                       checker: BatchChecker, options: PlanOptions, rng) -> HandSearchResult:
+                       checker: BatchChecker, options: PlanOptions, rngs) -> HandSearchResult:
     """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints)."""
     na = robot.n_arm
     g_count, n_layers, _ = layers.shape
@@ -180,7 +184,7 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
     for g, _w in windows:
         blocked[g] += 1
     if windows:
-        fixes = _relax(paths, windows, scene_of, robot, checker, options, rng, n_layers)
+        fixes = _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers)
         for (g, w), fix in zip(windows, fixes):
             if fix is not None:
                 paths[g][2 * w: 2 * w + 3] = fix
@@ -198,7 +202,7 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
     return HandSearchResult(paths, np.array([h is not None for h in hands]), repaired, blocked)
 
 
-def _relax(paths, windows, scene_of, robot, checker, options, rng, n_layers):
+def _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers):
     """For each blocked window, the first joint (hand, arm offset) sample that clears it, or None."""
     na = robot.n_arm
     m = options.relaxation_samples
@@ -206,6 +210,7 @@ def _relax(paths, windows, scene_of, robot, checker, options, rng, n_layers):
     lo, hi = robot.lower, robot.upper
     cands, scen, checks = [], [], []
     for g, w in windows:
+        rng = rngs[g]
         nodes = paths[g]
         base = nodes[2 * w: 2 * w + 3]                       # l, l+1/2, l+1
         x = np.repeat(base[None], m, axis=0).copy()

@@ -8,7 +8,8 @@ Objective per candidate (weights per candidate, so coarse and fine candidates ca
 J_qual: squared adjacent differences plus squared five-point accelerations of the decoded waypoints;
 J_col: sum over waypoints of (margin - d)^2 for every capsule-obstacle pair and self pair whose distance d is below
 the margin (every obstacle, not only the nearest, so the cost stays smooth where two obstacles are equally near);
-J_limit: squared violations of the joint limits and of the per-step velocity bound (v_max * dt).
+J_limit: squared violations of the joint limits and of the per-step velocity bound (v_max * dt). The decoded
+waypoints are clamped to the joint limits (gradients pass straight through), so joint limits hold exactly.
 """
 
 from __future__ import annotations
@@ -55,6 +56,8 @@ class TrajectoryOptimizer:
             return wp.array(np.ascontiguousarray(x, dtype=np.float32 if dtype is float else None), dtype=dtype,
                             device=dev)
 
+        self.lower = arr(robot.lower)
+        self.upper = arr(robot.upper)
         self.basis_d = arr(basis.matrices)
         self.joint_basis = wp.array(basis.joint_basis.astype(np.int32), dtype=int, device=dev)
         self.n_basis = wp.array(basis.n_basis.astype(np.int32), dtype=int, device=dev)
@@ -67,6 +70,7 @@ class TrajectoryOptimizer:
         self.v = wp.zeros_like(self.w)
         self.wgrad = wp.zeros_like(self.w)
         self.q = wp.zeros(self.shape, dtype=float, device=dev)
+        self.q_raw = wp.zeros(self.shape, dtype=float, device=dev)
         self.qgrad = wp.zeros(self.shape, dtype=float, device=dev)
         self.step = wp.zeros(1, dtype=int, device=dev)
         self.item_scene = wp.array(np.repeat(cand_scene.astype(np.int32), t), dtype=int, device=dev)
@@ -75,8 +79,6 @@ class TrajectoryOptimizer:
         self.wrench = [wp.zeros((c * t, nslot), dtype=wp.vec3, device=dev) for _ in range(4)]
         self.cand_weights = arr([[s.quality, s.collision, s.limit] for s in weights])
         self.anchor = arr([[s.arm_anchor, s.hand_anchor] for s in weights])
-        self.lower = arr(robot.lower)
-        self.upper = arr(robot.upper)
         self.vmax_step = arr(robot.velocity_limit * duration / (t - 1))
         self._graph = None
         self.launches = 0
@@ -84,8 +86,9 @@ class TrajectoryOptimizer:
     # -- one iteration -------------------------------------------------------------------------------------------
     def _decode(self):
         c, t, n = self.shape
-        wp.launch(kt.decode_kernel, dim=(c, t, n), inputs=[self.basis_d, self.joint_basis, self.phase, self.q_first,
-                                                           self.q_last, self.w], outputs=[self.q], device=self.device)
+        wp.launch(kt.decode_kernel, dim=(c, t, n),
+                  inputs=[self.basis_d, self.joint_basis, self.phase, self.lower, self.upper, self.q_first,
+                          self.q_last, self.w], outputs=[self.q, self.q_raw], device=self.device)
 
     def _iteration(self):
         c, t, n = self.shape
@@ -98,7 +101,8 @@ class TrajectoryOptimizer:
                   outputs=[self.penalty, *self.wrench], device=self.device)
         wp.launch(kt.waypoint_grad_kernel, dim=(c, t, n),
                   inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
-                          self.vmax_step, self.cand_weights, self.q, *self.wrench, kin.janchor, kin.jaxis],
+                          self.vmax_step, self.cand_weights, self.q, self.q_raw, *self.wrench, kin.janchor,
+                          kin.jaxis],
                   outputs=[self.qgrad], device=self.device)
         wp.launch(kt.weight_grad_kernel, dim=self.w.shape,
                   inputs=[self.basis_d, self.joint_basis, self.n_basis, self.anchor, self.w, self.w0, self.qgrad],

@@ -18,7 +18,7 @@ import numpy as np
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import resolve_device
 from camp_warp.errors import CampError, InputError
-from camp_warp.guides import layer_path, plan_guides
+from camp_warp.guides import layer_path, plan_guides, scene_key
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
 from camp_warp.io import check_q, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
@@ -107,7 +107,6 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     device = resolve_device(device)
     robot = scenes[0].robot
     na = robot.n_arm
-    rng = np.random.default_rng(options.seed)
     times: dict[str, float] = {}
     counts = [dict() for _ in scenes]
     failures: list[str | None] = [None] * len(scenes)
@@ -118,13 +117,15 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
     solve_guides = sum(g.solve_time for gs in guides for g in gs)
-    layers, scene_of, h0, h1 = [], [], [], []
+    layers, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
         counts[si]["n_guides_found"] = len(ok)
         if not ok:
             failures[si] = "arm guides: no RRT-Connect search found an arm path"
-        for g in ok:
+        for k, g in enumerate(ok):
+            # Each guide's random stream depends on the scene and the guide only, not on the batch around it.
+            rngs.append(np.random.default_rng([options.seed, scene_key(s), k]))
             lp = layer_path(g.path, options.n_layers)
             lp[0], lp[-1] = s.q_start[:na], s.q_goal[:na]
             layers.append(lp)
@@ -141,10 +142,10 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     t0 = time.perf_counter()
     if layers:
         layers_a = np.stack(layers)
-        hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rng)
+        hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs)
         times["hand_search"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        assembled = relax_and_assemble(layers_a, hands, scene_of, robot, checker, options, rng)
+        assembled = relax_and_assemble(layers_a, hands, scene_of, robot, checker, options, rngs)
         times["arm_relaxation"] = time.perf_counter() - t0
         paths = assembled.nodes
     else:

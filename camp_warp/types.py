@@ -185,8 +185,8 @@ class PlanOptions:
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
-    hand_samples: int = 64             # samples per layer per round
-    hand_rounds: int = 6               # growth rounds before giving up on a guide
+    hand_samples: int = 64             # samples per guide, per layer and per growth sweep
+    hand_rounds: int = 20              # growth sweeps (each tree, every layer) before giving up on a guide
     # Local arm relaxation.
     arm_relaxation: bool = True
     arm_offset_bound: float = 0.1      # b_a [rad]

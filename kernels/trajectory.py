@@ -18,20 +18,25 @@ def decode_kernel(
     basis: wp.array3d(dtype=float),
     joint_basis: wp.array(dtype=int),
     phase: wp.array(dtype=float),
+    lower: wp.array(dtype=float),
+    upper: wp.array(dtype=float),
     # Data in:
     q0_in: wp.array2d(dtype=float),
     q1_in: wp.array2d(dtype=float),
     w_in: wp.array3d(dtype=float),
     # Data out:
     q_out: wp.array3d(dtype=float),
+    q_raw_out: wp.array3d(dtype=float),
 ):
-    """q[c, t, j] = h(t) + sum_k basis[r(j), t, k] w[c, k, j], h linear between the endpoints."""
+    """q_raw[c, t, j] = h(t) + sum_k basis[r(j), t, k] w[c, k, j], h linear between the endpoints; q is q_raw
+    clamped to the joint limits (the gradient passes straight through the clamp; the limit penalty acts on q_raw)."""
     c, t, j = wp.tid()
     r = joint_basis[j]
     acc = q0_in[c, j] + phase[t] * (q1_in[c, j] - q0_in[c, j])
     for k in range(w_in.shape[1]):
         acc += basis[r, t, k] * w_in[c, k, j]
-    q_out[c, t, j] = acc
+    q_raw_out[c, t, j] = acc
+    q_out[c, t, j] = wp.clamp(acc, lower[j], upper[j])
 
 
 @wp.kernel
@@ -148,6 +153,7 @@ def waypoint_grad_kernel(
     cand_weights: wp.array2d(dtype=float),
     # Data in:
     q_in: wp.array3d(dtype=float),
+    q_raw_in: wp.array3d(dtype=float),
     force_a_in: wp.array2d(dtype=wp.vec3),
     moment_a_in: wp.array2d(dtype=wp.vec3),
     force_b_in: wp.array2d(dtype=wp.vec3),
@@ -202,7 +208,8 @@ def waypoint_grad_kernel(
     g += lc * col
     # Limits.
     q = q_in[c, t, j]
-    lim = 2.0 * wp.max(q - upper[j], 0.0) - 2.0 * wp.max(lower[j] - q, 0.0)
+    qr = q_raw_in[c, t, j]
+    lim = 2.0 * wp.max(qr - upper[j], 0.0) - 2.0 * wp.max(lower[j] - qr, 0.0)
     if t > 0:
         dq = q - q_in[c, t - 1, j]
         lim += 2.0 * wp.max(dq - vmax_step[j], 0.0) - 2.0 * wp.max(-dq - vmax_step[j], 0.0)
