@@ -16,6 +16,7 @@ import numpy as np
 from camp_warp.types import PlanOptions, Scene
 
 _POOLS: dict[int, ProcessPoolExecutor] = {}
+GUIDE_MARGIN = 0.005   # [m] arm and palm clearance along the guides
 
 
 @dataclass
@@ -50,6 +51,20 @@ class ArmChecker:
         self.obs = put_obstacles([scene.obstacles], device)
         self.calls = 0
 
+    def clearance(self, arm: np.ndarray) -> np.ndarray:
+        """(B,) smallest distance of the arm and palm capsules to the obstacles."""
+        import warp as wp
+
+        from camp_warp.collision import forward_kinematics_device, world_distance_device
+
+        q = np.empty((len(arm), self.robot.n), np.float32)
+        q[:, : self.robot.n_arm] = arm
+        q[:, self.robot.n_arm:] = self.hand
+        kin = forward_kinematics_device(self.ra, wp.array(q, dtype=float, device=self.device), self.robot.ncapsule)
+        item = wp.zeros(len(q), dtype=int, device=self.device)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
+        return d.numpy()[:, self.caps].min(axis=1)
+
     def valid(self, arm: np.ndarray) -> np.ndarray:
         """(B,) bool for arm configurations (B, n_arm)."""
         import warp as wp
@@ -82,7 +97,11 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
 
     robot = scene.robot
     na = robot.n_arm
-    checker = ArmChecker(scene, scene.q_start[na:])
+    # A little more clearance than the hand search's nodes keep, so that every layer's hand fiber can be non-empty.
+    # Capped where the start or the goal itself sits closer than that to an obstacle.
+    probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
+    ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
+    checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(GUIDE_MARGIN, 0.8 * ends.min())))
     ou.setLogLevel(ou.LOG_ERROR)
     ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
     space = ob.RealVectorStateSpace(na)

@@ -48,6 +48,35 @@ class BatchChecker:
         own = ds.numpy().min(axis=1) > 0.0 if r.npair else np.ones(len(q), bool)
         return within & (d.numpy().min(axis=1) > self.margin) & own
 
+    def repel(self, q: np.ndarray, scene_index: np.ndarray, joints: np.ndarray, iterations: int = 4,
+              margin: float = 0.008, max_step: float = 0.08) -> np.ndarray:
+        """Moves the given joints of configurations q (B, n) out of collision by a few gradient steps on the
+        soft penalty sum (margin - d)^2 over capsule distances (environment and self): a cheap projection of
+        samples onto the feasible fiber. One launch per kernel per iteration for the whole batch."""
+        if len(q) == 0:
+            return q
+        dev = self.ra.device
+        r = self.robot
+        q = np.array(q, float)
+        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        for _ in range(iterations):
+            qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
+            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
+            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True)
+            ds, gs = self_distance_device(self.ra, kin, r.npair, True)
+            self.launches += 4
+            pen = np.maximum(margin - d.numpy(), 0.0)
+            grad = -2.0 * np.einsum("bc,bcj->bj", pen, g.numpy())
+            if r.npair:
+                pen_s = np.maximum(0.002 - ds.numpy(), 0.0)
+                grad -= 2.0 * np.einsum("bc,bcj->bj", pen_s, gs.numpy())
+            move = np.zeros_like(q)
+            move[:, joints] = -grad[:, joints]
+            norm = np.abs(move).max(axis=1, keepdims=True)
+            move *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12)) * (norm > 0)
+            q = np.clip(q + move, r.lower, r.upper)
+        return q
+
 
 @dataclass
 class HandSearchResult:
@@ -111,6 +140,12 @@ def _sweep(tree: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, bias,
         if not batch_g:
             continue
         bg, bp, bh = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_h)
+        q = np.concatenate([layers[bg, nxt], bh], axis=1)
+        # Push the samples into the layer's hand fiber (hand joints only), then keep the step bound.
+        na = q.shape[1] - nh
+        q = checker.repel(q, scene_of[bg], np.arange(na, q.shape[1]))
+        parent_h = np.concatenate([tree.nodes[g][layer][p][None] for g, p in zip(bg, bp)]) if len(bg) else bh
+        bh = np.clip(q[:, na:], parent_h - step, parent_h + step)
         ok = checker.free(np.concatenate([layers[bg, nxt], bh], axis=1), scene_of[bg])
         for g in np.unique(bg[ok]):
             room = MAX_NODES_PER_LAYER - len(tree.nodes[g][nxt])

@@ -108,7 +108,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     robot = scenes[0].robot
     na = robot.n_arm
     times: dict[str, float] = {}
-    counts = [dict() for _ in scenes]
+    count_keys = ("n_guides_found", "n_hand_connected", "n_windows_blocked", "n_windows_repaired", "n_valid_initial",
+                  "n_candidates", "n_dropped_invalid", "n_fine", "n_valid_final")
+    counts = [dict.fromkeys(count_keys, 0) for _ in scenes]
     failures: list[str | None] = [None] * len(scenes)
     t_start = time.perf_counter()
 

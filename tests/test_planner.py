@@ -1,0 +1,151 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+import camp_warp as cw
+from camp_warp.guides import ArmChecker, layer_path, plan_guides
+from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
+from camp_warp.io import put_obstacles, put_robot
+from camp_warp.scenes.tasks import HOME_ARM, POSTURES
+from camp_warp.types import Obstacle, Scene
+
+SMALL = cw.PlanOptions(n_guides=2, guide_iterations=3000, guide_processes=1, hand_rounds=10, coarse_iterations=40,
+                       fine_iterations=60, n_waypoints=100)
+IDENTITY = np.array([1.0, 0, 0, 0])
+
+
+def _scene(robot, obstacles, q_start, q_goal):
+    return Scene("constructed", 0, robot, tuple(obstacles), q_start, q_goal, q_start)
+
+
+def _checker(robot, scene):
+    return BatchChecker(robot, put_robot(robot, "cpu"), put_obstacles([scene.obstacles], "cpu"))
+
+
+def test_guides_are_valid_and_reproducible():
+    sc = cw.make_scene("ball_in_box_pregrasp", 1)
+    a = plan_guides([sc], SMALL)[0]
+    b = plan_guides([sc], SMALL)[0]
+    assert any(g.path is not None for g in a)
+    check = ArmChecker(sc, sc.q_start[6:])
+    for g, h in zip(a, b):
+        if g.path is None:
+            continue
+        np.testing.assert_array_equal(g.path, h.path)
+        np.testing.assert_allclose(g.path[0], sc.q_start[:6])
+        np.testing.assert_allclose(g.path[-1], sc.q_goal[:6])
+        dense = layer_path(g.path, 200)
+        assert check.valid(dense).all()
+        layers = layer_path(g.path, 20)
+        chords = np.linalg.norm(np.diff(layers, axis=0), axis=1)
+        length = np.linalg.norm(np.diff(g.path, axis=0), axis=1).sum()
+        # Layers are equally spaced along the path: chords never exceed the spacing (shorter only at corners).
+        assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
+
+
+def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
+    start = np.r_[HOME_ARM, POSTURES["relaxed"]]
+    goal = np.r_[HOME_ARM, POSTURES["flat"]]
+    mid = 0.5 * (start + goal)
+    tip = cw.site_positions(robot, mid, ["index_tip"], device="cpu")[0]
+    pebble = Obstacle("sphere", tip, IDENTITY, np.array([0.008, 0, 0]), "pebble")
+    sc = _scene(robot, [pebble], start, goal)
+    check = _checker(robot, sc)
+    n_layers = 12
+    layers = np.tile(HOME_ARM, (1, n_layers, 1))
+    s = np.linspace(0, 1, n_layers)[:, None]
+    linear = np.concatenate([layers[0], (1 - s) * start[6:] + s * goal[6:]], axis=1)
+    assert check.free(linear[[0, -1]], np.zeros(2, int)).all()
+    assert not check.free(linear, np.zeros(n_layers, int)).all()   # holding the arm, the straight hand path hits
+    opts = dataclasses.replace(SMALL, n_layers=n_layers, hand_rounds=20)
+    hands = layered_hand_search(layers, np.zeros(1, int), start[None, 6:], goal[None, 6:], robot, check, opts,
+                                [np.random.default_rng(0)])
+    h = hands[0]
+    assert h is not None and h.shape == (n_layers, 16)
+    np.testing.assert_allclose(h[0], start[6:])
+    np.testing.assert_allclose(h[-1], goal[6:])
+    assert check.free(np.concatenate([layers[0], h], axis=1), np.zeros(n_layers, int)).all()
+    assert np.abs(np.diff(h, axis=0)).max() <= opts.hand_step + 1e-9
+
+
+def _blocked_swing(robot):
+    """A guide (a pan swing) whose highest arm link grazes a small sphere only between its first two layers:
+    the hand cannot help there, a small arm offset can."""
+    pans = np.array([0.0, 0.6, 1.2, 1.8])
+    layers = np.tile(HOME_ARM, (len(pans), 1))
+    layers[:, 0] += pans
+    hand = np.array(POSTURES["relaxed"])
+    fk = cw.forward_kinematics(robot, np.r_[0.5 * (layers[0] + layers[1]), hand], device="cpu")
+    ends = np.concatenate([fk["capsule_p0"], fk["capsule_p1"]])
+    radius = np.r_[robot.capsule_radius, robot.capsule_radius]
+    top = int(np.argmax(ends[:, 2] + radius))
+    centre = ends[top] + np.array([0.0, 0.0, radius[top] + 0.003])   # 2 mm into the link at the midpoint
+    pebble = Obstacle("sphere", centre, IDENTITY, np.array([0.005, 0, 0]), "pebble")
+    sc = _scene(robot, [pebble], np.r_[layers[0], hand], np.r_[layers[-1], hand])
+    return sc, layers[None], [np.tile(hand, (len(pans), 1))]
+
+
+def test_arm_relaxation_repairs_a_window_the_hand_cannot(robot):
+    sc, layers, hands = _blocked_swing(robot)
+    check = _checker(robot, sc)
+    opts = dataclasses.replace(SMALL, n_layers=layers.shape[1], relaxation_samples=512)
+    fixed = relax_and_assemble(layers, hands, np.zeros(1, int), robot, check,
+                               dataclasses.replace(opts, arm_relaxation=False), [np.random.default_rng(0)])
+    assert fixed.blocked[0] == 1 and fixed.repaired[0] == 0 and fixed.nodes[0] is None
+    relaxed = relax_and_assemble(layers, hands, np.zeros(1, int), robot, check, opts, [np.random.default_rng(0)])
+    assert relaxed.blocked[0] == 1 and relaxed.repaired[0] == 1
+    nodes = relaxed.nodes[0]
+    assert nodes is not None and nodes.shape == (2 * layers.shape[1] - 1, 22)
+    offset = nodes[0::2, :6] - layers[0]
+    assert np.abs(offset).max() <= opts.arm_offset_bound + 1e-9 and np.abs(offset).max() > 0
+    np.testing.assert_allclose(nodes[0], sc.q_start)
+    np.testing.assert_allclose(nodes[-1], sc.q_goal)
+    rep = cw.validate(sc, nodes, device="cpu")
+    assert rep.env_collision_free
+
+
+def test_plan_wall_traversal_passes_the_exact_check():
+    sc = cw.make_scene("wall_traversal", 10)
+    res = cw.plan(sc, SMALL, device="cpu")
+    assert res.success, res.failure
+    assert res.trajectory.shape == (100, 22) and res.trajectory.dtype == np.float64
+    np.testing.assert_array_equal(res.trajectory[0], sc.q_start)
+    np.testing.assert_array_equal(res.trajectory[-1], sc.q_goal)
+    again = cw.validate(sc, res.trajectory, cw.ValidationOptions(duration=SMALL.duration), device="cpu")
+    assert again.success
+    assert res.counts["n_valid_initial"] >= 1 and res.failure is None
+    assert set(res.stage_times) >= {"guides", "hand_search", "arm_relaxation", "encode", "coarse", "fine",
+                                    "validation"}
+    assert 0 < res.planning_time
+
+
+def test_plan_batch_equals_planning_alone():
+    scenes = [cw.make_scene("wall_traversal", s) for s in (11, 12)]
+    together = cw.plan_batch(scenes, SMALL, device="cpu")
+    for sc, r in zip(scenes, together):
+        alone = cw.plan(sc, SMALL, device="cpu")
+        assert alone.success == r.success and alone.counts == r.counts
+        if r.success:
+            np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
+
+
+def test_bad_plan_inputs(robot):
+    sc = cw.make_scene("wall_traversal", 0)
+    crossed = sc.q_start.copy()
+    crossed[10], crossed[13] = 0.35, -0.26   # index and middle finger abducted into each other
+    with pytest.raises(cw.CampError, match="start is in collision"):
+        cw.plan(dataclasses.replace(sc, q_start=crossed), SMALL, device="cpu")
+    outside = sc.q_goal.copy()
+    outside[12] = robot.upper[12] + 0.2
+    with pytest.raises(cw.CampError, match="goal is outside the joint limits.*index_pip"):
+        cw.plan(dataclasses.replace(sc, q_goal=outside), SMALL, device="cpu")
+    with pytest.raises(cw.CampError, match="at least one scene"):
+        cw.plan_batch([], SMALL)
+    with pytest.raises(cw.CampError, match="time_limit"):
+        cw.plan(sc, dataclasses.replace(SMALL, time_limit=0.0), device="cpu")
+    other = cw.make_scene("wall_traversal", 1, robot=cw.load_robot())
+    with pytest.raises(cw.CampError, match="same Robot"):
+        cw.plan_batch([sc, other], SMALL, device="cpu")
+    with pytest.raises(cw.CampError, match="unknown method"):
+        cw.plan(sc, SMALL, method="magic", device="cpu")
