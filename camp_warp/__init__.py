@@ -4,7 +4,7 @@ from camp_warp.errors import CampError, DeviceError, InputError, JointNameError,
 from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
 from camp_warp.scenes.tasks import TASKS, make_scene
-from camp_warp.planner import plan, plan_batch
+from camp_warp.planner import normalized_trajectory_length, plan, plan_batch
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
 
@@ -26,6 +26,7 @@ __all__ = [
     "forward_kinematics",
     "load_robot",
     "make_scene",
+    "normalized_trajectory_length",
     "plan",
     "plan_batch",
     "self_distance",

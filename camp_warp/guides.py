@@ -102,7 +102,7 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
     probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
     ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
     checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(GUIDE_MARGIN, 0.8 * ends.min())))
-    ou.setLogLevel(ou.LOG_ERROR)
+    ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
     ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
     space = ob.RealVectorStateSpace(na)
     bounds = ob.RealVectorBounds(na)

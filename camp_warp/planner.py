@@ -260,3 +260,14 @@ def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",
          device: str | None = None) -> PlanResult:
     """Plans one scene; see ``plan_batch``."""
     return plan_batch([scene], options, method, device)[0]
+
+
+def normalized_trajectory_length(trajectory) -> float:
+    """The paper's eq. (14): summed joint-space step lengths over the start-goal distance (1 for a straight line)."""
+    q = np.asarray(trajectory, float)
+    if q.ndim != 2 or len(q) < 2:
+        raise InputError(f"a trajectory has shape (T >= 2, n); got {q.shape}")
+    direct = np.linalg.norm(q[-1] - q[0])
+    if direct <= 0:
+        raise InputError("start and goal coincide: the normalised length is undefined")
+    return float(np.linalg.norm(np.diff(q, axis=0), axis=1).sum() / direct)
