@@ -154,6 +154,63 @@ def _sweep(tree: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, bias,
             tree.parents[g][nxt] = np.concatenate([tree.parents[g][nxt], bp[idx]])
 
 
+CONNECT_SPAN = 4          # a connection may bridge this many layers by linear interpolation
+CONNECT_SUBSAMPLE = 48    # nodes per layer considered for connections
+CONNECT_PAIRS = 3         # closest pairs tried per (layer, layer) combination
+
+
+def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, scene_of, step, checker):
+    """Tries to join the trees: a forward node at layer l and a backward node at layer l + k (k <= CONNECT_SPAN)
+    whose hands differ by at most k steps, bridged by linear interpolation; all bridges of all guides are checked
+    in one launch, and each guide keeps its first bridge that is free."""
+    n_layers = layers.shape[1]
+    attempts = []   # (g, l, i, l2, j, bridge hands (k - 1, nh))
+    for g in np.flatnonzero(active):
+        rng = rngs[g]
+        pick = {}
+        for tree, name in ((fw, "f"), (bw, "b")):
+            for layer in range(n_layers):
+                nodes = tree.nodes[g][layer]
+                idx = np.arange(len(nodes))
+                if len(idx) > CONNECT_SUBSAMPLE:
+                    idx = rng.choice(len(nodes), CONNECT_SUBSAMPLE, replace=False)
+                pick[name, layer] = idx
+        for layer in range(n_layers - 1):
+            ia = pick["f", layer]
+            if not len(ia):
+                continue
+            a = fw.nodes[g][layer][ia]
+            for l2 in range(layer + 1, min(n_layers, layer + 1 + CONNECT_SPAN)):
+                ib = pick["b", l2]
+                if not len(ib):
+                    continue
+                b = bw.nodes[g][l2][ib]
+                gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+                span = l2 - layer
+                flat = np.argsort(gap, axis=None)[:CONNECT_PAIRS]
+                for f in flat:
+                    i, j = np.unravel_index(f, gap.shape)
+                    if gap[i, j] > step * span:
+                        break
+                    s = (np.arange(1, span) / span)[:, None]
+                    attempts.append((g, layer, ia[i], l2, ib[j], a[i] + s * (b[j] - a[i])))
+    if not attempts:
+        return
+    bridges = [(k, layers[t[0], t[1] + 1: t[3]], t[5]) for k, t in enumerate(attempts) if len(t[5])]
+    ok_attempt = np.ones(len(attempts), bool)
+    if bridges:
+        q = np.concatenate([np.concatenate([arm, hand], axis=1) for _, arm, hand in bridges])
+        owner = np.concatenate([np.full(len(hand), k) for k, _, hand in bridges])
+        scen = np.array([scene_of[attempts[k][0]] for k in owner])
+        free = checker.free(q, scen)
+        for k in np.unique(owner[~free]):
+            ok_attempt[k] = False
+    for k, (g, layer, i, l2, j, hands) in enumerate(attempts):
+        if ok_attempt[k] and active[g]:
+            found[g] = np.array(fw.trace(g, layer, i) + list(hands) + bw.trace(g, l2, j))
+            active[g] = False
+
+
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
                         robot: Robot, checker: BatchChecker, options: PlanOptions, rngs) -> list[np.ndarray | None]:
     """Hand paths (L, n_hand) per guide, or None where the trees did not meet.
@@ -175,18 +232,7 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
     for _round in range(options.hand_rounds):
         _sweep(fw, active, rngs, layers, scene_of, h_goal, lo, hi, step, options.hand_samples, checker)
         _sweep(bw, active, rngs, layers, scene_of, h_start, lo, hi, step, options.hand_samples, checker)
-        for g in np.flatnonzero(active):
-            for layer in range(n_layers - 1):
-                a, b = fw.nodes[g][layer], bw.nodes[g][layer + 1]
-                if not len(a) or not len(b):
-                    continue
-                gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
-                if gap.min() > step:
-                    continue
-                i, j = np.unravel_index(np.argmin(gap), gap.shape)
-                found[g] = np.array(fw.trace(g, layer, i) + bw.trace(g, layer + 1, j))
-                active[g] = False
-                break
+        _connect(fw, bw, active, found, rngs, layers, scene_of, step, checker)
         if not active.any():
             break
     return found
@@ -261,6 +307,15 @@ def _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers):
             x[:, 2, na:] = base[2, na:]
         x[:, :, :na] += delta
         x = np.clip(x, lo, hi)
+        # Push the window's free configurations out of collision (arm offsets and hands), then re-impose the
+        # offset bound and the fixed endpoints.
+        movable = np.ones(3, bool)
+        movable[0] = w > 0
+        movable[2] = w < n_layers - 2
+        joints = np.arange(robot.n) if options.arm_relaxation else np.arange(na, robot.n)
+        pushed = checker.repel(x[:, movable].reshape(-1, robot.n), np.full(m * movable.sum(), scene_of[g]), joints)
+        x[:, movable] = pushed.reshape(m, movable.sum(), robot.n)
+        x[:, :, :na] = np.clip(x[:, :, :na], base[None, :, :na] - bound, base[None, :, :na] + bound)
         prev = nodes[2 * w - 2] if w > 0 else x[:, 0]
         nxt = nodes[2 * w + 4] if w < n_layers - 2 else x[:, 2]
         prev = np.broadcast_to(prev, (m, robot.n))

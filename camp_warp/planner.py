@@ -118,7 +118,6 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     t0 = time.perf_counter()
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
-    solve_guides = sum(g.solve_time for gs in guides for g in gs)
     layers, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
@@ -219,7 +218,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     opt.run(options.fine_iterations)
     q_fine = opt.decoded()
     times["fine"] = time.perf_counter() - t0
-    planning_time = time.perf_counter() - t_start - times["guides"] + solve_guides / max(1, len(scenes))
+    # The paper's P.T.: the solver's wall time, every stage up to the exact check (validation and I/O excluded).
+    planning_time = time.perf_counter() - t_start
 
     # 6. One exact validation of every survivor, then the valid one of best quality per scene.
     t0 = time.perf_counter()
