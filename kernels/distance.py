@@ -136,6 +136,30 @@ def sdf_polytope_grad(p: wp.vec3, planes: wp.array(dtype=wp.vec4), start: int, e
     return n
 
 
+@wp.struct
+class PairHit:
+    dist: float      # signed distance between the two capsules
+    point_a: wp.vec3  # closest point on the first capsule's segment
+    point_b: wp.vec3  # closest point on the second capsule's segment
+    normal: wp.vec3  # unit vector from a towards b
+
+
+@wp.func
+def capsule_pair(a0: wp.vec3, a1: wp.vec3, ra: float, b0: wp.vec3, b1: wp.vec3, rb: float) -> PairHit:
+    """Closest approach of two capsules (segments a0-a1 and b0-b1 with radii ra, rb)."""
+    st = closest_segment_segment(a0, a1, b0, b1)
+    hit = PairHit()
+    hit.point_a = a0 + (a1 - a0) * st[0]
+    hit.point_b = b0 + (b1 - b0) * st[1]
+    diff = hit.point_b - hit.point_a
+    dlen = wp.length(diff)
+    hit.normal = wp.vec3(0.0, 0.0, 1.0)
+    if dlen > 1.0e-12:
+        hit.normal = diff / dlen
+    hit.dist = dlen - ra - rb
+    return hit
+
+
 @wp.func
 def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3, planes: wp.array(dtype=wp.vec4), pstart: int,
                pend: int) -> float:
@@ -311,19 +335,11 @@ def self_distance_kernel(
     i, k = wp.tid()
     ca = pairs[k][0]
     cb = pairs[k][1]
-    a0 = p0_in[i, ca]
-    a1 = p1_in[i, ca]
-    b0 = p0_in[i, cb]
-    b1 = p1_in[i, cb]
-    st = closest_segment_segment(a0, a1, b0, b1)
-    pa = a0 + (a1 - a0) * st[0]
-    pb = b0 + (b1 - b0) * st[1]
-    diff = pb - pa
-    dlen = wp.length(diff)
-    n = wp.vec3(0.0, 0.0, 1.0)
-    if dlen > 1.0e-12:
-        n = diff / dlen
-    dist_out[i, k] = dlen - capsule_radius[ca] - capsule_radius[cb]
+    hit = capsule_pair(p0_in[i, ca], p1_in[i, ca], capsule_radius[ca], p0_in[i, cb], p1_in[i, cb], capsule_radius[cb])
+    pa = hit.point_a
+    pb = hit.point_b
+    n = hit.normal
+    dist_out[i, k] = hit.dist
     if compute_grad != 0:
         body_a = capsule_body[ca]
         body_b = capsule_body[cb]

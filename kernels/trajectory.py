@@ -7,7 +7,7 @@ No atomics: every output element is written by exactly one thread, so results ar
 
 import warp as wp
 
-from camp_warp.kernels.distance import JOINT_HINGE, closest_segment_segment, segment_obstacle
+from camp_warp.kernels.distance import JOINT_HINGE, capsule_pair, segment_obstacle
 
 wp.set_module_options({"enable_backward": False})
 
@@ -93,27 +93,17 @@ def wrench_kernel(
                 ma += w * wp.cross(hit.point, hit.normal)
     else:
         pr = pairs[k - ncap]
-        a0 = p0_in[i, pr[0]]
-        a1 = p1_in[i, pr[0]]
-        b0 = p0_in[i, pr[1]]
-        b1 = p1_in[i, pr[1]]
-        st = closest_segment_segment(a0, a1, b0, b1)
-        pa = a0 + (a1 - a0) * st[0]
-        pb = b0 + (b1 - b0) * st[1]
-        diff = pb - pa
-        dlen = wp.length(diff)
-        n = wp.vec3(0.0, 0.0, 1.0)
-        if dlen > 1.0e-12:
-            n = diff / dlen
-        d = dlen - capsule_radius[pr[0]] - capsule_radius[pr[1]]
+        ph = capsule_pair(p0_in[i, pr[0]], p1_in[i, pr[0]], capsule_radius[pr[0]], p0_in[i, pr[1]],
+                          p1_in[i, pr[1]], capsule_radius[pr[1]])
+        d = ph.dist
         if d < margin:
             pen = (margin - d) * (margin - d)
             w = -2.0 * (margin - d)
             # d grows when b moves along n and when a moves against it.
-            fb = w * n
-            mb = w * wp.cross(pb, n)
-            fa = -w * n
-            ma = -w * wp.cross(pa, n)
+            fb = w * ph.normal
+            mb = w * wp.cross(ph.point_b, ph.normal)
+            fa = -w * ph.normal
+            ma = -w * wp.cross(ph.point_a, ph.normal)
     penalty_out[i, k] = pen
     force_a_out[i, k] = fa
     moment_a_out[i, k] = ma
