@@ -68,20 +68,23 @@ def _quality(q: np.ndarray) -> np.ndarray:
     return np.sum(dq ** 2, axis=(1, 2)) + np.sum(acc ** 2, axis=(1, 2))
 
 
-def _violation(robot, scenes, scene_of, q, device) -> np.ndarray:
-    """Largest constraint violation per candidate on the capsule model (penetration [m], limits [rad])."""
-    c, t, n = q.shape
-    from camp_warp.collision import world_distance_batch
+def _violation(robot, ra, obs, scene_of, q) -> np.ndarray:
+    """Largest constraint violation per candidate on the capsule model (penetration [m] plus joint-limit excess
+    [rad]); one launch per kernel for all candidates of all scenes."""
+    import warp as wp
 
-    worst = np.zeros(c)
-    by_scene: dict[int, list[int]] = {}
-    for i, s in enumerate(scene_of):
-        by_scene.setdefault(int(s), []).append(i)
-    for s, idx in by_scene.items():
-        d = world_distance(scenes[s], q[idx].reshape(-1, n), device=device).reshape(len(idx), t, -1)
-        worst[idx] = np.maximum(worst[idx], np.maximum(-d.min(axis=(1, 2)), 0.0))
-    ds = self_distance(robot, q.reshape(-1, n), device=device).reshape(c, t, -1)
-    worst = np.maximum(worst, np.maximum(-ds.min(axis=(1, 2)), 0.0))
+    from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
+
+    c, t, n = q.shape
+    dev = ra.device
+    qd = wp.array(np.ascontiguousarray(q.reshape(-1, n), np.float32), dtype=float, device=dev)
+    item = wp.array(np.repeat(scene_of.astype(np.int32), t), dtype=int, device=dev)
+    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    d, _, _ = world_distance_device(ra, obs, item, kin, robot.ncapsule, False)
+    ds, _ = self_distance_device(ra, kin, robot.npair, False)
+    worst = np.maximum(-d.numpy().reshape(c, -1).min(axis=1), 0.0)
+    if robot.npair:
+        worst = np.maximum(worst, np.maximum(-ds.numpy().reshape(c, -1).min(axis=1), 0.0))
     lim = np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
     return worst + lim
 
@@ -203,7 +206,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         w_coarse, q_coarse = w0, traj0
     times["coarse"] = time.perf_counter() - t0
     finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))
-    viol = _violation(robot, scenes, cand_scene, np.nan_to_num(q_coarse), device)
+    viol = _violation(robot, ra, obs, cand_scene, np.nan_to_num(q_coarse))
     qual = _quality(np.nan_to_num(q_coarse))
     keep = []
     for si in range(len(scenes)):
