@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
-from camp_warp.device import resolve_device
+from camp_warp.device import launch, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.io import ObstacleArrays, RobotArrays, check_q, put_obstacles, put_robot
 from camp_warp.kernels import distance as kd
@@ -40,8 +40,7 @@ def forward_kinematics_device(ra: RobotArrays, q: wp.array, ncapsule: int) -> Ki
     xquat = wp.empty((nb, ra.nbody), dtype=wp.quat, device=dev)
     janchor = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
     jaxis = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
-    wp.launch(
-        kfk.fk_bodies_kernel,
+    launch(kfk.fk_bodies_kernel,
         dim=nb,
         inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
                 ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, q],
@@ -50,7 +49,7 @@ def forward_kinematics_device(ra: RobotArrays, q: wp.array, ncapsule: int) -> Ki
     )
     p0 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
     p1 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
-    wp.launch(kfk.capsules_kernel, dim=(nb, ncapsule), inputs=[ra.capsule_body, ra.capsule_p0, ra.capsule_p1,
+    launch(kfk.capsules_kernel, dim=(nb, ncapsule), inputs=[ra.capsule_body, ra.capsule_p0, ra.capsule_p1,
                                                                 xpos, xquat], outputs=[p0, p1], device=dev)
     return Kinematics(xpos, xquat, janchor, jaxis, p0, p1)
 
@@ -87,7 +86,7 @@ def forward_kinematics(robot: Robot, q, device: str | None = None) -> dict[str, 
     nb = qd.shape[0]
     gpos = wp.empty((nb, m.ngeom), dtype=wp.vec3, device=device)
     gquat = wp.empty((nb, m.ngeom), dtype=wp.quat, device=device)
-    wp.launch(kfk.frames_kernel, dim=(nb, m.ngeom), inputs=[gb, gp, gq, kin.xpos, kin.xquat],
+    launch(kfk.frames_kernel, dim=(nb, m.ngeom), inputs=[gb, gp, gq, kin.xpos, kin.xquat],
               outputs=[gpos, gquat], device=device)
 
     def host(a, last):
@@ -123,7 +122,7 @@ def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: 
     nb = qd.shape[0]
     pos = wp.empty((nb, len(names)), dtype=wp.vec3, device=device)
     quat = wp.empty((nb, len(names)), dtype=wp.quat, device=device)
-    wp.launch(kfk.frames_kernel, dim=(nb, len(names)), inputs=[sb, sp, sq, kin.xpos, kin.xquat],
+    launch(kfk.frames_kernel, dim=(nb, len(names)), inputs=[sb, sp, sq, kin.xpos, kin.xquat],
               outputs=[pos, quat], device=device)
     return pos.numpy().reshape(batch + (len(names), 3))
 
@@ -136,8 +135,7 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
     dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
     nearest = wp.empty((nb, ncapsule), dtype=int, device=dev)
     g = wp.empty((nb, ncapsule, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
-    wp.launch(
-        kd.world_distance_kernel,
+    launch(kd.world_distance_kernel,
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
                 obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
@@ -153,8 +151,7 @@ def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: boo
     dist = wp.empty((nb, npair), dtype=float, device=dev)
     g = wp.empty((nb, npair, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
     if npair:
-        wp.launch(
-            kd.self_distance_kernel,
+        launch(kd.self_distance_kernel,
             dim=(nb, npair),
             inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs, kin.p0, kin.p1,
                     kin.janchor, kin.jaxis, int(grad)],

@@ -36,3 +36,24 @@ def resolve_device(device: str | None = None) -> str:
     if device not in names:
         raise DeviceError(f"unknown device {device!r}; this machine has {names}")
     return device
+
+
+class LaunchCounter:
+    """Counts kernel launches by stage name (the planner sets the stage), to show that launches do not grow
+    with the batch."""
+
+    def __init__(self):
+        self.stage = "other"
+        self.counts: dict[str, int] = {}
+
+    def add(self, n: int = 1) -> None:
+        self.counts[self.stage] = self.counts.get(self.stage, 0) + n
+
+
+LAUNCHES = LaunchCounter()
+
+
+def launch(kernel, **kwargs) -> None:
+    """``wp.launch`` that is counted in ``LAUNCHES``."""
+    LAUNCHES.add()
+    wp.launch(kernel, **kwargs)

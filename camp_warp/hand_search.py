@@ -284,56 +284,49 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
 
 
 def _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers):
-    """For each blocked window, the first joint (hand, arm offset) sample that clears it, or None."""
+    """For each blocked window, the first joint (hand, arm offset) sample that clears it, or None.
+
+    All windows of all guides are sampled, pushed out of collision and checked together (one batch each).
+    """
     na = robot.n_arm
     m = options.relaxation_samples
     bound = options.arm_offset_bound if options.arm_relaxation else 0.0
     lo, hi = robot.lower, robot.upper
-    cands, scen, checks = [], [], []
+    samples, bases = [], []
     for g, w in windows:
         rng = rngs[g]
-        nodes = paths[g]
-        base = nodes[2 * w: 2 * w + 3]                       # l, l+1/2, l+1
+        base = paths[g][2 * w: 2 * w + 3]                    # l, l+1/2, l+1
         x = np.repeat(base[None], m, axis=0).copy()
         # Perturbations of every size from none to the full bound, so that small repairs are found too.
         scale = rng.uniform(0.0, 1.0, (m, 1, 1))
         x[:, :, na:] += scale * rng.normal(0, 0.5 * options.hand_step, (m, 3, robot.n_hand))
-        delta = scale * rng.uniform(-bound, bound, (m, 3, na))
-        if w == 0:
-            delta[:, 0] = 0.0
-            x[:, 0, na:] = base[0, na:]
-        if w == n_layers - 2:
-            delta[:, 2] = 0.0
-            x[:, 2, na:] = base[2, na:]
-        x[:, :, :na] += delta
-        x = np.clip(x, lo, hi)
-        # Push the window's free configurations out of collision (arm offsets and hands), then re-impose the
-        # offset bound and the fixed endpoints.
-        movable = np.ones(3, bool)
-        movable[0] = w > 0
-        movable[2] = w < n_layers - 2
-        joints = np.arange(robot.n) if options.arm_relaxation else np.arange(na, robot.n)
-        pushed = checker.repel(x[:, movable].reshape(-1, robot.n), np.full(m * movable.sum(), scene_of[g]), joints)
-        x[:, movable] = pushed.reshape(m, movable.sum(), robot.n)
+        x[:, :, :na] += scale * rng.uniform(-bound, bound, (m, 3, na))
+        samples.append(np.clip(x, lo, hi))
+        bases.append(base)
+    # Push every window configuration out of collision (arm offsets too, when relaxation is on), in one batch.
+    joints = np.arange(robot.n) if options.arm_relaxation else np.arange(na, robot.n)
+    flat = np.concatenate([x.reshape(-1, robot.n) for x in samples])
+    scen = np.concatenate([np.full(m * 3, scene_of[g]) for g, _ in windows])
+    pushed = checker.repel(flat, scen, joints).reshape(len(windows), m, 3, robot.n)
+    tests, steps = [], []
+    for k, (g, w) in enumerate(windows):
+        x, base, nodes = pushed[k], bases[k], paths[g]
         x[:, :, :na] = np.clip(x[:, :, :na], base[None, :, :na] - bound, base[None, :, :na] + bound)
-        prev = nodes[2 * w - 2] if w > 0 else x[:, 0]
-        nxt = nodes[2 * w + 4] if w < n_layers - 2 else x[:, 2]
-        prev = np.broadcast_to(prev, (m, robot.n))
-        nxt = np.broadcast_to(nxt, (m, robot.n))
+        if w == 0:                     # the start stays where it is
+            x[:, 0] = base[0]
+        if w == n_layers - 2:          # and so does the goal
+            x[:, 2] = base[2]
+        prev = np.broadcast_to(nodes[2 * w - 2] if w > 0 else base[0], (m, robot.n))
+        nxt = np.broadcast_to(nodes[2 * w + 4] if w < n_layers - 2 else base[2], (m, robot.n))
         # The three window configurations and the midpoints of the four connections.
-        test = np.stack([x[:, 0], x[:, 1], x[:, 2], 0.5 * (prev + x[:, 0]), 0.5 * (x[:, 0] + x[:, 1]),
-                         0.5 * (x[:, 1] + x[:, 2]), 0.5 * (x[:, 2] + nxt)], axis=1)
-        steps_ok = (np.abs(x[:, 0, na:] - prev[:, na:]).max(1) <= options.hand_step) & \
-                   (np.abs(x[:, 2, na:] - nxt[:, na:]).max(1) <= options.hand_step)
-        cands.append(x)
-        checks.append(steps_ok)
-        scen.append(np.full(m * 7, scene_of[g]))
-        test_all = test.reshape(-1, robot.n)
-        cands[-1] = (x, test_all)
-    q = np.concatenate([c[1] for c in cands])
-    ok = checker.free(q, np.concatenate(scen)).reshape(len(windows), m, 7).all(axis=2)
+        tests.append(np.stack([x[:, 0], x[:, 1], x[:, 2], 0.5 * (prev + x[:, 0]), 0.5 * (x[:, 0] + x[:, 1]),
+                               0.5 * (x[:, 1] + x[:, 2]), 0.5 * (x[:, 2] + nxt)], axis=1).reshape(-1, robot.n))
+        steps.append((np.abs(x[:, 0, na:] - prev[:, na:]).max(1) <= options.hand_step)
+                     & (np.abs(x[:, 2, na:] - nxt[:, na:]).max(1) <= options.hand_step))
+    scen = np.concatenate([np.full(m * 7, scene_of[g]) for g, _ in windows])
+    ok = checker.free(np.concatenate(tests), scen).reshape(len(windows), m, 7).all(axis=2)
     out = []
-    for k, ((x, _), steps_ok) in enumerate(zip(cands, checks)):
-        good = np.flatnonzero(ok[k] & steps_ok)
-        out.append(x[good[0]] if len(good) else None)
+    for k in range(len(windows)):
+        good = np.flatnonzero(ok[k] & steps[k])
+        out.append(pushed[k][good[0]] if len(good) else None)
     return out

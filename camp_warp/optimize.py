@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from camp_warp.device import LAUNCHES, launch
+
 from camp_warp.collision import forward_kinematics_device
 from camp_warp.io import ObstacleArrays, RobotArrays
 from camp_warp.kernels import trajectory as kt
@@ -86,7 +88,7 @@ class TrajectoryOptimizer:
     # -- one iteration -------------------------------------------------------------------------------------------
     def _decode(self):
         c, t, n = self.shape
-        wp.launch(kt.decode_kernel, dim=(c, t, n),
+        launch(kt.decode_kernel, dim=(c, t, n),
                   inputs=[self.basis_d, self.joint_basis, self.phase, self.lower, self.upper, self.q_first,
                           self.q_last, self.w], outputs=[self.q, self.q_raw], device=self.device)
 
@@ -95,20 +97,20 @@ class TrajectoryOptimizer:
         ra, obs = self.ra, self.obs
         self._decode()
         kin = self._kin = forward_kinematics_device(ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
-        wp.launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
+        launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
                   inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
                           obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
                   outputs=[self.penalty, *self.wrench], device=self.device)
-        wp.launch(kt.waypoint_grad_kernel, dim=(c, t, n),
+        launch(kt.waypoint_grad_kernel, dim=(c, t, n),
                   inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
                           self.vmax_step, self.cand_weights, self.q, self.q_raw, *self.wrench, kin.janchor,
                           kin.jaxis],
                   outputs=[self.qgrad], device=self.device)
-        wp.launch(kt.weight_grad_kernel, dim=self.w.shape,
+        launch(kt.weight_grad_kernel, dim=self.w.shape,
                   inputs=[self.basis_d, self.joint_basis, self.n_basis, self.anchor, self.w, self.w0, self.qgrad],
                   outputs=[self.wgrad], device=self.device)
-        wp.launch(kt.increment_kernel, dim=1, inputs=[self.step], device=self.device)
-        wp.launch(kt.adam_kernel, dim=self.w.shape,
+        launch(kt.increment_kernel, dim=1, inputs=[self.step], device=self.device)
+        launch(kt.adam_kernel, dim=self.w.shape,
                   inputs=[self.lr, 0.9, 0.999, self.step, self.wgrad, self.m, self.v, self.w], device=self.device)
 
     LAUNCHES_PER_ITERATION = 8   # decode, FK bodies, FK capsules, wrench, waypoint grad, weight grad, step, Adam
@@ -119,11 +121,14 @@ class TrajectoryOptimizer:
             return
         if wp.get_device(self.device).is_cuda:
             if self._graph is None:
+                before = dict(LAUNCHES.counts)
                 with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
                     self._iteration()
                 self._graph = cap.graph
+                LAUNCHES.counts = before   # capturing records the launches, it does not run them
             for _ in range(iterations):
                 wp.capture_launch(self._graph)
+                LAUNCHES.add(self.LAUNCHES_PER_ITERATION)
         else:
             for _ in range(iterations):
                 self._iteration()

@@ -16,7 +16,7 @@ from typing import Sequence
 import numpy as np
 
 from camp_warp.collision import self_distance, world_distance
-from camp_warp.device import resolve_device
+from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.guides import layer_path, plan_guides, scene_key
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
@@ -117,7 +117,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     failures: list[str | None] = [None] * len(scenes)
     t_start = time.perf_counter()
 
+    LAUNCHES.counts = {}
     # 1. Arm guides.
+    LAUNCHES.stage = "guides"
     t0 = time.perf_counter()
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
@@ -143,11 +145,13 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     scene_of = np.array(scene_of, int)
 
     # 2-3. Layered Hand-RRT, midpoint checks, local arm relaxation.
+    LAUNCHES.stage = "hand_search"
     t0 = time.perf_counter()
     if layers:
         layers_a = np.stack(layers)
         hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs)
         times["hand_search"] = time.perf_counter() - t0
+        LAUNCHES.stage = "arm_relaxation"
         t0 = time.perf_counter()
         assembled = relax_and_assemble(layers_a, hands, scene_of, robot, checker, options, rngs)
         times["arm_relaxation"] = time.perf_counter() - t0
@@ -196,6 +200,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
 
     # 5. Coarse optimisation of every candidate, ranking, fine optimisation of the best N_f per scene.
     all_idx = np.arange(len(cand))
+    LAUNCHES.stage = "coarse"
     t0 = time.perf_counter()
     if options.optimization == "coarse_to_fine":
         opt = optimizer(all_idx, w0, coarse)
@@ -205,6 +210,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     else:
         w_coarse, q_coarse = w0, traj0
     times["coarse"] = time.perf_counter() - t0
+    LAUNCHES.stage = "ranking"
     finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))
     viol = _violation(robot, ra, obs, cand_scene, np.nan_to_num(q_coarse))
     qual = _quality(np.nan_to_num(q_coarse))
@@ -216,6 +222,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         counts[si]["n_candidates"] = int(np.sum(cand_scene == si))
         counts[si]["n_dropped_invalid"] = int(np.sum((cand_scene == si) & ~finite))
     keep = np.array(keep, int)
+    LAUNCHES.stage = "fine"
     t0 = time.perf_counter()
     opt = optimizer(keep, w_coarse[keep], fine)
     opt.run(options.fine_iterations)
@@ -225,6 +232,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     planning_time = time.perf_counter() - t_start
 
     # 6. One exact validation of every survivor, then the valid one of best quality per scene.
+    LAUNCHES.stage = "validation"
     t0 = time.perf_counter()
     vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
     items = [(scenes[cand_scene[k]], q_fine[i].astype(float)) for i, k in enumerate(keep)]
@@ -234,6 +242,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     reports = validate_batch(items, vopts, device=device)
     times["validation"] = time.perf_counter() - t0
     fine_quality = _quality(q_fine)
+    launches = dict(LAUNCHES.counts)
+    LAUNCHES.stage = "other"
     results = []
     for si, s in enumerate(scenes):
         mine = [i for i, k in enumerate(keep) if cand_scene[k] == si]
@@ -244,7 +254,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         if valid:
             best = min(valid, key=lambda i: fine_quality[i])
             results.append(PlanResult(True, items[best][1], planning_time, stage_times, None, counts[si],
-                                      reports[best]))
+                                      reports[best], launches))
         else:
             why = failures[si]
             if why is None:
@@ -255,7 +265,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
                 elif r is not None and not r.within_limits:
                     why += " (best: limits violated)"
             results.append(PlanResult(False, None, planning_time, stage_times, why, counts[si],
-                                      reports[mine[0]] if mine else None))
+                                      reports[mine[0]] if mine else None, launches))
     return results
 
 

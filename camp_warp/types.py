@@ -231,6 +231,7 @@ class PlanResult:
     failure: str | None                # which stage failed, or None
     counts: dict[str, int] = field(default_factory=dict)
     report: ValidationReport | None = None
+    launches: dict[str, int] = field(default_factory=dict)   # kernel launches per stage, for the whole batch
 
     @property
     def n_valid_initial(self) -> int:

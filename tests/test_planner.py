@@ -149,3 +149,17 @@ def test_bad_plan_inputs(robot):
         cw.plan_batch([sc, other], SMALL, device="cpu")
     with pytest.raises(cw.CampError, match="unknown method"):
         cw.plan(sc, SMALL, method="magic", device="cpu")
+
+
+def test_launches_per_stage_do_not_grow_with_the_batch():
+    """Four scenes plan with as many kernel launches per stage (after the guides) as one: no loop over scenes.
+    The four are copies of one scene, so their searches behave alike and any per-scene loop would show as a
+    four-fold count."""
+    one = [cw.make_scene("wall_traversal", 10)]
+    four = [cw.make_scene("wall_traversal", 10) for _ in range(4)]
+    a = cw.plan_batch(one, SMALL, device="cpu")[0]
+    b = cw.plan_batch(four, SMALL, device="cpu")
+    assert a.success and all(r.success for r in b)
+    stages = ("hand_search", "arm_relaxation", "coarse", "ranking", "fine")
+    assert all(a.launches.get(s, 0) > 0 for s in ("hand_search", "coarse", "fine"))
+    assert {s: a.launches.get(s, 0) for s in stages} == {s: b[0].launches.get(s, 0) for s in stages}
