@@ -241,7 +241,6 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
 def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
                        checker: BatchChecker, options: PlanOptions, rngs) -> HandSearchResult:
     """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints)."""
-    na = robot.n_arm
     g_count, n_layers, _ = layers.shape
     paths: list[np.ndarray | None] = []
     for g in range(g_count):

@@ -10,14 +10,13 @@ Every stage after the guides handles all scenes' candidates together: one launch
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
 
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import LAUNCHES, resolve_device
-from camp_warp.errors import CampError, InputError
+from camp_warp.errors import InputError
 from camp_warp.guides import layer_path, plan_guides, scene_key
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
 from camp_warp.io import check_q, put_obstacles, put_robot

@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from camp_warp.collision import self_distance, site_positions, world_distance
+from camp_warp.collision import self_distance, world_distance
 from camp_warp.errors import TaskError
 from camp_warp.ik import AxisTarget, PointTarget, solve_ik
 from camp_warp.types import Obstacle, Robot, Scene
@@ -388,8 +388,6 @@ def make_scene(task: str, seed: int = 0, robot: Robot | None = None) -> Scene:
     if task not in _BUILDERS:
         raise TaskError(f"unknown task {task!r}; the tasks are {TASKS}")
     if robot is None:
-        from camp_warp.robot import load_robot
-
         robot = _default_robot()
     from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
 

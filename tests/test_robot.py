@@ -1,7 +1,7 @@
 import mujoco
 import numpy as np
 import pytest
-from conftest import MENAGERIE, menagerie_spec, random_q
+from conftest import random_q
 
 import camp_warp as cw
 from camp_warp.capsules import CapsuleShape, point_in_capsules
