@@ -13,9 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from camp_warp.errors import CampError
 from camp_warp.types import PlanOptions, Scene
 
 _POOLS: dict[int, ProcessPoolExecutor] = {}
+MAIN_GUARD_HINT = ("Arm guides are planned in worker processes started with 'spawn', which import the main "
+                   "script again: in a script, call plan/plan_batch under `if __name__ == \"__main__\":`, or pass "
+                   "PlanOptions(guide_processes=1) to plan the guides in this process.")
 GUIDE_MARGIN = 0.005   # [m] arm and palm clearance along the guides
 
 
@@ -184,11 +188,19 @@ def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideRes
     if nproc <= 1:
         results = [_worker(j) for j in jobs]
     else:
-        if nproc not in _POOLS:
-            import multiprocessing as mp
+        import multiprocessing as mp
+        from concurrent.futures.process import BrokenProcessPool
 
+        if getattr(mp.current_process(), "_inheriting", False):
+            # A spawned worker is importing the user's script, and the script plans at import time.
+            raise CampError(MAIN_GUARD_HINT)
+        if nproc not in _POOLS:
             _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
-        results = list(_POOLS[nproc].map(_worker, jobs))
+        try:
+            results = list(_POOLS[nproc].map(_worker, jobs))
+        except BrokenProcessPool as e:
+            _POOLS.pop(nproc).shutdown(wait=False)
+            raise CampError(f"an arm-guide worker process died. {MAIN_GUARD_HINT}") from e
     out, k = [], 0
     for _ in scenes:
         out.append(results[k: k + options.n_guides])
