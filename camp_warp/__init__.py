@@ -7,6 +7,8 @@ from camp_warp.scenes.tasks import TASKS, make_scene
 from camp_warp.planner import normalized_trajectory_length, plan, plan_batch
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
+from camp_warp.export import Trajectory, load_trajectory, save_trajectory
+from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
 __all__ = [
     "CampError",
@@ -21,14 +23,21 @@ __all__ = [
     "Scene",
     "TASKS",
     "TaskError",
+    "Trajectory",
     "ValidationOptions",
     "ValidationReport",
     "forward_kinematics",
+    "gl_backend",
     "load_robot",
+    "load_trajectory",
     "make_scene",
     "normalized_trajectory_length",
     "plan",
     "plan_batch",
+    "plot_traces",
+    "render_animation",
+    "render_frames",
+    "save_trajectory",
     "self_distance",
     "site_positions",
     "validate",

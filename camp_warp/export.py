@@ -1,0 +1,364 @@
+"""Trajectory files: time-stamped joint positions as ``.npz``, ``.csv`` or ``.json``, written and read back exactly.
+
+Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, and, when the
+trajectory was planned for a scene, the scene's task and seed. Text formats write each float as its shortest
+exact decimal (Python's ``repr``), so all three formats reload bit for bit.
+
+- ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``task``, ``seed``
+  when known.
+- ``.csv``: optional comment lines ``# task: NAME`` and ``# seed: N``, then a header row
+  ``time,<joint names...>`` and one row per waypoint.
+- ``.json``: an object with keys ``joint_names``, ``time``, ``positions`` (a list of rows), and optional ``task``,
+  ``seed``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from camp_warp.errors import InputError, JointNameError
+from camp_warp.types import Robot, Scene
+
+FORMATS = (".npz", ".csv", ".json")
+
+# The shortest timing is stretched by this factor so that, after the time stamps are rounded to float64, no
+# step's speed lands a rounding error above its limit.
+_TIMING_SLACK = 1.0 + 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A time-stamped joint trajectory, as written by ``save_trajectory`` and read by ``load_trajectory``."""
+
+    joint_names: tuple[str, ...]
+    time: np.ndarray        # (T,) [s] strictly increasing, from 0 for trajectories this module times
+    positions: np.ndarray   # (T, n) float64 [rad or m], columns in the order of ``joint_names``
+    task: str | None = None
+    seed: int | None = None
+
+    @property
+    def duration(self) -> float:
+        return float(self.time[-1] - self.time[0])
+
+    def __repr__(self) -> str:
+        where = f", task={self.task!r}, seed={self.seed}" if self.task is not None else ""
+        return (f"Trajectory({self.positions.shape[0]} waypoints x {len(self.joint_names)} joints, "
+                f"{self.duration:.3f} s{where})")
+
+
+def _suffix(path: Path) -> str:
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise InputError(f"{path}: unknown trajectory format {path.suffix or '(no suffix)'!r}; "
+                         f"use one of {', '.join(FORMATS)}")
+    return suffix
+
+
+def _units(robot: Robot) -> list[str]:
+    slide = robot.model.jnt_type[robot.joint_ids] == mujoco.mjtJoint.mjJNT_SLIDE
+    return ["m/s" if s else "rad/s" for s in slide]
+
+
+def _positions(robot: Robot, trajectory) -> np.ndarray:
+    try:
+        q = np.array(trajectory, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"a trajectory must be a numeric array (T, {robot.n}): {e}") from e
+    if q.ndim != 2 or q.shape[0] < 2 or q.shape[1] != robot.n:
+        raise InputError(f"a trajectory has shape (T >= 2, {robot.n}) for this robot's {robot.n} joints; "
+                         f"got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        row, col = np.argwhere(~np.isfinite(q))[0]
+        raise InputError(f"the trajectory holds a non-finite value (first at waypoint {row}, joint "
+                         f"{robot.joint_names[col]!r})")
+    return q
+
+
+def _time_stamps(robot: Robot, q: np.ndarray, duration: float | None) -> np.ndarray:
+    """Uniform time stamps (T,): the shortest that keep every joint within its velocity limit, or over ``duration``."""
+    limit = np.asarray(robot.velocity_limit, dtype=np.float64)
+    if np.any(~(limit > 0)):
+        k = int(np.flatnonzero(~(limit > 0))[0])
+        raise InputError(f"joint {robot.joint_names[k]!r} has velocity limit {limit[k]}; limits must be > 0")
+    step = np.abs(np.diff(q, axis=0)).max(axis=0)   # (n,) largest change of each joint between waypoints
+    segments = q.shape[0] - 1
+    shortest = float(np.max(step / limit)) * segments * _TIMING_SLACK
+    if duration is None:
+        if shortest == 0.0:
+            raise InputError("the trajectory does not move, so it has no shortest timing; give a duration")
+        return np.linspace(0.0, shortest, q.shape[0])
+    duration = float(duration)
+    if not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"duration must be a finite number of seconds > 0; got {duration}")
+    time = np.linspace(0.0, duration, q.shape[0])
+    speed = step / np.diff(time).min()   # (n,) peak speed of each joint
+    over = speed / limit
+    if np.any(over > _TIMING_SLACK):
+        k = int(np.argmax(over))
+        unit = _units(robot)[k]
+        others = int(np.sum(over > _TIMING_SLACK)) - 1
+        raise InputError(
+            f"duration {duration:g} s is too short: joint {robot.joint_names[k]!r} would move at "
+            f"{speed[k]:.4g} {unit}, {speed[k] - limit[k]:.4g} {unit} over its limit of {limit[k]:.4g} {unit} "
+            f"({over[k]:.3g} times the limit)" + (f"; {others} more joints exceed theirs" if others else "")
+            + f"; the shortest duration within every limit is {math.ceil(shortest * 1000) / 1000!r} s")
+    return time
+
+
+def save_trajectory(path, trajectory, robot: Robot, duration: float | None = None,
+                    scene: Scene | None = None) -> Trajectory:
+    """Writes a joint trajectory with time stamps to ``path``; the suffix picks the format.
+
+    Args:
+        path: destination ending in ``.npz``, ``.csv`` or ``.json``.
+        trajectory: joint positions (T, n) in the order of ``robot.joint_names``, e.g. ``PlanResult.trajectory``.
+        robot: the robot the trajectory is for (joint names and velocity limits).
+        duration: [s] total time, spread uniformly over the waypoints. None: the shortest uniform timing that
+            keeps every joint within ``robot.velocity_limit``, set by the largest per-step change of each joint.
+        scene: if given, its task and seed are recorded.
+
+    Returns:
+        The ``Trajectory`` that was written.
+
+    Raises:
+        InputError: an unknown suffix, a malformed trajectory, or a ``duration`` under which a joint would exceed
+            its velocity limit (the message names the joint, its speed, the excess, and the shortest duration).
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    q = _positions(robot, trajectory)
+    out = Trajectory(
+        joint_names=tuple(robot.joint_names),
+        time=_time_stamps(robot, q, duration),
+        positions=q,
+        task=None if scene is None else str(scene.task),
+        seed=None if scene is None else int(scene.seed),
+    )
+    path.parent.mkdir(parents=True, exist_ok=True)
+    {".npz": _write_npz, ".csv": _write_csv, ".json": _write_json}[suffix](path, out)
+    return out
+
+
+def _write_npz(path: Path, t: Trajectory) -> None:
+    arrays = {"joint_names": np.array(t.joint_names, dtype=str), "time": t.time, "positions": t.positions}
+    if t.task is not None:
+        arrays["task"] = np.array(t.task, dtype=str)
+    if t.seed is not None:
+        arrays["seed"] = np.array(t.seed, dtype=np.int64)
+    with open(path, "wb") as f:   # a file object, so that NumPy does not append a second suffix
+        np.savez(f, **arrays)
+
+
+def _write_csv(path: Path, t: Trajectory) -> None:
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        if t.task is not None:
+            f.write(f"# task: {t.task}\n")
+        if t.seed is not None:
+            f.write(f"# seed: {t.seed}\n")
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(("time",) + t.joint_names)
+        for ti, row in zip(t.time.tolist(), t.positions.tolist()):
+            w.writerow([repr(ti)] + [repr(x) for x in row])
+
+
+def _write_json(path: Path, t: Trajectory) -> None:
+    doc = {"joint_names": list(t.joint_names), "time": t.time.tolist(), "positions": t.positions.tolist()}
+    if t.task is not None:
+        doc["task"] = t.task
+    if t.seed is not None:
+        doc["seed"] = t.seed
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
+        f.write("\n")
+
+
+def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
+    """Reads a trajectory written by ``save_trajectory`` (or by hand in the same layout).
+
+    Args:
+        path: a ``.npz``, ``.csv`` or ``.json`` file.
+        robot: if given, the columns are reordered into ``robot.joint_names``.
+
+    Returns:
+        A ``Trajectory`` with float64 ``time`` (T,) and ``positions`` (T, n).
+
+    Raises:
+        InputError: an unknown suffix, a missing file, or a malformed one (missing keys or columns, ragged rows,
+            non-numeric or non-finite values, time stamps that do not increase); the message names the file.
+        JointNameError: with ``robot``, a joint in the file that the robot lacks, or a robot joint the file lacks.
+    """
+    path = Path(path)
+    suffix = _suffix(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such trajectory file")
+    names, time, positions, task, seed = {".npz": _read_npz, ".csv": _read_csv, ".json": _read_json}[suffix](path)
+    t = _checked(path, names, time, positions, task, seed)
+    return t if robot is None else _reordered(path, t, robot)
+
+
+def _read_npz(path: Path):
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise InputError(f"{path}: not a readable .npz file of plain arrays: {e}") from e
+    missing = [k for k in ("joint_names", "time", "positions") if k not in data]
+    if missing:
+        raise InputError(f"{path}: missing arrays {missing}; found {sorted(data)}")
+    names = data["joint_names"]
+    if names.dtype.kind != "U" or names.ndim != 1:
+        raise InputError(f"{path}: 'joint_names' must be a 1-D string array; got dtype {names.dtype}, "
+                         f"shape {names.shape}")
+    for key in ("time", "positions"):
+        if data[key].dtype.kind not in "fiu":
+            raise InputError(f"{path}: {key!r} must be numeric; got dtype {data[key].dtype}")
+    task = data.get("task")
+    seed = data.get("seed")
+    if task is not None and (task.dtype.kind != "U" or task.ndim != 0):
+        raise InputError(f"{path}: 'task' must be a 0-d string array; got dtype {task.dtype}, shape {task.shape}")
+    if seed is not None and (seed.dtype.kind not in "iu" or seed.ndim != 0):
+        raise InputError(f"{path}: 'seed' must be a 0-d integer array; got dtype {seed.dtype}, shape {seed.shape}")
+    return ([str(n) for n in names], data["time"], data["positions"],
+            None if task is None else str(task), None if seed is None else int(seed))
+
+
+def _read_csv(path: Path):
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"{path}: not a UTF-8 text file: {e}") from e
+    meta: dict[str, str] = {}
+    lines = text.splitlines()
+    body_start = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
+    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N"
+        key, sep, value = line[1:].partition(":")
+        if sep and key.strip() in ("task", "seed"):
+            meta[key.strip()] = value.strip()
+    rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
+            if r]
+    if not rows:
+        raise InputError(f"{path}: no header row; expected 'time,<joint names...>'")
+    header_line, header = rows[0]
+    if header[0].strip() != "time" or len(header) < 2:
+        raise InputError(f"{path}: line {header_line}: the header must be 'time,<joint names...>'; "
+                         f"got {','.join(header)!r}")
+    names = [h.strip() for h in header[1:]]
+    values = []
+    for line_no, r in rows[1:]:
+        if len(r) != len(header):
+            raise InputError(f"{path}: line {line_no} has {len(r)} columns; the header has {len(header)}")
+        try:
+            values.append([float(x) for x in r])
+        except ValueError:
+            col = next(c for c, x in enumerate(r) if not _is_float(x))
+            raise InputError(f"{path}: line {line_no}, column {header[col]!r}: {r[col]!r} is not a number") from None
+    if not values:
+        raise InputError(f"{path}: a header but no waypoint rows")
+    a = np.array(values, dtype=np.float64)
+    seed = meta.get("seed")
+    if seed is not None:
+        try:
+            seed = int(seed)
+        except ValueError:
+            raise InputError(f"{path}: '# seed:' must be an integer; got {seed!r}") from None
+    return names, a[:, 0], a[:, 1:], meta.get("task"), seed
+
+
+def _is_float(x: str) -> bool:
+    try:
+        float(x)
+    except ValueError:
+        return False
+    return True
+
+
+def _reject_constant(name: str):
+    raise ValueError(f"{name} is not a finite number")
+
+
+def _read_json(path: Path):
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
+    except (UnicodeDecodeError, ValueError) as e:
+        raise InputError(f"{path}: not valid JSON: {e}") from e
+    if not isinstance(doc, dict):
+        raise InputError(f"{path}: the top level must be an object with keys joint_names, time, positions; "
+                         f"got {type(doc).__name__}")
+    missing = [k for k in ("joint_names", "time", "positions") if k not in doc]
+    if missing:
+        raise InputError(f"{path}: missing keys {missing}; found {sorted(doc)}")
+    names = doc["joint_names"]
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise InputError(f"{path}: 'joint_names' must be a list of strings")
+    time = doc["time"]
+    if not isinstance(time, list) or not all(_is_number(x) for x in time):
+        raise InputError(f"{path}: 'time' must be a list of numbers")
+    positions = doc["positions"]
+    if not isinstance(positions, list) or not all(isinstance(r, list) for r in positions):
+        raise InputError(f"{path}: 'positions' must be a list of rows (lists of numbers)")
+    for i, r in enumerate(positions):
+        if len(r) != len(names):
+            raise InputError(f"{path}: positions row {i} has {len(r)} values; there are {len(names)} joint names")
+        if not all(_is_number(x) for x in r):
+            raise InputError(f"{path}: positions row {i} holds a value that is not a number")
+    task, seed = doc.get("task"), doc.get("seed")
+    if task is not None and not isinstance(task, str):
+        raise InputError(f"{path}: 'task' must be a string; got {task!r}")
+    if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+        raise InputError(f"{path}: 'seed' must be an integer; got {seed!r}")
+    return (names, np.array(time, dtype=np.float64),
+            np.array(positions, dtype=np.float64).reshape(len(positions), len(names)), task, seed)
+
+
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _checked(path: Path, names, time, positions, task, seed) -> Trajectory:
+    """The checks every format shares: names, shapes, finiteness and increasing time."""
+    names = tuple(names)
+    if not names or any(not n for n in names):
+        raise InputError(f"{path}: joint names must be non-empty; got {list(names)}")
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise InputError(f"{path}: joint names repeat: {dup}")
+    time = np.asarray(time, dtype=np.float64)
+    positions = np.asarray(positions, dtype=np.float64)
+    if time.ndim != 1 or time.shape[0] < 1:
+        raise InputError(f"{path}: time must have shape (T >= 1,); got {time.shape}")
+    if positions.shape != (time.shape[0], len(names)):
+        raise InputError(f"{path}: positions have shape {positions.shape}; expected ({time.shape[0]}, "
+                         f"{len(names)}) for {time.shape[0]} time stamps and {len(names)} joints")
+    if not np.all(np.isfinite(time)):
+        k = int(np.flatnonzero(~np.isfinite(time))[0])
+        raise InputError(f"{path}: time holds a non-finite value at waypoint {k}")
+    if not np.all(np.isfinite(positions)):
+        row, col = np.argwhere(~np.isfinite(positions))[0]
+        raise InputError(f"{path}: positions hold a non-finite value at waypoint {row}, joint {names[col]!r}")
+    if np.any(np.diff(time) <= 0):
+        k = int(np.flatnonzero(np.diff(time) <= 0)[0])
+        raise InputError(f"{path}: time must increase; waypoint {k + 1} has time {time[k + 1]!r} after {time[k]!r}")
+    return Trajectory(names, time, positions, task, seed)
+
+
+def _reordered(path: Path, t: Trajectory, robot: Robot) -> Trajectory:
+    unknown = [n for n in t.joint_names if n not in robot.joint_names]
+    missing = [n for n in robot.joint_names if n not in t.joint_names]
+    if unknown or missing:
+        parts = []
+        if unknown:
+            parts.append(f"joints the robot does not have: {unknown}")
+        if missing:
+            parts.append(f"robot joints the file lacks: {missing}")
+        raise JointNameError(f"{path}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
+    order = [t.joint_names.index(n) for n in robot.joint_names]
+    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed)

@@ -1,0 +1,508 @@
+"""Pictures of a trajectory in its scene: MuJoCo frames (PNG) and animations (GIF), and a matplotlib plot of the
+wrist and fingertip traces over the obstacles (the paper's Fig. 5).
+
+Frames go through MuJoCo's offscreen renderer (``mujoco.Renderer``), which needs an OpenGL backend chosen by the
+``MUJOCO_GL`` environment variable when ``mujoco`` is first imported. A set ``MUJOCO_GL`` is respected; when it is
+unset, ``egl`` and then ``osmesa`` are tried (headless). ``camp_warp`` imports ``mujoco`` itself, so when the
+backend that ``mujoco`` picked at import is not the one wanted, the frames are rendered in a fresh Python process
+started with the wanted ``MUJOCO_GL``. The trace plot needs no OpenGL.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from camp_warp.collision import forward_kinematics, site_positions
+from camp_warp.errors import CampError, InputError
+from camp_warp.export import Trajectory
+from camp_warp.scene_io import scene_spec
+from camp_warp.types import Robot, Scene
+
+_GL_HELP = (
+    "Headless rendering needs MUJOCO_GL=egl (Debian packages libegl1, libegl-mesa0 and libgl1-mesa-dri, or an "
+    "NVIDIA driver) or MUJOCO_GL=osmesa (Debian package libosmesa6). Set it in the environment before Python "
+    "starts, e.g. `MUJOCO_GL=egl python script.py`: MuJoCo reads it when mujoco is first imported"
+)
+_FLOOR = "camp_render_floor"
+_CONTEXT_FAILED = 3   # exit status of the rendering process when no OpenGL context could be made
+_VIEW_KEYS = ("lookat", "distance", "azimuth", "elevation")
+_SIDE_ANGLE = 60.0    # [deg] default views look this far off the line from the robot's base to the obstacles
+_ELEVATION = 25.0     # [deg] and from this far above the horizon
+# The rendering process: ``_render_job`` on a folder written by ``_render_elsewhere``.
+_JOB = f"""\
+import sys
+try:
+    import mujoco
+except Exception as e:   # with some backends a missing system library already breaks the import
+    print(f"import mujoco: {{type(e).__name__}}: {{e}}", file=sys.stderr)
+    sys.exit({_CONTEXT_FAILED})
+from camp_warp.render import _render_job
+sys.exit(_render_job(sys.argv[1]))
+"""
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Trajectory input
+
+
+def _joint_path(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (T, n) in the robot's joint order and times (T,) of an array or a ``Trajectory``."""
+    if isinstance(trajectory, Trajectory):
+        missing = set(robot.joint_names) - set(trajectory.joint_names)
+        if missing:
+            raise InputError(f"the trajectory lacks the robot joints {sorted(missing)}")
+        order = [trajectory.joint_names.index(n) for n in robot.joint_names]
+        return trajectory.positions[:, order], np.asarray(trajectory.time, float)
+    try:
+        q = np.asarray(trajectory, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"a trajectory must be a numeric array (T, {robot.n}): {e}") from e
+    if q.ndim == 1:
+        q = q[None]
+    if q.ndim != 2 or q.shape[1] != robot.n or q.shape[0] < 1:
+        raise InputError(f"a trajectory has shape (T, {robot.n}) for this robot's {robot.n} joints; got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InputError("the trajectory holds a non-finite value")
+    return q, np.arange(q.shape[0], dtype=float)
+
+
+def _resample(q: np.ndarray, time: np.ndarray, count: int) -> np.ndarray:
+    """``count`` configurations (count, n) at evenly spaced times, linear in joint space between waypoints."""
+    if q.shape[0] == 1:
+        return np.repeat(q, count, axis=0)
+    t = np.linspace(time[0], time[-1], count)
+    return np.stack([np.interp(t, time, q[:, j]) for j in range(q.shape[1])], axis=1)
+
+
+def _count(name: str, value) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError(f"{name} must be a positive integer; got {value!r}")
+    return int(value)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The rendering model and its camera
+
+
+def _render_model(scene: Scene, width: int, height: int) -> mujoco.MjModel:
+    """The scene's MJCF with a sky, a floor (drawn only), a light and an offscreen buffer of the image size."""
+    key = f"render_model:{width}x{height}"
+    if key in scene._cache:
+        return scene._cache[key]
+    spec = scene_spec(scene)
+    spec.visual.global_.offwidth = max(width, spec.visual.global_.offwidth)
+    spec.visual.global_.offheight = max(height, spec.visual.global_.offheight)
+    spec.add_texture(name="camp_render_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.93, 0.95, 0.98], rgb2=[0.72, 0.78, 0.86],
+                     width=256, height=1536)
+    if not any(o.type == "plane" for o in scene.obstacles):
+        spec.add_texture(name="camp_render_grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                         builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.86, 0.87, 0.88],
+                         rgb2=[0.78, 0.79, 0.81], width=256, height=256)
+        mat = spec.add_material(name="camp_render_grid", texrepeat=[4, 4], texuniform=True)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "camp_render_grid"
+        reach = [float(np.abs(o.pos[:2]).max() + np.linalg.norm(o.size)) for o in scene.obstacles]
+        half = 1.2 * max([scene.robot.model.stat.extent, *reach])
+        floor = spec.worldbody.add_geom(name=_FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, half, 0.05],
+                                        material="camp_render_grid")
+        floor.contype = 0      # drawn only: the floor takes no part in any contact
+        floor.conaffinity = 0
+    if not spec.lights:   # no shadows: software OpenGL (llvmpipe) speckles the floor with shadow-map acne
+        spec.worldbody.add_light(name="camp_render_light", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                                 pos=[0.0, 0.0, 3.0], dir=[0.3, 0.2, -1.0], diffuse=[0.6, 0.6, 0.6],
+                                 castshadow=False)
+    model = spec.compile()
+    scene._cache[key] = model
+    return model
+
+
+def _qpos(model: mujoco.MjModel, robot: Robot, q: np.ndarray) -> np.ndarray:
+    qpos = np.tile(model.qpos0, (q.shape[0], 1))
+    qpos[:, robot.qpos_adr] = q
+    return qpos
+
+
+def _default_view(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, width: int, height: int) -> dict:
+    """A free camera that sees every non-plane geom in every configuration, from beside the robot.
+
+    The camera looks at the centre of the geoms' bounding box from far enough that its bounding sphere fits the
+    narrower field of view, and from ``_SIDE_ANGLE`` off the line from the robot's base to the obstacles, so that
+    the obstacles are seen at an angle rather than edge-on or face-on.
+    """
+    data = mujoco.MjData(model)
+    nonplane = model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
+    box_center, box_half = model.geom_aabb[nonplane, :3], model.geom_aabb[nonplane, 3:]   # local frames
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for qp in qpos[np.unique(np.linspace(0, len(qpos) - 1, min(len(qpos), 16)).astype(int))]:
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(model, data)
+        rot = data.geom_xmat[nonplane].reshape(-1, 3, 3)
+        c = data.geom_xpos[nonplane] + np.einsum("gij,gj->gi", rot, box_center)
+        r = np.einsum("gij,gj->gi", np.abs(rot), box_half)
+        lo, hi = np.minimum(lo, (c - r).min(axis=0)), np.maximum(hi, (c + r).max(axis=0))
+    center = (lo + hi) / 2
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.1)
+    half_fovy = math.radians(model.vis.global_.fovy) / 2
+    half_fov = min(half_fovy, math.atan(math.tan(half_fovy) * width / height))
+    base = data.xpos[robot.model.jnt_bodyid[robot.joint_ids[0]]]
+    robot_geom = np.isin(model.geom_bodyid, np.flatnonzero(robot.body_dofs.any(axis=1)))
+    obstacle = nonplane & ~robot_geom & (model.geom_bodyid == 0)
+    azimuth = _side_azimuth(base, data.geom_xpos[obstacle])
+    return {"lookat": center.tolist(), "distance": radius / math.sin(half_fov), "azimuth": azimuth,
+            "elevation": -_ELEVATION}
+
+
+def _side_azimuth(base: np.ndarray, obstacles: np.ndarray) -> float:
+    """[deg] MuJoCo's azimuth (the viewing direction) of the default view, from the robot base (3,) and the
+    obstacle positions (k, 3)."""
+    if len(obstacles) == 0:
+        return 135.0
+    toward = np.mean(obstacles, axis=0) - base
+    return math.degrees(math.atan2(toward[1], toward[0])) + _SIDE_ANGLE
+
+
+def _camera(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, camera, width: int, height: int) -> dict:
+    """The camera as plain data: ``{"name": ...}`` for a model camera, else a free camera's view."""
+    if isinstance(camera, str):
+        if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
+            names = [model.camera(i).name for i in range(model.ncam)]
+            raise InputError(f"unknown camera {camera!r}; the scene's cameras are {names}")
+        return {"name": camera}
+    view = _default_view(model, robot, qpos, width, height)
+    if camera is None:
+        return view
+    if isinstance(camera, mujoco.MjvCamera):
+        return {"lookat": list(map(float, camera.lookat)), "distance": float(camera.distance),
+                "azimuth": float(camera.azimuth), "elevation": float(camera.elevation)}
+    if isinstance(camera, Mapping):
+        unknown = set(camera) - set(_VIEW_KEYS)
+        if unknown:
+            raise InputError(f"unknown camera keys {sorted(unknown)}; a camera mapping takes {list(_VIEW_KEYS)}")
+        view.update({k: (list(map(float, v)) if k == "lookat" else float(v)) for k, v in camera.items()})
+        return view
+    raise InputError(f"camera must be None, a camera name, a mujoco.MjvCamera or a mapping with keys "
+                     f"{list(_VIEW_KEYS)}; got {type(camera).__name__}")
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# OpenGL backends
+
+
+def _imported_backend() -> str | None:
+    """The backend whose context ``mujoco.Renderer`` makes in this process (fixed when mujoco was imported)."""
+    cls = getattr(mujoco, "GLContext", None)
+    module = getattr(cls, "__module__", "")
+    return module.rsplit(".", 1)[-1] if module.startswith("mujoco.") and "gl_context" not in module else None
+
+
+def _candidates() -> list[str]:
+    wanted = os.environ.get("MUJOCO_GL", "").strip().lower()
+    if wanted:
+        return [wanted]
+    if platform.system() == "Linux":
+        return ["egl", "osmesa"]
+    return [_imported_backend() or "default"]   # macOS and Windows: MuJoCo's own default works headless
+
+
+_working: list[str] = []   # the backend that last rendered, tried first next time
+
+
+class _NoContext(Exception):
+    """No OpenGL context could be made with one backend."""
+
+
+def _render_here(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int) -> np.ndarray:
+    """Frames (F, height, width, 3) uint8 through ``mujoco.Renderer`` in this process."""
+    try:
+        renderer = mujoco.Renderer(model, height, width)
+    except Exception as e:   # each backend fails its own way (ImportError, FatalError, AttributeError, ...)
+        raise _NoContext(f"{type(e).__name__}: {e}") from e
+    with renderer:
+        data = mujoco.MjData(model)
+        cam = camera.get("name")
+        if cam is None:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = camera["lookat"]
+            cam.distance, cam.azimuth, cam.elevation = camera["distance"], camera["azimuth"], camera["elevation"]
+        frames = np.empty((len(qpos), height, width, 3), np.uint8)
+        for i, qp in enumerate(qpos):
+            data.qpos[:] = qp
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=cam)
+            renderer.render(out=frames[i])
+    return frames
+
+
+def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int,
+                      height: int) -> np.ndarray:
+    """``_render_here`` in a fresh Python process whose mujoco is imported with ``MUJOCO_GL=backend``."""
+    env = dict(os.environ, MUJOCO_GL=backend)
+    if backend in ("egl", "osmesa"):
+        env["PYOPENGL_PLATFORM"] = backend
+    env["PYTHONPATH"] = os.pathsep.join([p for p in sys.path if p] + [env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    with tempfile.TemporaryDirectory(prefix="camp_render_") as tmp:
+        work = Path(tmp)
+        mujoco.mj_saveModel(model, str(work / "model.mjb"), None)
+        np.save(work / "qpos.npy", qpos)
+        (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height}))
+        proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
+                              check=False)
+        if proc.returncode == _CONTEXT_FAILED:
+            raise _NoContext(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "no message")
+        if proc.returncode != 0:
+            raise CampError(f"rendering with MUJOCO_GL={backend} in a separate process failed "
+                            f"(exit status {proc.returncode}):\n{proc.stderr[-4000:]}")
+        return np.load(work / "frames.npy")
+
+
+def _render_job(work: str) -> int:
+    """Entry point of the rendering process: reads a job written by ``_render_elsewhere``, writes its frames."""
+    work = Path(work)
+    job = json.loads((work / "job.json").read_text())
+    model = mujoco.MjModel.from_binary_path(str(work / "model.mjb"))
+    try:
+        frames = _render_here(model, np.load(work / "qpos.npy"), job["camera"], job["width"], job["height"])
+    except _NoContext as e:
+        print(e, file=sys.stderr)
+        return _CONTEXT_FAILED
+    np.save(work / "frames.npy", frames)
+    return 0
+
+
+def _render(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int) -> np.ndarray:
+    """Frames (F, height, width, 3) uint8 with the first backend that works."""
+    candidates = _candidates()
+    order = [b for b in _working if b in candidates] + [b for b in candidates if b not in _working]
+    failures = []
+    for backend in order:
+        try:
+            if backend == _imported_backend() or backend == "default":
+                frames = _render_here(model, qpos, camera, width, height)
+            else:
+                frames = _render_elsewhere(backend, model, qpos, camera, width, height)
+        except _NoContext as e:
+            failures.append(f"MUJOCO_GL={backend}: {e}")
+            continue
+        _working[:] = [backend]
+        return frames
+    only = " (MUJOCO_GL is set, so no other backend was tried)" if os.environ.get("MUJOCO_GL", "").strip() else ""
+    raise CampError("no OpenGL backend could render (" + "; ".join(failures) + ")" + only + ". " + _GL_HELP)
+
+
+@functools.lru_cache(maxsize=1)
+def gl_backend() -> str | None:
+    """The ``MUJOCO_GL`` backend that rendering uses here, or None when none works (probed once per process)."""
+    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    try:
+        _render(model, model.qpos0[None], {"lookat": [0, 0, 0], "distance": 1, "azimuth": 0, "elevation": 0}, 8, 8)
+    except CampError:
+        return None
+    return _working[0]
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Public functions
+
+
+def _frames(scene: Scene, trajectory, n_frames: int, width: int, height: int, camera) -> np.ndarray:
+    n_frames = _count("n_frames", n_frames)
+    width, height = _count("width", width), _count("height", height)
+    q, time = _joint_path(scene.robot, trajectory)
+    model = _render_model(scene, width, height)
+    qpos = _qpos(model, scene.robot, _resample(q, time, n_frames))
+    view = _camera(model, scene.robot, qpos, camera, width, height)
+    return _render(model, qpos, view, width, height)
+
+
+def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: int = 640, height: int = 480,
+                  camera=None) -> list[Path]:
+    """Renders ``n_frames`` pictures of the trajectory in its scene as PNG files.
+
+    Args:
+        scene: the scene (robot and obstacles) the trajectory moves in.
+        trajectory: joint positions (T, n) in ``scene.robot.joint_names`` order, or a ``Trajectory`` (whose time
+            stamps are then used).
+        out_dir: folder for ``frame_000.png``, ``frame_001.png``, ...; created if missing.
+        n_frames: pictures at evenly spaced times from start to end, interpolated linearly between waypoints.
+        width, height: image size in pixels.
+        camera: None for a free camera that frames the robot and the obstacles; a camera name of the scene's
+            MJCF; a ``mujoco.MjvCamera``; or a mapping with some of ``lookat``, ``distance``, ``azimuth``,
+            ``elevation`` that overrides the default view (MuJoCo's free-camera conventions, degrees).
+
+    Returns:
+        The paths of the PNG files, in time order.
+
+    Raises:
+        CampError: no OpenGL backend works (the message says how to set ``MUJOCO_GL``).
+        InputError: a malformed trajectory, size or camera.
+    """
+    from PIL import Image
+
+    frames = _frames(scene, trajectory, n_frames, width, height, camera)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    digits = max(3, len(str(len(frames) - 1)))
+    paths = []
+    for i, frame in enumerate(frames):
+        path = out_dir / f"frame_{i:0{digits}d}.png"
+        Image.fromarray(frame).save(path)
+        paths.append(path)
+    return paths
+
+
+def render_animation(scene: Scene, trajectory, path, n_frames: int = 40, width: int = 320, height: int = 240,
+                     camera=None, fps: float = 10.0) -> Path:
+    """Renders the trajectory as an animated GIF that loops.
+
+    Arguments as for ``render_frames``; ``path`` is the GIF file and ``fps`` its frame rate. The GIF format
+    merges consecutive frames that are identical into one frame shown for longer.
+
+    Returns:
+        ``path``.
+    """
+    from PIL import Image
+
+    if not (isinstance(fps, (int, float)) and fps > 0):
+        raise InputError(f"fps must be a number > 0; got {fps!r}")
+    frames = _frames(scene, trajectory, n_frames, width, height, camera)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images = [Image.fromarray(f) for f in frames]
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
+                   duration=max(20, round(1000 / fps)), loop=0)
+    return path
+
+
+def _rotation(quat) -> np.ndarray:
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, float))
+    return mat.reshape(3, 3)
+
+
+def _sphere_grid(radius: float, n: int = 13):
+    u, v = np.meshgrid(np.linspace(0, 2 * np.pi, n), np.linspace(0, np.pi, (n + 1) // 2))
+    return radius * np.stack([np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)], axis=-1)
+
+
+def _obstacle_surfaces(o) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """An obstacle as polygons (each (k, 3)) and grids (each (a, b, 3)) in its local frame."""
+    polys, grids = [], []
+    size = np.asarray(o.size, float)
+    if o.type == "box":
+        corners = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]) * size
+        faces = [[0, 1, 3, 2], [4, 5, 7, 6], [0, 1, 5, 4], [2, 3, 7, 6], [0, 2, 6, 4], [1, 3, 7, 5]]
+        polys += [corners[f] for f in faces]
+    elif o.type == "sphere":
+        grids.append(_sphere_grid(size[0]))
+    elif o.type in ("cylinder", "capsule"):
+        r, h = size[0], size[1]
+        u, z = np.meshgrid(np.linspace(0, 2 * np.pi, 17), np.array([-h, h]))
+        grids.append(np.stack([r * np.cos(u), r * np.sin(u), z], axis=-1))
+        if o.type == "capsule":
+            grids += [_sphere_grid(r) + [0, 0, s * h] for s in (-1, 1)]
+        else:
+            ring = np.stack([r * np.cos(u[0]), r * np.sin(u[0]), np.zeros_like(u[0])], axis=-1)
+            polys += [ring + [0, 0, s * h] for s in (-1, 1)]
+    elif o.type == "mesh":
+        v = np.asarray(o.vertices, float)
+        polys += [v[f] for f in np.asarray(o.faces, int)]
+    return polys, grids
+
+
+def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int = 800, height: int = 640,
+                title: str | None = None) -> Path:
+    """A 3-D plot of the wrist (palm site) and fingertip traces over the scene's obstacles, with the robot's
+    capsules at the start and at the goal drawn as ghost segments (like Fig. 5 of the CAMP paper).
+
+    Args:
+        scene: the scene the trajectory moves in.
+        trajectory: joint positions (T, n) or a ``Trajectory``.
+        path: the image file; its suffix picks the format (``.png``, ``.pdf``, ``.svg``, ...).
+        n_samples: configurations along the trajectory whose site positions make the traces.
+        width, height: figure size in pixels (at 100 dpi).
+        title: the figure's title (default: task and seed).
+
+    Returns:
+        ``path``.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    robot = scene.robot
+    q, time = _joint_path(robot, trajectory)
+    dense = _resample(q, time, _count("n_samples", n_samples))
+    names = [robot.palm_site, *robot.fingertip_sites]
+    traces = site_positions(robot, dense, names=names)       # (S, nsite, 3)
+    kin = forward_kinematics(robot, np.stack([q[0], q[-1]]))
+    ghosts = np.stack([kin["capsule_p0"], kin["capsule_p1"]], axis=2)   # (2, ncapsule, 2, 3)
+
+    fig = Figure(figsize=(_count("width", width) / 100, _count("height", height) / 100), dpi=100,
+                 layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(projection="3d")
+    points = [traces.reshape(-1, 3), ghosts.reshape(-1, 3)]
+    planes = []
+    for o in scene.obstacles:
+        rot, pos = _rotation(o.quat), np.asarray(o.pos, float)
+        color = tuple(o.rgba[:3])
+        if o.type == "plane":
+            planes.append((rot, pos, color))
+            continue
+        polys, grids = _obstacle_surfaces(o)
+        polys = [p @ rot.T + pos for p in polys]
+        grids = [g @ rot.T + pos for g in grids]
+        if polys:
+            ax.add_collection3d(Poly3DCollection(polys, facecolors=color + (0.18,), edgecolors=color + (0.8,),
+                                                 linewidths=0.6))
+        for g in grids:
+            ax.plot_surface(g[..., 0], g[..., 1], g[..., 2], color=color + (0.18,), edgecolor=color + (0.5,),
+                            linewidth=0.3, shade=False)
+        points += polys + [g.reshape(-1, 3) for g in grids]
+    pts = np.concatenate(points)
+    center = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    half = max(float((pts.max(axis=0) - pts.min(axis=0)).max()) / 2, 0.05) * 1.05
+    for rot, pos, color in planes:   # a half-space's surface, clipped to the plotted cube
+        local = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]]) * 2 * half
+        ax.add_collection3d(Poly3DCollection([local @ rot.T + pos], facecolors=color + (0.12,),
+                                             edgecolors=color + (0.4,)))
+
+    for k, (label, color) in enumerate([("start", "0.45"), ("goal", "tab:green")]):
+        ax.add_collection3d(Line3DCollection(ghosts[k], colors=color, linewidths=2.0, alpha=0.7, label=label))
+    palette = ["tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+    for s, name in enumerate(names):   # the palm first, drawn as the wrist
+        color = "tab:blue" if s == 0 else palette[(s - 1) % len(palette)]
+        ax.plot(traces[:, s, 0], traces[:, s, 1], traces[:, s, 2], color=color, linewidth=2.4 if s == 0 else 1.2,
+                label=f"{name} (wrist)" if s == 0 else name)
+        ax.scatter(*traces[[0, -1], s].T, color=color, s=10)
+
+    ax.set_xlim(center[0] - half, center[0] + half)
+    ax.set_ylim(center[1] - half, center[1] + half)
+    ax.set_zlim(center[2] - half, center[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_zlabel("z [m]")
+    ax.set_title(title if title is not None else f"{scene.task}, seed {scene.seed}")
+    fig.legend(loc="outside right upper", fontsize=7)
+    # The side view of the rendered frames: matplotlib's azimuth is where the camera is, MuJoCo's where it looks.
+    base = kin["xpos"][0, robot.model.jnt_bodyid[robot.joint_ids[0]]]
+    obstacles = np.array([o.pos for o in scene.obstacles if o.type != "plane"], float).reshape(-1, 3)
+    ax.view_init(elev=_ELEVATION, azim=_side_azimuth(base, obstacles) + 180.0)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path)
+    return path

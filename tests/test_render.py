@@ -1,0 +1,88 @@
+import numpy as np
+import pytest
+from PIL import Image
+
+import camp_warp as cw
+from camp_warp.export import save_trajectory
+from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+NO_GL = ("no OpenGL backend for MuJoCo's offscreen renderer: install the Debian packages libegl1, libegl-mesa0 "
+         "and libgl1-mesa-dri (MUJOCO_GL=egl) or libosmesa6 (MUJOCO_GL=osmesa)")
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return cw.make_scene("wall_traversal", 0)
+
+
+@pytest.fixture(scope="module")
+def line(scene):
+    return np.linspace(scene.q_start, scene.q_goal, 30)
+
+
+@pytest.fixture(scope="module")
+def gl():
+    backend = gl_backend()
+    if backend is None:
+        pytest.skip(NO_GL)
+    return backend
+
+
+def assert_not_blank(image: Image.Image, min_colours: int = 20):
+    pixels = np.asarray(image.convert("RGB"), dtype=float)
+    assert pixels.std() > 10.0
+    assert len(np.unique(pixels.reshape(-1, 3), axis=0)) >= min_colours
+
+
+def test_frames_are_pngs_of_the_requested_size(tmp_path, scene, line, gl):
+    paths = render_frames(scene, line, tmp_path / "frames", n_frames=3, width=96, height=72)
+    assert [p.name for p in paths] == ["frame_000.png", "frame_001.png", "frame_002.png"]
+    images = []
+    for p in paths:
+        assert p.read_bytes()[:8] == PNG_SIGNATURE
+        with Image.open(p) as im:
+            assert im.format == "PNG" and im.size == (96, 72)
+            assert_not_blank(im)
+            images.append(np.asarray(im.convert("RGB")))
+    assert not np.array_equal(images[0], images[-1])   # the arm moved
+
+
+def test_camera_mapping_changes_the_view(tmp_path, scene, line, gl):
+    default = render_frames(scene, line[:1], tmp_path / "a", n_frames=1, width=64, height=48)[0]
+    turned = render_frames(scene, line[:1], tmp_path / "b", n_frames=1, width=64, height=48,
+                           camera={"azimuth": 0.0, "elevation": -60.0})[0]
+    a, b = (np.asarray(Image.open(p).convert("RGB")) for p in (default, turned))
+    assert not np.array_equal(a, b)
+
+
+def test_animation_has_the_frame_count(tmp_path, scene, line, gl):
+    path = render_animation(scene, line, tmp_path / "motion.gif", n_frames=5, width=64, height=48, fps=5)
+    with Image.open(path) as im:
+        assert im.format == "GIF" and im.size == (64, 48)
+        assert im.n_frames == 5
+        im.seek(2)
+        assert_not_blank(im, min_colours=8)
+
+
+def test_unknown_camera_is_rejected_before_rendering(tmp_path, scene, line):
+    with pytest.raises(cw.InputError, match="unknown camera 'nowhere'"):
+        render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24, camera="nowhere")
+    with pytest.raises(cw.InputError, match="unknown camera keys"):
+        render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24, camera={"zoom": 2})
+
+
+def test_failed_backend_says_how_to_set_mujoco_gl(tmp_path, scene, line, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "no_such_backend")
+    with pytest.raises(cw.CampError, match="MUJOCO_GL=no_such_backend.*MUJOCO_GL=egl"):
+        render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24)
+
+
+def test_trace_plot_is_a_non_blank_png(tmp_path, scene, line):
+    timed = save_trajectory(tmp_path / "line.npz", line, scene.robot, scene=scene)
+    for name, trajectory in [("array.png", line), ("timed.png", timed)]:
+        path = plot_traces(scene, trajectory, tmp_path / name, n_samples=60, width=400, height=320)
+        assert path.read_bytes()[:8] == PNG_SIGNATURE
+        with Image.open(path) as im:
+            assert im.size == (400, 320)
+            assert_not_blank(im, min_colours=50)
