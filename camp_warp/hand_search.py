@@ -48,6 +48,16 @@ class BatchChecker:
         own = ds.numpy().min(axis=1) > 0.0 if r.npair else np.ones(len(q), bool)
         return within & (d.numpy().min(axis=1) > self.margin) & own
 
+    def clearance(self, q: np.ndarray, scene_index: np.ndarray, capsules: np.ndarray) -> np.ndarray:
+        """(B,) smallest environment distance of the selected capsules (a bool mask) for configurations q."""
+        dev = self.ra.device
+        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
+        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
+        self.launches += 3
+        return d.numpy()[:, capsules].min(axis=1)
+
     def repel(self, q: np.ndarray, scene_index: np.ndarray, joints: np.ndarray, iterations: int = 4,
               margin: float = 0.008, max_step: float = 0.08) -> np.ndarray:
         """Moves the given joints of configurations q (B, n) out of collision by a few gradient steps on the
@@ -238,9 +248,29 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
     return found
 
 
+RELAX_ROUNDS = 3   # fresh local searches for a run of blocked windows that found no repair
+
+
+def _node_checks(paths: list[np.ndarray], scene_of, live, checker) -> list[np.ndarray]:
+    """Per live path (2L-1 nodes): (2L-2,) bool, whether each gap between consecutive nodes is free, judged at
+    both its ends and its midpoint; all paths in one check."""
+    q = np.concatenate([np.vstack([paths[g], 0.5 * (paths[g][:-1] + paths[g][1:])]) for g in live])
+    per = 2 * len(paths[live[0]]) - 1
+    ok = checker.free(q, np.repeat(scene_of[live], per)).reshape(len(live), per)
+    n = len(paths[live[0]])
+    node_ok, gap_ok = ok[:, :n], ok[:, n:]
+    return [gap_ok[k] & node_ok[k, :-1] & node_ok[k, 1:] for k in range(len(live))]
+
+
 def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
                        checker: BatchChecker, options: PlanOptions, rngs) -> HandSearchResult:
-    """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints)."""
+    """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints).
+
+    Window w joins layers w and w+1 through their midpoint. It is blocked when the midpoint collides, or when
+    the straight joint-space segment between the midpoint and either layer does (checked at its middle: the
+    candidate is later interpolated through these points). Consecutive blocked windows share layers, so each
+    run of them is replanned as one local window (``_relax``) and spliced back whole.
+    """
     g_count, n_layers, _ = layers.shape
     paths: list[np.ndarray | None] = []
     for g in range(g_count):
@@ -254,78 +284,131 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
         paths.append(nodes)
     blocked = np.zeros(g_count, int)
     repaired = np.zeros(g_count, int)
-    # All midpoints of all guides in one check.
     live = [g for g in range(g_count) if paths[g] is not None]
+    runs = []    # (g, first window, last window)
     if live:
-        mids = np.concatenate([paths[g][1::2] for g in live])
-        mid_scene = np.repeat(scene_of[live], n_layers - 1)
-        ok = checker.free(mids, mid_scene).reshape(len(live), n_layers - 1)
-    windows = [(g, w) for k, g in enumerate(live) for w in np.flatnonzero(~ok[k])]
-    for g, _w in windows:
-        blocked[g] += 1
-    if windows:
-        fixes = _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers)
-        for (g, w), fix in zip(windows, fixes):
+        for g, gaps in zip(live, _node_checks(paths, scene_of, live, checker)):
+            bad = ~(gaps[0::2] & gaps[1::2])                  # per window: both of its half gaps
+            blocked[g] = int(bad.sum())
+            w = 0
+            while w < n_layers - 1:
+                if bad[w]:
+                    end = w
+                    while end + 1 < n_layers - 1 and bad[end + 1]:
+                        end += 1
+                    runs.append((g, w, end))
+                    w = end + 1
+                else:
+                    w += 1
+    failed = {g for g, _, _ in runs}
+    if runs:
+        fixes = _relax(paths, runs, scene_of, robot, checker, options, rngs)
+        done = {}
+        for (g, w0, w1), fix in zip(runs, fixes):
+            done.setdefault(g, []).append(fix)
             if fix is not None:
-                paths[g][2 * w: 2 * w + 3] = fix
-                repaired[g] += 1
-    # A candidate is complete when every node and the midpoint between every two consecutive nodes is free
-    # (repairs of two adjacent windows share a layer, so the spliced path is checked whole).
-    live = [g for g in range(g_count) if paths[g] is not None and repaired[g] == blocked[g]]
+                paths[g][2 * w0: 2 * w1 + 3] = fix
+                repaired[g] += w1 - w0 + 1
+        failed = {g for g, fx in done.items() if any(f is None for f in fx)}
+    # A candidate is complete when every node and the midpoint between every two consecutive nodes is free.
+    live = [g for g in range(g_count) if paths[g] is not None and g not in failed]
     complete = set()
     if live:
-        q = np.concatenate([np.vstack([paths[g], 0.5 * (paths[g][:-1] + paths[g][1:])]) for g in live])
-        per = 2 * (2 * n_layers - 1) - 1
-        ok = checker.free(q, np.repeat(scene_of[live], per)).reshape(len(live), per).all(axis=1)
-        complete = {g for g, good in zip(live, ok) if good}
+        complete = {g for g, gaps in zip(live, _node_checks(paths, scene_of, live, checker)) if gaps.all()}
     paths = [p if g in complete else None for g, p in enumerate(paths)]
     return HandSearchResult(paths, np.array([h is not None for h in hands]), repaired, blocked)
 
 
-def _relax(paths, windows, scene_of, robot, checker, options, rngs, n_layers):
-    """For each blocked window, the first joint (hand, arm offset) sample that clears it, or None.
+def _relax(paths, runs, scene_of, robot, checker, options, rngs):
+    """Replans each run of blocked windows: new nodes 2*w0 .. 2*w1+2, or None where no repair was found.
 
-    All windows of all guides are sampled, pushed out of collision and checked together (one batch each).
+    A layered local search, the window's analogue of the Hand-RRT: node k of the run is sampled around its
+    original (hand perturbed, arm offset |delta| <= b_a from the reference), pushed out of collision, and kept
+    when it is free, the segment from a kept node k-1 (its parent) is free at its middle, and the hand moves at
+    most a step; the last node must also reach the node after the run. The nodes before and after the run are
+    the unchanged anchors; the start and the goal stay fixed. Stage k of every run is sampled, pushed and checked
+    in one batch.
     """
-    na = robot.n_arm
+    na, n = robot.n_arm, robot.n
     m = options.relaxation_samples
     bound = options.arm_offset_bound if options.arm_relaxation else 0.0
+    step = options.hand_step
     lo, hi = robot.lower, robot.upper
-    samples, bases = [], []
-    for g, w in windows:
-        rng = rngs[g]
-        base = paths[g][2 * w: 2 * w + 3]                    # l, l+1/2, l+1
-        x = np.repeat(base[None], m, axis=0).copy()
-        # Perturbations of every size from none to the full bound, so that small repairs are found too.
-        scale = rng.uniform(0.0, 1.0, (m, 1, 1))
-        x[:, :, na:] += scale * rng.normal(0, 0.5 * options.hand_step, (m, 3, robot.n_hand))
-        x[:, :, :na] += scale * rng.uniform(-bound, bound, (m, 3, na))
-        samples.append(np.clip(x, lo, hi))
-        bases.append(base)
-    # Push every window configuration out of collision (arm offsets too, when relaxation is on), in one batch.
-    joints = np.arange(robot.n) if options.arm_relaxation else np.arange(na, robot.n)
-    flat = np.concatenate([x.reshape(-1, robot.n) for x in samples])
-    scen = np.concatenate([np.full(m * 3, scene_of[g]) for g, _ in windows])
-    pushed = checker.repel(flat, scen, joints).reshape(len(windows), m, 3, robot.n)
-    tests, steps = [], []
-    for k, (g, w) in enumerate(windows):
-        x, base, nodes = pushed[k], bases[k], paths[g]
-        x[:, :, :na] = np.clip(x[:, :, :na], base[None, :, :na] - bound, base[None, :, :na] + bound)
-        if w == 0:                     # the start stays where it is
-            x[:, 0] = base[0]
-        if w == n_layers - 2:          # and so does the goal
-            x[:, 2] = base[2]
-        prev = np.broadcast_to(nodes[2 * w - 2] if w > 0 else base[0], (m, robot.n))
-        nxt = np.broadcast_to(nodes[2 * w + 4] if w < n_layers - 2 else base[2], (m, robot.n))
-        # The three window configurations and the midpoints of the four connections.
-        tests.append(np.stack([x[:, 0], x[:, 1], x[:, 2], 0.5 * (prev + x[:, 0]), 0.5 * (x[:, 0] + x[:, 1]),
-                               0.5 * (x[:, 1] + x[:, 2]), 0.5 * (x[:, 2] + nxt)], axis=1).reshape(-1, robot.n))
-        steps.append((np.abs(x[:, 0, na:] - prev[:, na:]).max(1) <= options.hand_step)
-                     & (np.abs(x[:, 2, na:] - nxt[:, na:]).max(1) <= options.hand_step))
-    scen = np.concatenate([np.full(m * 7, scene_of[g]) for g, _ in windows])
-    ok = checker.free(np.concatenate(tests), scen).reshape(len(windows), m, 7).all(axis=2)
-    out = []
-    for k in range(len(windows)):
-        good = np.flatnonzero(ok[k] & steps[k])
-        out.append(pushed[k][good[0]] if len(good) else None)
+    joints = np.arange(n) if options.arm_relaxation else np.arange(na, n)
+    last = len(paths[runs[0][0]]) - 1
+    out: list[np.ndarray | None] = [None] * len(runs)
+    for _round in range(RELAX_ROUNDS):
+        todo = [r for r in range(len(runs)) if out[r] is None]
+        if not todo:
+            break
+        base = {r: paths[runs[r][0]][2 * runs[r][1]: 2 * runs[r][2] + 3] for r in todo}
+        kept = {r: [] for r in todo}       # per stage: (nodes (s, n), parent index (s,))
+        alive = set(todo)
+        for k in range(max(len(b) for b in base.values())):
+            stage = [r for r in todo if r in alive and k < len(base[r])]
+            if not stage:
+                break
+            xs, parents, prevs, nexts = [], [], [], []
+            for r in stage:
+                g, w0, _ = runs[r]
+                rng, b = rngs[g], base[r]
+                if k == 0:
+                    prev = np.repeat(paths[g][2 * w0 - 1: 2 * w0] if w0 > 0 else b[:1], m, axis=0)
+                    pidx = np.zeros(m, int)
+                else:
+                    nodes_prev = kept[r][k - 1][0]
+                    pidx = rng.integers(0, len(nodes_prev), m)
+                    prev = nodes_prev[pidx]
+                x = np.repeat(b[k][None], m, axis=0)
+                index = 2 * w0 + k
+                if 0 < index < last:
+                    scale = rng.uniform(0.0, 1.0, (m, 1))
+                    near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
+                    x[:, na:] = np.where(near[:, None], prev[:, na:], x[:, na:])
+                    x[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
+                    offset = np.where(near[:, None], prev[:, :na] - b[k - 1, :na] if k else 0.0, 0.0)
+                    x[:, :na] += np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
+                xs.append(np.clip(x, lo, hi))
+                parents.append(pidx)
+                prevs.append(prev)
+                after = 2 * w0 + k + 1
+                nexts.append(paths[g][after] if k == len(b) - 1 and after <= last else None)
+            scen = np.concatenate([np.full(m, scene_of[runs[r][0]]) for r in stage])
+            pushed = checker.repel(np.concatenate(xs), scen, joints).reshape(len(stage), m, n)
+            tests, owners, step_ok = [], [], []
+            for i, r in enumerate(stage):
+                g, w0, _ = runs[r]
+                b, x = base[r], pushed[i]
+                index = 2 * w0 + k
+                x[:, :na] = np.clip(x[:, :na], b[k, :na] - bound, b[k, :na] + bound)
+                if index in (0, last):
+                    x[:] = b[k]
+                ok = np.abs(x[:, na:] - prevs[i][:, na:]).max(axis=1) <= step
+                parts = [x, 0.5 * (prevs[i] + x)]
+                if nexts[i] is not None:
+                    ok &= np.abs(x[:, na:] - nexts[i][na:]).max(axis=1) <= step
+                    parts.append(0.5 * (x + nexts[i]))
+                tests.append(np.stack(parts, axis=1).reshape(-1, n))
+                owners.append(len(parts))
+                step_ok.append(ok)
+            scen = np.concatenate([np.full(m * c, scene_of[runs[r][0]]) for r, c in zip(stage, owners)])
+            free = checker.free(np.concatenate(tests), scen)
+            at = 0
+            for i, r in enumerate(stage):
+                c = owners[i]
+                good = free[at: at + m * c].reshape(m, c).all(axis=1) & step_ok[i]
+                at += m * c
+                if not good.any():
+                    alive.discard(r)
+                    continue
+                kept[r].append((pushed[i][good], parents[i][good]))
+        for r in todo:
+            if r not in alive or len(kept[r]) < len(base[r]):
+                continue
+            chain, j = [], 0
+            for k in range(len(base[r]) - 1, -1, -1):
+                nodes_k, parent_k = kept[r][k]
+                chain.append(nodes_k[j])
+                j = parent_k[j]
+            out[r] = np.array(chain[::-1])
     return out

@@ -17,7 +17,7 @@ import numpy as np
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
-from camp_warp.guides import layer_path, plan_guides, scene_key
+from camp_warp.guides import arm_capsule_mask, layer_paths, plan_guides, scene_key
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
 from camp_warp.io import check_q, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
@@ -122,7 +122,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     t0 = time.perf_counter()
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
-    layers, scene_of, h0, h1, rngs = [], [], [], [], []
+    paths, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
         counts[si]["n_guides_found"] = len(ok)
@@ -131,9 +131,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         for k, g in enumerate(ok):
             # Each guide's random stream depends on the scene and the guide only, not on the batch around it.
             rngs.append(np.random.default_rng([options.seed, scene_key(s), k]))
-            lp = layer_path(g.path, options.n_layers)
-            lp[0], lp[-1] = s.q_start[:na], s.q_goal[:na]
-            layers.append(lp)
+            path = g.path.copy()
+            path[0], path[-1] = s.q_start[:na], s.q_goal[:na]
+            paths.append(path)
             scene_of.append(si)
             h0.append(s.q_start[na:])
             h1.append(s.q_goal[na:])
@@ -142,12 +142,24 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     obs = put_obstacles([s.obstacles for s in scenes], device)
     checker = BatchChecker(robot, ra, obs)
     scene_of = np.array(scene_of, int)
+    LAUNCHES.stage = "layering"
+    t0 = time.perf_counter()
+    layers = []
+    if paths:
+        # Layers denser where the arm and palm pass close to obstacles; one clearance check for every guide.
+        dense = 64
+        arm_caps = arm_capsule_mask(robot)
+        hands_dense = np.repeat(np.stack(h0), dense, axis=0)
+        layers = layer_paths(paths, lambda qa: checker.clearance(np.concatenate([qa, hands_dense], axis=1),
+                                                                 np.repeat(scene_of, dense), arm_caps),
+                             options.n_layers, dense)
+    times["layering"] = time.perf_counter() - t0
 
     # 2-3. Layered Hand-RRT, midpoint checks, local arm relaxation.
     LAUNCHES.stage = "hand_search"
     t0 = time.perf_counter()
-    if layers:
-        layers_a = np.stack(layers)
+    if len(layers):
+        layers_a = layers
         hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs)
         times["hand_search"] = time.perf_counter() - t0
         LAUNCHES.stage = "arm_relaxation"

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import camp_warp as cw
-from camp_warp.guides import ArmChecker, layer_path, plan_guides
+from camp_warp.guides import LAYER_FLOOR, ArmChecker, layer_path, layer_paths, plan_guides
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
@@ -68,6 +68,29 @@ def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(r
     assert check.free(np.concatenate([layers[0], h], axis=1), np.zeros(n_layers, int)).all()
     assert np.abs(np.diff(h, axis=0)).max() <= opts.hand_step + 1e-9
 
+
+def test_layers_crowd_where_the_clearance_is_small():
+    rng = np.random.default_rng(3)
+    path = np.cumsum(rng.uniform(0.05, 0.2, (6, 6)), axis=0)       # a polyline in the arm space
+    total = np.linalg.norm(np.diff(path, axis=0), axis=1).sum()
+    calls = []
+
+    def tight_near_the_end(qa):
+        calls.append(len(qa))
+        # Clearance falls from 10 cm to the floor along the path's progress, measured from its start.
+        progress = np.linalg.norm(qa - path[0], axis=1) / np.linalg.norm(path[-1] - path[0])
+        return np.clip(0.1 * (1.0 - progress), LAYER_FLOOR, None)
+
+    both = layer_paths([path, path[::-1].copy()], tight_near_the_end, 20)
+    assert len(calls) == 1                                        # one batched clearance check for all guides
+    fwd = both[0]
+    np.testing.assert_array_equal(fwd[0], path[0])
+    np.testing.assert_array_equal(fwd[-1], path[-1])
+    gaps = np.linalg.norm(np.diff(fwd, axis=0), axis=1)
+    assert gaps[-3:].mean() < 0.6 * gaps[:3].mean()                # denser where the clearance is small
+    assert gaps.min() >= 0.5 * total / 19 / 20 - 1e-9             # the arc-length share keeps every gap open
+    uniform = layer_paths([path], lambda qa: np.full(len(qa), 0.05), 20)[0]
+    np.testing.assert_allclose(uniform, layer_path(path, 20), atol=1e-2)
 
 def _blocked_swing(robot):
     """A guide (a pan swing) whose highest arm link grazes a small sphere only between its first two layers:
