@@ -100,11 +100,15 @@ class HandSearchResult:
 
 
 class _LayeredTree:
-    """Nodes per (guide, layer) with parent indices into the previous layer of the growth direction."""
+    """Nodes per (guide, layer) with parent indices into the previous layer of the growth direction.
 
-    def __init__(self, g_count: int, n_layers: int, n_hand: int, roots: np.ndarray, forward: bool):
+    A node is [arm offset (n_arm), hand (n_hand)]: its configuration at layer l is (guide arm at l + offset,
+    hand). Roots have zero offset.
+    """
+
+    def __init__(self, g_count: int, n_layers: int, width: int, roots: np.ndarray, forward: bool):
         self.forward = forward
-        self.nodes = [[np.zeros((0, n_hand)) for _ in range(n_layers)] for _ in range(g_count)]
+        self.nodes = [[np.zeros((0, width)) for _ in range(n_layers)] for _ in range(g_count)]
         self.parents = [[np.zeros(0, int) for _ in range(n_layers)] for _ in range(g_count)]
         root = 0 if forward else n_layers - 1
         for g in range(g_count):
@@ -112,7 +116,7 @@ class _LayeredTree:
             self.parents[g][root] = np.array([-1])
 
     def trace(self, g: int, layer: int, index: int) -> list[np.ndarray]:
-        """Hand configurations between the root and a node, in increasing layer order."""
+        """Nodes between the root and a node, in increasing layer order."""
         out = []
         while index >= 0:
             out.append(self.nodes[g][layer][index])
@@ -122,45 +126,73 @@ class _LayeredTree:
 
 
 MAX_NODES_PER_LAYER = 160
+OFFSET_SHARE = 0.5     # share of the samples that also move the arm offset (when arm relaxation is on)
 
 
-def _sweep(tree: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, bias, lo, hi, step, samples, checker):
-    """One growth sweep over all layers (away from the root) for the active guides; one check per layer."""
+def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, lo, hi, step,
+           bound, samples, checker):
+    """One growth sweep over all layers (away from the root) for the active guides; one check per layer.
+
+    RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
+    tree at the target layer, or a small move), extends the nearest node of the current layer towards it by at
+    most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples also move the arm
+    offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that is empty at the
+    guide itself), the search can still pass.
+    """
     n_layers = layers.shape[1]
     nh = lo.shape[0]
+    na = layers.shape[2]
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
     for layer in order:
         nxt = layer + 1 if tree.forward else layer - 1
-        batch_g, batch_parent, batch_h = [], [], []
+        batch_g, batch_parent, batch_x = [], [], []
         for g in np.flatnonzero(active):
             cur = tree.nodes[g][layer]
             if not len(cur) or len(tree.nodes[g][nxt]) >= MAX_NODES_PER_LAYER:
                 continue
             rng = rngs[g]
-            pidx = rng.integers(0, len(cur), samples)
             target = rng.uniform(lo, hi, (samples, nh))
             kind = rng.random(samples)
-            target[kind < 0.25] = bias[g]                  # towards the other tree's root hand
-            stay = kind > 0.8                              # small moves around the parent
-            target[stay] = cur[pidx[stay]] + rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
-            child = np.clip(cur[pidx] + np.clip(target - cur[pidx], -step, step), lo, hi)
+            towards = np.flatnonzero(kind < 0.25)               # towards the other tree
+            goal_nodes = other.nodes[g][nxt]
+            if len(goal_nodes):
+                target[towards] = goal_nodes[rng.integers(0, len(goal_nodes), len(towards)), na:]
+            else:
+                target[towards] = other.nodes[g][n_layers - 1 if tree.forward else 0][0, na:]
+            gap = np.abs(target[:, None, :] - cur[None, :, na:]).max(axis=2)
+            pidx = gap.argmin(axis=1)                           # nearest node of the layer
+            stay = kind > 0.8                                   # small moves around a random node
+            pidx[stay] = rng.integers(0, len(cur), int(stay.sum()))
+            parent = cur[pidx]
+            target[stay] = parent[stay, na:] + rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
+            x = parent.copy()
+            x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
+            if bound > 0 and nxt not in (0, n_layers - 1):
+                move = rng.random(samples) < OFFSET_SHARE
+                x[move, :na] = np.clip(x[move, :na] + rng.uniform(-0.5 * bound, 0.5 * bound, (int(move.sum()), na)),
+                                       -bound, bound)
+            if nxt in (0, n_layers - 1):
+                x[:, :na] = 0.0
             batch_g.append(np.full(samples, g))
             batch_parent.append(pidx)
-            batch_h.append(child)
+            batch_x.append(x)
         if not batch_g:
             continue
-        bg, bp, bh = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_h)
-        q = np.concatenate([layers[bg, nxt], bh], axis=1)
-        # Push the samples into the layer's hand fiber (hand joints only), then keep the step bound.
-        na = q.shape[1] - nh
-        q = checker.repel(q, scene_of[bg], np.arange(na, q.shape[1]))
-        parent_h = np.concatenate([tree.nodes[g][layer][p][None] for g, p in zip(bg, bp)]) if len(bg) else bh
-        bh = np.clip(q[:, na:], parent_h - step, parent_h + step)
-        ok = checker.free(np.concatenate([layers[bg, nxt], bh], axis=1), scene_of[bg])
+        bg, bp, bx = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_x)
+        ref = layers[bg, nxt]
+        q = np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1)
+        # Push the samples into the layer's fiber (hand joints, and the arm within its offset bound), then keep
+        # the step bound.
+        free_arm = bound > 0 and nxt not in (0, n_layers - 1)
+        q = checker.repel(q, scene_of[bg], np.arange(0 if free_arm else na, q.shape[1]))
+        parent_x = np.concatenate([tree.nodes[g][layer][p][None] for g, p in zip(bg, bp)])
+        bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if free_arm else bx[:, :na],
+                             np.clip(q[:, na:], parent_x[:, na:] - step, parent_x[:, na:] + step)], axis=1)
+        ok = checker.free(np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1), scene_of[bg])
         for g in np.unique(bg[ok]):
             room = MAX_NODES_PER_LAYER - len(tree.nodes[g][nxt])
             idx = np.flatnonzero(ok & (bg == g))[:room]
-            tree.nodes[g][nxt] = np.vstack([tree.nodes[g][nxt], bh[idx]])
+            tree.nodes[g][nxt] = np.vstack([tree.nodes[g][nxt], bx[idx]])
             tree.parents[g][nxt] = np.concatenate([tree.parents[g][nxt], bp[idx]])
 
 
@@ -171,10 +203,10 @@ CONNECT_PAIRS = 3         # closest pairs tried per (layer, layer) combination
 
 def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, scene_of, step, checker):
     """Tries to join the trees: a forward node at layer l and a backward node at layer l + k (k <= CONNECT_SPAN)
-    whose hands differ by at most k steps, bridged by linear interpolation; all bridges of all guides are checked
-    in one launch, and each guide keeps its first bridge that is free."""
-    n_layers = layers.shape[1]
-    attempts = []   # (g, l, i, l2, j, bridge hands (k - 1, nh))
+    whose hands differ by at most k steps, bridged by linear interpolation (of hand and arm offset); all bridges
+    of all guides are checked in one launch, and each guide keeps its first bridge that is free."""
+    n_layers, na = layers.shape[1], layers.shape[2]
+    attempts = []   # (g, l, i, l2, j, bridge nodes (k - 1, width))
     for g in np.flatnonzero(active):
         rng = rngs[g]
         pick = {}
@@ -195,7 +227,7 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
                 if not len(ib):
                     continue
                 b = bw.nodes[g][l2][ib]
-                gap = np.abs(a[:, None, :] - b[None, :, :]).max(axis=2)
+                gap = np.abs(a[:, None, na:] - b[None, :, na:]).max(axis=2)
                 span = l2 - layer
                 flat = np.argsort(gap, axis=None)[:CONNECT_PAIRS]
                 for f in flat:
@@ -206,24 +238,30 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
                     attempts.append((g, layer, ia[i], l2, ib[j], a[i] + s * (b[j] - a[i])))
     if not attempts:
         return
-    bridges = [(k, layers[t[0], t[1] + 1: t[3]], t[5]) for k, t in enumerate(attempts) if len(t[5])]
     ok_attempt = np.ones(len(attempts), bool)
-    if bridges:
-        q = np.concatenate([np.concatenate([arm, hand], axis=1) for _, arm, hand in bridges])
-        owner = np.concatenate([np.full(len(hand), k) for k, _, hand in bridges])
-        scen = np.array([scene_of[attempts[k][0]] for k in owner])
-        free = checker.free(q, scen)
-        for k in np.unique(owner[~free]):
-            ok_attempt[k] = False
-    for k, (g, layer, i, l2, j, hands) in enumerate(attempts):
+    # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included).
+    tests, owner, scen = [], [], []
+    for k, (g, layer, i, l2, j, mid) in enumerate(attempts):
+        chain = np.vstack([fw.nodes[g][layer][i][None], mid, bw.nodes[g][l2][j][None]])
+        q = np.concatenate([layers[g, layer: l2 + 1] + chain[:, :na], chain[:, na:]], axis=1)
+        pts = np.vstack([q[1:-1], 0.5 * (q[1:] + q[:-1])])
+        tests.append(pts)
+        owner.append(np.full(len(pts), k))
+        scen.append(np.full(len(pts), scene_of[g]))
+    free = checker.free(np.concatenate(tests), np.concatenate(scen))
+    owner = np.concatenate(owner)
+    for k in np.unique(owner[~free]):
+        ok_attempt[k] = False
+    for k, (g, layer, i, l2, j, mid) in enumerate(attempts):
         if ok_attempt[k] and active[g]:
-            found[g] = np.array(fw.trace(g, layer, i) + list(hands) + bw.trace(g, l2, j))
+            found[g] = np.array(fw.trace(g, layer, i) + list(mid) + bw.trace(g, l2, j))
             active[g] = False
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
                         robot: Robot, checker: BatchChecker, options: PlanOptions, rngs) -> list[np.ndarray | None]:
-    """Hand paths (L, n_hand) per guide, or None where the trees did not meet.
+    """Configurations (L, n) per guide (the guide's arm plus the found offsets, and the hands), or None where
+    the trees did not meet.
 
     Args:
         layers: (G, L, n_arm) arm configurations of each guide's layers.
@@ -234,18 +272,21 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
     na = robot.n_arm
     lo, hi = robot.lower[na:], robot.upper[na:]
     step = options.hand_step
+    bound = options.arm_offset_bound if options.arm_relaxation else 0.0
     g_count, n_layers, _ = layers.shape
     found: list[np.ndarray | None] = [None] * g_count
-    fw = _LayeredTree(g_count, n_layers, robot.n_hand, h_start, True)
-    bw = _LayeredTree(g_count, n_layers, robot.n_hand, h_goal, False)
+    zeros = np.zeros((g_count, na))
+    fw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_start], axis=1), True)
+    bw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_goal], axis=1), False)
     active = np.ones(g_count, bool)
     for _round in range(options.hand_rounds):
-        _sweep(fw, active, rngs, layers, scene_of, h_goal, lo, hi, step, options.hand_samples, checker)
-        _sweep(bw, active, rngs, layers, scene_of, h_start, lo, hi, step, options.hand_samples, checker)
+        _sweep(fw, bw, active, rngs, layers, scene_of, lo, hi, step, bound, options.hand_samples, checker)
+        _sweep(bw, fw, active, rngs, layers, scene_of, lo, hi, step, bound, options.hand_samples, checker)
         _connect(fw, bw, active, found, rngs, layers, scene_of, step, checker)
         if not active.any():
             break
-    return found
+    return [None if f is None else np.concatenate([layers[g] + f[:, :na], f[:, na:]], axis=1)
+            for g, f in enumerate(found)]
 
 
 RELAX_ROUNDS = 3   # fresh local searches for a run of blocked windows that found no repair
@@ -277,7 +318,7 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
         if hands[g] is None:
             paths.append(None)
             continue
-        q = np.concatenate([layers[g], hands[g]], axis=1)
+        q = hands[g] if hands[g].shape[1] == robot.n else np.concatenate([layers[g], hands[g]], axis=1)
         nodes = np.empty((2 * n_layers - 1, robot.n))
         nodes[0::2] = q
         nodes[1::2] = 0.5 * (q[:-1] + q[1:])
@@ -302,7 +343,13 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
                     w += 1
     failed = {g for g, _, _ in runs}
     if runs:
-        fixes = _relax(paths, runs, scene_of, robot, checker, options, rngs)
+        refs = {}
+        for g, _, _ in runs:
+            ref = np.empty((2 * n_layers - 1, robot.n_arm))
+            ref[0::2] = layers[g]
+            ref[1::2] = 0.5 * (layers[g][:-1] + layers[g][1:])
+            refs[g] = ref
+        fixes = _relax(paths, refs, runs, scene_of, robot, checker, options, rngs)
         done = {}
         for (g, w0, w1), fix in zip(runs, fixes):
             done.setdefault(g, []).append(fix)
@@ -319,11 +366,11 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
     return HandSearchResult(paths, np.array([h is not None for h in hands]), repaired, blocked)
 
 
-def _relax(paths, runs, scene_of, robot, checker, options, rngs):
+def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
     """Replans each run of blocked windows: new nodes 2*w0 .. 2*w1+2, or None where no repair was found.
 
     A layered local search, the window's analogue of the Hand-RRT: node k of the run is sampled around its
-    original (hand perturbed, arm offset |delta| <= b_a from the reference), pushed out of collision, and kept
+    original (hand perturbed, arm offset |delta| <= b_a from the guide's arm, ``refs``), pushed out of collision, and kept
     when it is free, the segment from a kept node k-1 (its parent) is free at its middle, and the hand moves at
     most a step; the last node must also reach the node after the run. The nodes before and after the run are
     the unchanged anchors; the start and the goal stay fixed. Stage k of every run is sampled, pushed and checked
@@ -342,6 +389,7 @@ def _relax(paths, runs, scene_of, robot, checker, options, rngs):
         if not todo:
             break
         base = {r: paths[runs[r][0]][2 * runs[r][1]: 2 * runs[r][2] + 3] for r in todo}
+        ref = {r: refs[runs[r][0]][2 * runs[r][1]: 2 * runs[r][2] + 3] for r in todo}
         kept = {r: [] for r in todo}       # per stage: (nodes (s, n), parent index (s,))
         alive = set(todo)
         for k in range(max(len(b) for b in base.values())):
@@ -366,8 +414,11 @@ def _relax(paths, runs, scene_of, robot, checker, options, rngs):
                     near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
                     x[:, na:] = np.where(near[:, None], prev[:, na:], x[:, na:])
                     x[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
-                    offset = np.where(near[:, None], prev[:, :na] - b[k - 1, :na] if k else 0.0, 0.0)
-                    x[:, :na] += np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
+                    # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
+                    a = ref[r]
+                    a_prev = a[k - 1] if k else (refs[g][2 * w0 - 1] if w0 > 0 else a[0])
+                    offset = np.where(near[:, None], prev[:, :na] - a_prev, b[k, :na] - a[k])
+                    x[:, :na] = a[k] + np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
                 xs.append(np.clip(x, lo, hi))
                 parents.append(pidx)
                 prevs.append(prev)
@@ -380,7 +431,7 @@ def _relax(paths, runs, scene_of, robot, checker, options, rngs):
                 g, w0, _ = runs[r]
                 b, x = base[r], pushed[i]
                 index = 2 * w0 + k
-                x[:, :na] = np.clip(x[:, :na], b[k, :na] - bound, b[k, :na] + bound)
+                x[:, :na] = np.clip(x[:, :na], ref[r][k] - bound, ref[r][k] + bound)
                 if index in (0, last):
                     x[:] = b[k]
                 ok = np.abs(x[:, na:] - prevs[i][:, na:]).max(axis=1) <= step

@@ -61,12 +61,14 @@ def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(r
     opts = dataclasses.replace(SMALL, n_layers=n_layers, hand_rounds=20)
     hands = layered_hand_search(layers, np.zeros(1, int), start[None, 6:], goal[None, 6:], robot, check, opts,
                                 [np.random.default_rng(0)])
-    h = hands[0]
-    assert h is not None and h.shape == (n_layers, 16)
-    np.testing.assert_allclose(h[0], start[6:])
-    np.testing.assert_allclose(h[-1], goal[6:])
-    assert check.free(np.concatenate([layers[0], h], axis=1), np.zeros(n_layers, int)).all()
-    assert np.abs(np.diff(h, axis=0)).max() <= opts.hand_step + 1e-9
+    q = hands[0]
+    assert q is not None and q.shape == (n_layers, 22)
+    np.testing.assert_allclose(q[0], start)
+    np.testing.assert_allclose(q[-1], goal)
+    assert check.free(q, np.zeros(n_layers, int)).all()
+    assert np.abs(np.diff(q[:, 6:], axis=0)).max() <= opts.hand_step + 1e-9
+    # The arm stays within its offset bound of the guide.
+    assert np.abs(q[:, :6] - layers[0]).max() <= opts.arm_offset_bound + 1e-9
 
 
 def test_layers_crowd_where_the_clearance_is_small():
