@@ -8,6 +8,7 @@ from camp_warp.planner import normalized_trajectory_length, plan, plan_batch
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
 from camp_warp.export import Trajectory, load_trajectory, save_trajectory
+from camp_warp.scene_file import load_scene, save_scene
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
 __all__ = [
@@ -29,6 +30,7 @@ __all__ = [
     "forward_kinematics",
     "gl_backend",
     "load_robot",
+    "load_scene",
     "load_trajectory",
     "make_scene",
     "normalized_trajectory_length",
@@ -37,6 +39,7 @@ __all__ = [
     "plot_traces",
     "render_animation",
     "render_frames",
+    "save_scene",
     "save_trajectory",
     "self_distance",
     "site_positions",

@@ -1,21 +1,110 @@
-"""The ``camp-warp`` command line."""
+"""The ``camp-warp`` command line: demo, plan, validate, render, bench.
+
+Exit codes: 0 success; 1 the plan failed or the trajectory is invalid; 2 bad input (a message on stderr says what).
+Progress goes to stderr, one line per planning stage; ``--quiet`` silences it.
+"""
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import logging
+import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+LOG = logging.getLogger("camp_warp")
+
+
+def _say(args, text: str) -> None:
+    if not getattr(args, "quiet", False):
+        print(text, file=sys.stderr, flush=True)
+
+
+def _scene(args, robot=None):
+    """The scene named by --task/--seed or --scene."""
+    import camp_warp as cw
+    from camp_warp.errors import InputError
+
+    if args.scene:
+        from camp_warp.scene_file import load_scene
+
+        return load_scene(args.scene, robot=robot)
+    if args.task is None:
+        raise InputError("name a scene: --task TASK [--seed N] (tasks: " + ", ".join(cw.TASKS) + ") or --scene FILE")
+    return cw.make_scene(args.task, args.seed, robot=robot)
+
+
+def _options(args):
+    """PlanOptions from --seed and --set key=value pairs."""
+    import camp_warp as cw
+    from camp_warp.errors import InputError
+
+    fields = {f.name: f for f in dataclasses.fields(cw.PlanOptions)}
+    values = {"seed": args.seed}
+    for item in args.set or []:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in fields:
+            raise InputError(f"--set {item!r}: expected key=value with key one of {sorted(fields)}")
+        default = getattr(cw.PlanOptions(), key)
+        try:
+            if isinstance(default, bool):
+                if raw.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(raw)
+                value = raw.lower() in ("true", "1")
+            elif isinstance(default, int) or (default is None and raw.isdigit()):
+                value = int(raw)
+            elif isinstance(default, float):
+                value = float(raw)
+            else:
+                value = raw
+        except ValueError as e:
+            raise InputError(f"--set {item!r}: {raw!r} is not a valid {type(default).__name__}") from e
+        values[key] = value
+    return cw.PlanOptions(**values)
+
+
+def _save(args, result, scene) -> None:
+    from camp_warp.export import save_trajectory
+
+    out = Path(args.out)
+    if out.suffix.lower() == ".npy":
+        np.save(out, result.trajectory)
+    else:
+        save_trajectory(out, result.trajectory, scene.robot, duration=None, scene=scene)
+    print(f"trajectory ({result.trajectory.shape[0]} x {result.trajectory.shape[1]}) saved to {out}")
+
+
+def _print_result(result, wall: float) -> None:
+    import camp_warp as cw
+
+    print(f"success: {result.success}" + ("" if result.success else f"  ({result.failure})"))
+    print(f"planning time {result.planning_time:.2f} s (wall {wall:.2f} s); stages: "
+          + ", ".join(f"{k} {v:.2f} s" for k, v in result.stage_times.items()))
+    print("counts: " + ", ".join(f"{k} {v}" for k, v in result.counts.items()))
+    if result.success:
+        rep = result.report
+        print(f"exact check ({rep.backend}): {rep.n_checked} configurations, min distance to the environment "
+              f"{rep.min_env_distance * 1000:.1f} mm, self {rep.min_self_distance * 1000:.1f} mm; normalised "
+              f"trajectory length {cw.normalized_trajectory_length(result.trajectory):.3f}")
+
+
+def _device(args) -> str:
+    from camp_warp.device import resolve_device
+
+    device = resolve_device(args.device)
+    if device == "cpu" and args.device is None:
+        _say(args, "No CUDA GPU visible to Warp: running on the CPU (slower, same results).")
+    return device
 
 
 def _demo(args) -> int:
     import camp_warp as cw
-    from camp_warp.device import resolve_device
 
-    device = resolve_device(args.device)
-    if device == "cpu":
-        print("No CUDA GPU visible to Warp: running on the CPU (slower, same results).")
+    device = _device(args)
     t0 = time.perf_counter()
     robot = cw.load_robot()
     print(f"{robot} on device {device} (loaded in {time.perf_counter() - t0:.2f} s)")
@@ -26,49 +115,161 @@ def _demo(args) -> int:
         q = np.stack([scene.q_start, scene.q_goal, scene.witness])
         env = cw.world_distance(scene, q, device=device).min(axis=1) * 1000
         print(f"| {task} | {args.seed} | {len(scene.obstacles)} | {env[0]:.1f} | {env[1]:.1f} | {env[2]:.1f} |")
-
     scene = cw.make_scene(args.task, args.seed, robot=robot)
-    options = cw.PlanOptions(seed=args.seed)
-    print(f"\nPlanning {args.task} seed {args.seed} with CAMP (paper settings) on {device} ...")
+    print(f"\nPlanning {args.task} seed {args.seed} with CAMP (paper settings) on {device} ...", flush=True)
     t0 = time.perf_counter()
-    result = cw.plan(scene, options, device=device)
-    wall = time.perf_counter() - t0
-    print(f"success: {result.success}" + ("" if result.success else f"  ({result.failure})"))
-    print(f"planning time {result.planning_time:.2f} s (wall {wall:.2f} s); stages: "
-          + ", ".join(f"{k} {v:.2f} s" for k, v in result.stage_times.items()))
-    print("counts: " + ", ".join(f"{k} {v}" for k, v in result.counts.items()))
+    result = cw.plan(scene, _options(args), device=device)
+    _print_result(result, time.perf_counter() - t0)
     if result.success:
-        rep = result.report
-        print(f"exact check ({rep.backend}): {rep.n_checked} configurations, min distance to the environment "
-              f"{rep.min_env_distance * 1000:.1f} mm, self {rep.min_self_distance * 1000:.1f} mm; normalised "
-              f"trajectory length {cw.normalized_trajectory_length(result.trajectory):.3f}")
-        np.save(args.out, result.trajectory)
-        print(f"trajectory ({result.trajectory.shape[0]} x {result.trajectory.shape[1]}) saved to {args.out}")
+        _save(args, result, scene)
     return 0 if result.success else 1
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(prog="camp-warp", description="Cooperative arm-hand motion planning.")
+def _plan(args) -> int:
+    import camp_warp as cw
+
+    device = _device(args)
+    scene = _scene(args)
+    _say(args, f"planning {scene} with {args.method} on {device}")
+    t0 = time.perf_counter()
+    result = cw.plan(scene, _options(args), method=args.method, device=device)
+    _print_result(result, time.perf_counter() - t0)
+    if not result.success:
+        print(f"camp-warp: planning failed: {result.failure}", file=sys.stderr)
+        return 1
+    _save(args, result, scene)
+    return 0
+
+
+def _load_any(path: str, robot):
+    from camp_warp.errors import InputError
+    from camp_warp.export import load_trajectory
+
+    if Path(path).suffix.lower() == ".npy":
+        if not Path(path).is_file():
+            raise InputError(f"trajectory file {path} does not exist")
+        return np.load(path)
+    return load_trajectory(path, robot=robot).positions
+
+
+def _validate(args) -> int:
+    import camp_warp as cw
+
+    scene = _scene(args)
+    q = _load_any(args.trajectory, scene.robot)
+    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration)
+    rep = cw.validate(scene, q, opts, device=args.device)
+    print(f"{'VALID' if rep.success else 'INVALID'}: {args.trajectory} in {scene} ({rep.backend}, "
+          f"{rep.n_checked} configurations checked)")
+    print(f"collision free: {rep.collision_free} (environment {rep.env_collision_free}, self "
+          f"{rep.self_collision_free}); min distance {rep.min_distance * 1000:.1f} mm")
+    print(f"within limits: {rep.within_limits}; reaches the goal: {rep.reaches_goal}")
+    if rep.first_bad_geoms:
+        print(f"first collision: {rep.first_bad_geoms[0]} with {rep.first_bad_geoms[1]} after waypoint "
+              f"{rep.first_bad_waypoint}")
+    return 0 if rep.success else 1
+
+
+def _render(args) -> int:
+    from camp_warp.render import plot_traces, render_animation, render_frames
+
+    scene = _scene(args)
+    q = _load_any(args.trajectory, scene.robot)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    made = [plot_traces(scene, q, out / "traces.png")]
+    if not args.plot_only:
+        made += render_frames(scene, q, out, n_frames=args.frames, width=args.width, height=args.height)
+        if args.gif:
+            made.append(render_animation(scene, q, out / "trajectory.gif"))
+    for p in made:
+        print(p)
+    return 0
+
+
+BENCHMARKS = ("camp_tasks", "distance_throughput", "validation_throughput")
+
+
+def _bench(args) -> int:
+    from camp_warp.errors import InputError
+
+    root = Path(__file__).resolve().parent.parent / "benchmarks"
+    script = root / f"{args.name}.py"
+    if not script.is_file():
+        raise InputError(f"benchmark {args.name!r} not found under {root} (the benchmarks live in the source "
+                         f"checkout; available: {', '.join(BENCHMARKS)})")
+    return subprocess.call([sys.executable, str(script), *args.rest])
+
+
+class _StderrLines(logging.Handler):
+    def emit(self, record):
+        print(f"[camp-warp] {record.getMessage()}", file=sys.stderr, flush=True)
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="camp-warp", description="Cooperative arm-hand motion planning (CAMP).")
     sub = parser.add_subparsers(dest="command")
+
+    def common(p, scene=True):
+        if scene:
+            p.add_argument("--task", default=None, help="a built-in task (see `camp-warp demo`)")
+            p.add_argument("--seed", type=int, default=0, help="scene seed (and the planner's seed)")
+            p.add_argument("--scene", default=None, help="a scene file (.toml or .json) instead of --task")
+        p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
+        p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
     demo = sub.add_parser("demo", help="the six task scenes, then a CAMP plan of one of them")
     demo.add_argument("--task", default="wall_traversal", help="the task to plan (default: wall_traversal)")
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--out", default="camp_warp_demo_trajectory.npy", help="where to save the trajectory")
-    demo.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
-    args = parser.parse_args(argv)
-    if args.command in (None, "demo"):
-        if args.command is None:
-            args = demo.parse_args([])
-        try:
-            return _demo(args)
-        except Exception as e:  # a CampError's message is meant for the user
-            from camp_warp.errors import CampError
+    demo.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a PlanOptions field")
+    common(demo, scene=False)
 
-            if isinstance(e, CampError):
-                print(f"camp-warp: {e}", file=sys.stderr)
-                return 2
-            raise
-    return 0
+    plan = sub.add_parser("plan", help="plan one scene and save the trajectory")
+    common(plan)
+    plan.add_argument("--method", default="camp", help="planner (default: camp)")
+    plan.add_argument("--out", default="trajectory.npz", help="output file: .npz, .csv, .json or .npy")
+    plan.add_argument("--set", action="append", metavar="KEY=VALUE",
+                      help="override a PlanOptions field, e.g. --set n_guides=4 (repeatable)")
+
+    val = sub.add_parser("validate", help="check a trajectory file against a scene with MuJoCo's exact collision")
+    val.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
+    common(val)
+    val.add_argument("--clearance", type=float, default=0.0, help="required clearance [m] (default 0)")
+    val.add_argument("--duration", type=float, default=None, help="duration [s] for the velocity limits")
+
+    ren = sub.add_parser("render", help="PNG frames, a GIF and a trace plot of a trajectory")
+    ren.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
+    common(ren)
+    ren.add_argument("--out", default="render", help="output folder (default: render)")
+    ren.add_argument("--frames", type=int, default=8)
+    ren.add_argument("--width", type=int, default=640)
+    ren.add_argument("--height", type=int, default=480)
+    ren.add_argument("--gif", action="store_true", help="also an animated GIF")
+    ren.add_argument("--plot-only", action="store_true", help="only the matplotlib trace plot (no OpenGL)")
+
+    bench = sub.add_parser("bench", help="run a benchmark script: camp-warp bench NAME [its arguments]")
+    bench.add_argument("name", choices=BENCHMARKS)
+    bench.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script (see its --help)")
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["demo"])
+    if not getattr(args, "quiet", False) and not LOG.handlers:
+        LOG.addHandler(_StderrLines())
+        LOG.setLevel(logging.INFO)
+    run = {"demo": _demo, "plan": _plan, "validate": _validate, "render": _render, "bench": _bench}[args.command]
+    from camp_warp.errors import CampError
+
+    try:
+        return run(args)
+    except CampError as e:   # a CampError's message is meant for the user
+        print(f"camp-warp: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ Every stage after the guides handles all scenes' candidates together: one launch
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Sequence
 
@@ -26,6 +27,7 @@ from camp_warp.validation import validate_batch
 from camp_warp.vmp import encode, make_basis, resample
 
 METHODS = ("camp",)
+LOG = logging.getLogger("camp_warp")
 
 
 class PlanInputError(InputError):
@@ -120,8 +122,10 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     # 1. Arm guides.
     LAUNCHES.stage = "guides"
     t0 = time.perf_counter()
+    LOG.info("arm guides: %d RRT-Connect searches for %d scene(s) ...", options.n_guides * len(scenes), len(scenes))
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
+    LOG.info("arm guides: %d found in %.1f s", sum(g.path is not None for gs in guides for g in gs), times["guides"])
     paths, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
@@ -162,10 +166,15 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         layers_a = layers
         hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs)
         times["hand_search"] = time.perf_counter() - t0
+        LOG.info("layered hand search: %d of %d guides connected in %.1f s", sum(h is not None for h in hands),
+                 len(hands), times["hand_search"])
         LAUNCHES.stage = "arm_relaxation"
         t0 = time.perf_counter()
         assembled = relax_and_assemble(layers_a, hands, scene_of, robot, checker, options, rngs)
         times["arm_relaxation"] = time.perf_counter() - t0
+        LOG.info("midpoint checks and arm relaxation: %d windows blocked, %d repaired, %d complete candidates "
+                 "(%.1f s)", assembled.blocked.sum(), assembled.repaired.sum(),
+                 sum(p is not None for p in assembled.nodes), times["arm_relaxation"])
         paths = assembled.nodes
     else:
         times["hand_search"] = times["arm_relaxation"] = 0.0
@@ -221,6 +230,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     else:
         w_coarse, q_coarse = w0, traj0
     times["coarse"] = time.perf_counter() - t0
+    LOG.info("coarse optimisation of %d candidates: %.1f s", len(cand), times["coarse"])
     LAUNCHES.stage = "ranking"
     finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))
     viol = _violation(robot, ra, obs, cand_scene, np.nan_to_num(q_coarse))
@@ -239,6 +249,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     opt.run(options.fine_iterations)
     q_fine = opt.decoded()
     times["fine"] = time.perf_counter() - t0
+    LOG.info("fine optimisation of %d candidates: %.1f s", len(keep), times["fine"])
     # The paper's P.T.: the solver's wall time, every stage up to the exact check (validation and I/O excluded).
     planning_time = time.perf_counter() - t_start
 

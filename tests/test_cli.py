@@ -1,0 +1,99 @@
+"""The camp-warp command line, run as a user would: subprocesses on tiny settings."""
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import camp_warp as cw
+
+TINY = ["--set", "n_guides=2", "--set", "guide_processes=1", "--set", "guide_iterations=3000", "--set",
+        "hand_rounds=10", "--set", "coarse_iterations=40", "--set", "fine_iterations=60", "--set", "n_waypoints=100"]
+
+
+def run(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "camp_warp", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+
+
+@pytest.mark.parametrize("command", ["demo", "plan", "validate", "render", "bench"])
+def test_every_command_has_help(command):
+    out = run(command, "--help")
+    assert out.returncode == 0, out.stderr
+    assert f"usage: camp-warp {command}" in out.stdout
+
+
+@pytest.fixture(scope="module")
+def planned(tmp_path_factory):
+    d = tmp_path_factory.mktemp("cli")
+    out = run("plan", "--task", "wall_traversal", "--seed", "10", "--device", "cpu", "--out", str(d / "t.json"),
+              *TINY)
+    return d, out
+
+
+def test_plan_saves_a_trajectory_that_validates(planned):
+    d, out = planned
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "success: True" in out.stdout
+    assert "[camp-warp] arm guides" in out.stderr          # progress on stderr
+    traj = cw.load_trajectory(d / "t.json")
+    scene = cw.make_scene("wall_traversal", 10)
+    np.testing.assert_array_equal(traj.positions[0], scene.q_start)
+    assert traj.task == "wall_traversal" and traj.seed == 10
+    ok = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "10", "--device", "cpu")
+    assert ok.returncode == 0 and ok.stdout.startswith("VALID"), ok.stdout + ok.stderr
+    # The same trajectory through another seed's obstacles and goal is rejected, with the reason.
+    bad = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "11", "--device", "cpu")
+    assert bad.returncode == 1 and bad.stdout.startswith("INVALID")
+    assert "reaches the goal: False" in bad.stdout
+
+
+def test_render_writes_pictures(planned):
+    d, _ = planned
+    out = run("render", str(d / "t.json"), "--task", "wall_traversal", "--seed", "10", "--out", str(d / "pics"),
+              "--frames", "2", "--width", "160", "--height", "120", *([] if cw.gl_backend() else ["--plot-only"]))
+    assert out.returncode == 0, out.stderr
+    assert (d / "pics" / "traces.png").stat().st_size > 10_000
+    if cw.gl_backend():
+        assert (d / "pics" / "frame_001.png").is_file()
+
+
+def test_quiet_and_bad_input():
+    out = run("plan", "--task", "no_such_task", "--quiet")
+    assert out.returncode == 2 and "unknown task" in out.stderr and "[camp-warp]" not in out.stderr
+    out = run("plan", "--task", "wall_traversal", "--set", "n_guides=two")
+    assert out.returncode == 2 and "n_guides" in out.stderr
+    out = run("validate", "missing.json", "--task", "wall_traversal")
+    assert out.returncode == 2 and "missing.json" in out.stderr
+    out = run("plan")
+    assert out.returncode == 2 and "--task" in out.stderr
+
+
+def test_bench_runs_a_script():
+    out = run("bench", "distance_throughput", "--help")
+    assert out.returncode == 0 and "--scenes" in out.stdout
+
+
+def test_plan_from_a_scene_file(tmp_path):
+    scene = cw.make_scene("wall_traversal", 10)
+    boxes = "\n".join(textwrap.dedent(f"""
+        [[obstacles]]
+        type = "box"
+        name = "{o.name}"
+        pos = {list(map(float, o.pos))}
+        quat = {list(map(float, o.quat))}
+        size = {list(map(float, o.size))}
+        """) for o in scene.obstacles)
+    (tmp_path / "wall.toml").write_text(textwrap.dedent(f"""
+        name = "my_wall"
+        [start]
+        q = {list(map(float, scene.q_start))}
+        [goal]
+        q = {list(map(float, scene.q_goal))}
+        """) + boxes)
+    out = run("plan", "--scene", str(tmp_path / "wall.toml"), "--seed", "10", "--device", "cpu",
+              "--out", str(tmp_path / "t.csv"), "--quiet", *TINY)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert cw.load_trajectory(tmp_path / "t.csv").task == "my_wall"

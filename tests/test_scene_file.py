@@ -1,0 +1,78 @@
+"""Scenes from TOML and JSON files: obstacles, joint values, fingertip targets, and the errors on bad files."""
+
+import numpy as np
+import pytest
+import trimesh
+
+import camp_warp as cw
+from camp_warp.scene_file import load_scene, save_scene
+
+
+def test_json_round_trip_of_a_task_scene(tmp_path):
+    scene = cw.make_scene("multi_sphere_avoidance", 3)
+    save_scene(scene, tmp_path / "s.json")
+    back = load_scene(tmp_path / "s.json", robot=scene.robot)
+    np.testing.assert_array_equal(back.q_start, scene.q_start)
+    np.testing.assert_array_equal(back.q_goal, scene.q_goal)
+    assert [o.type for o in back.obstacles] == [o.type for o in scene.obstacles]
+    for a, b in zip(back.obstacles, scene.obstacles):
+        np.testing.assert_array_equal(a.pos, b.pos)
+        np.testing.assert_array_equal(a.size, b.size)
+    # Same obstacles, same distances.
+    np.testing.assert_allclose(cw.world_distance(back, scene.q_goal, device="cpu"),
+                               cw.world_distance(scene, scene.q_goal, device="cpu"))
+
+
+def test_fingertip_targets_and_a_mesh(tmp_path):
+    robot = cw.load_robot()
+    from camp_warp.scenes.tasks import HOME_ARM, POSTURES
+
+    q_ref = np.r_[HOME_ARM + 0.2, POSTURES["open"]]
+    tip = cw.site_positions(robot, q_ref, ["index_tip"], device="cpu")[0]
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "block.stl")
+    (tmp_path / "s.toml").write_text(f"""
+name = "reach"
+[start]
+hand = "relaxed"
+[goal]
+arm = {list(map(float, HOME_ARM + 0.15))}
+hand = "open"
+targets = {{ index_tip = {list(map(float, tip))} }}
+[[obstacles]]
+type = "mesh"
+file = "block.stl"
+pos = [0.0, -0.6, 0.05]
+""")
+    s = load_scene(tmp_path / "s.toml")
+    got = cw.site_positions(s.robot, s.q_goal, ["index_tip"], device="cpu")[0]
+    assert np.linalg.norm(got - tip) < 0.005
+    assert s.obstacles[0].type == "mesh" and len(s.obstacles[0].vertices) == 8
+    assert cw.world_distance(s, s.q_goal, device="cpu").min() > 0
+
+
+@pytest.mark.parametrize("body, message", [
+    ('[start]\nq = [1, 2]\n[goal]\nhand = "open"\n', "22 finite numbers"),
+    ('[start]\n[goal]\nhand = "floppy"\n', "unknown posture"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, -1, 0.1]\n', "positive sizes"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "blob"\nsize = [1]\n', "supported"),
+    ('[start]\n[goal]\ncolour = 3\n', "unknown keys"),
+    ('[start]\n', "[goal] is missing"),
+    ('[start]\n[goal]\ntargets = { nose = [0, 0, 0] }\n', "unknown site"),
+    ('[start]\n[goal]\ntargets = { index_tip = [5, 5, 5] }\n', "no collision-free configuration"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "none.stl"\n', "does not exist"),
+    ('[start\n', "s.toml"),
+])
+def test_bad_files_say_what_is_wrong(tmp_path, body, message):
+    (tmp_path / "s.toml").write_text(body)
+    with pytest.raises(cw.CampError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        load_scene(tmp_path / "s.toml")
+
+
+def test_non_convex_mesh_is_rejected(tmp_path):
+    a = trimesh.creation.box(extents=(0.2, 0.05, 0.05))
+    b = trimesh.creation.box(extents=(0.05, 0.2, 0.05))
+    trimesh.boolean.union([a, b]).export(tmp_path / "cross.stl") if trimesh.boolean.engines_available else \
+        trimesh.util.concatenate([a, b]).export(tmp_path / "cross.stl")
+    (tmp_path / "s.toml").write_text('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "cross.stl"\n')
+    with pytest.raises(cw.InputError, match="not convex"):
+        load_scene(tmp_path / "s.toml")
