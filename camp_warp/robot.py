@@ -190,7 +190,7 @@ def _rigid_root(model, b: int) -> int:
 def _excluded_bodies(model) -> set[tuple[int, int]]:
     out = set()
     for sig in model.exclude_signature[: model.nexclude]:
-        b1, b2 = (int(sig) >> 16) - 1, (int(sig) & 0xFFFF) - 1
+        b1, b2 = int(sig) >> 16, int(sig) & 0xFFFF      # MuJoCo packs (body1 << 16) + body2
         out.add((min(b1, b2), max(b1, b2)))
     return out
 

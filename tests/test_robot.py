@@ -78,11 +78,30 @@ def test_menagerie_robot_loads(menagerie_robot):
     # The Allegro palm box (4 cm thick) becomes thin capsules, not one fat one.
     palm = [c for c in range(r.ncapsule) if r.body_names[r.capsule_body[c]] == "hand/palm"]
     assert len(palm) >= 2 and r.capsule_radius[palm].max() < 0.035
-    m = r.model
-    excluded = {((int(s) >> 16) - 1, (int(s) & 0xFFFF) - 1) for s in m.exclude_signature[: m.nexclude]}
-    for a, b in r.self_pairs:
-        ba, bb = int(r.capsule_body[a]), int(r.capsule_body[b])
-        assert (ba, bb) not in excluded and (bb, ba) not in excluded
+    # allegro_right.xml excludes the palm against every finger base and the thumb's proximal link.
+    pairs = {frozenset((r.body_names[r.capsule_body[a]], r.body_names[r.capsule_body[b]])) for a, b in r.self_pairs}
+    for other in ("ff_base", "mf_base", "rf_base", "th_base", "th_proximal"):
+        assert frozenset(("hand/palm", f"hand/{other}")) not in pairs
+    assert frozenset(("hand/palm", "hand/th_medial")) in pairs
+
+
+def _chain_mjcf(exclude: bool) -> str:
+    """Four capsule links on hinges; the first and the third may be excluded from each other."""
+    link = '<geom type="capsule" fromto="0 0 0 0.1 0 0" size="0.01"/>'
+    return f"""<mujoco><worldbody><body name="l0">{link}<joint name="j0"/>
+      <body name="l1" pos="0.1 0 0"><joint name="j1"/>{link}
+        <body name="l2" pos="0.1 0 0"><joint name="j2"/>{link}
+          <body name="l3" pos="0.1 0 0"><joint name="j3"/>{link}</body></body></body></body></worldbody>
+      {'<contact><exclude body1="l0" body2="l2"/></contact>' if exclude else ''}</mujoco>"""
+
+
+@pytest.mark.parametrize("exclude", [False, True])
+def test_mjcf_exclude_pairs_are_honoured(tmp_path, exclude):
+    (tmp_path / "chain.xml").write_text(_chain_mjcf(exclude))
+    r = cw.load_robot(str(tmp_path / "chain.xml"), arm_joints=["j0", "j1"], hand_joints=["j2", "j3"])
+    pairs = {frozenset((r.body_names[r.capsule_body[a]], r.body_names[r.capsule_body[b]])) for a, b in r.self_pairs}
+    assert (frozenset(("l0", "l2")) in pairs) != exclude
+    assert frozenset(("l0", "l3")) in pairs and frozenset(("l1", "l3")) in pairs
 
 
 def _geom_points(model, g, n, rng):
