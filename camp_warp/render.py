@@ -237,11 +237,14 @@ def _render_here(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: i
             cam.type = mujoco.mjtCamera.mjCAMERA_FREE
             cam.lookat[:] = camera["lookat"]
             cam.distance, cam.azimuth, cam.elevation = camera["distance"], camera["azimuth"], camera["elevation"]
+        # Every geom group: robots whose collision geoms sit in a hidden group (Menagerie's use group 3) show too.
+        option = mujoco.MjvOption()
+        option.geomgroup[:] = 1
         frames = np.empty((len(qpos), height, width, 3), np.uint8)
         for i, qp in enumerate(qpos):
             data.qpos[:] = qp
             mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=cam)
+            renderer.update_scene(data, camera=cam, scene_option=option)
             renderer.render(out=frames[i])
     return frames
 
