@@ -23,6 +23,8 @@ def main():
     p.add_argument("--device", default=None)
     p.add_argument("--per-scene", action="store_true", help="plan scenes one at a time instead of one batch")
     p.add_argument("--guide-time", type=float, default=None, help="override the 10 s RRT-Connect limit")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "camp_tasks"),
+                   help="writes OUT.json (every trial) and OUT.md (the table)")
     a = p.parse_args()
     robot = cw.load_robot()
     options = cw.PlanOptions() if a.guide_time is None else cw.PlanOptions(guide_time_limit=a.guide_time)
@@ -46,15 +48,25 @@ def main():
                      float(np.mean([cw.normalized_trajectory_length(r.trajectory) for r in ok])) if ok else None,
                      stages))
         print(f"{task}: {len(ok)}/{len(results)} in {batch_time:.1f} s", flush=True)
-    print("\n| task | success | median P.T. per scene [s] | batch wall [s] | N.T.L. | stage split [s] |")
-    print("|---|---|---|---|---|---|")
+    import warp as wp
+
+    from camp_warp.device import resolve_device
+
+    device = resolve_device(a.device)
+    card = wp.get_device(device).name
+    lines = [f"CAMP, {'one scene at a time' if a.per_scene else 'plan_batch per task'}, seeds {a.seeds[0]}-"
+             f"{a.seeds[1] - 1}, device {device} ({card})", "",
+             "| task | success | median P.T. per scene [s] | batch wall [s] | N.T.L. | mean stage split [s] |",
+             "|---|---|---|---|---|---|"]
     for task, n_ok, n, pt, bt, ntl, stages in rows:
         split = ", ".join(f"{k} {v:.1f}" for k, v in stages.items())
-        print(f"| {task} | {n_ok}/{n} ({100 * n_ok / n:.0f} %) | {pt:.2f} | {bt:.1f} | "
-              f"{'-' if ntl is None else f'{ntl:.3f}'} | {split} |")
-    out = Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
-    (out / "camp_tasks.json").write_text(json.dumps(trials, indent=2))
+        lines.append(f"| {task} | {n_ok}/{n} ({100 * n_ok / n:.0f} %) | {pt:.2f} | {bt:.1f} | "
+                     f"{'-' if ntl is None else f'{ntl:.3f}'} | {split} |")
+    print("\n" + "\n".join(lines))
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(trials, indent=2))
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":
