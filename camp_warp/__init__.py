@@ -5,6 +5,7 @@ from camp_warp.collision import forward_kinematics, self_distance, site_position
 from camp_warp.robot import load_robot
 from camp_warp.scenes.tasks import TASKS, make_scene
 from camp_warp.planner import normalized_trajectory_length, plan, plan_batch
+from camp_warp.baselines import BaselineOptions
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
 from camp_warp.export import Trajectory, load_trajectory, save_trajectory
@@ -12,6 +13,7 @@ from camp_warp.scene_file import load_scene, save_scene
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
 __all__ = [
+    "BaselineOptions",
     "CampError",
     "DeviceError",
     "InputError",

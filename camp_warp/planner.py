@@ -26,7 +26,7 @@ from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
 from camp_warp.validation import validate_batch
 from camp_warp.vmp import encode, make_basis, resample
 
-METHODS = ("camp",)
+METHODS = ("camp", "rrt_connect", "a_then_h", "p_then_a_then_h", "chomp", "astar_chomp")
 LOG = logging.getLogger("camp_warp")
 
 
@@ -91,13 +91,15 @@ def _violation(robot, ra, obs, scene_of, q) -> np.ndarray:
 
 
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
-               device: str | None = None) -> list[PlanResult]:
+               device: str | None = None, baseline=None) -> list[PlanResult]:
     """Plans every scene; all stages after the arm guides run the scenes' candidates together.
 
     Args:
         scenes: scenes of one robot.
         options: the planner's settings (``PlanOptions()``: the paper's).
-        method: ``"camp"``.
+        method: ``"camp"``, or a baseline of ``camp_warp.baselines`` (``"rrt_connect"``, ``"a_then_h"``,
+            ``"p_then_a_then_h"``, ``"chomp"``, ``"astar_chomp"``), judged by the same exact validator.
+        baseline: ``BaselineOptions`` for the baselines (their own budgets and settings).
         device: Warp device (``None``: CUDA if available, else the CPU).
 
     Returns:
@@ -106,6 +108,10 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     options = options or PlanOptions()
     if method not in METHODS:
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
+    if method != "camp":
+        from camp_warp.baselines import BASELINES
+
+        return BASELINES[method](scenes, options, device, baseline)
     scenes = list(scenes)
     _check_inputs(scenes, options)
     device = resolve_device(device)
@@ -292,9 +298,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
 
 
 def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",
-         device: str | None = None) -> PlanResult:
+         device: str | None = None, baseline=None) -> PlanResult:
     """Plans one scene; see ``plan_batch``."""
-    return plan_batch([scene], options, method, device)[0]
+    return plan_batch([scene], options, method, device, baseline)[0]
 
 
 def normalized_trajectory_length(trajectory) -> float:
