@@ -259,7 +259,8 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
-                        robot: Robot, checker: BatchChecker, options: PlanOptions, rngs) -> list[np.ndarray | None]:
+                        robot: Robot, checker: BatchChecker, options: PlanOptions, rngs,
+                        deadline: float | None = None) -> list[np.ndarray | None]:
     """Configurations (L, n) per guide (the guide's arm plus the found offsets, and the hands), or None where
     the trees did not meet.
 
@@ -268,7 +269,10 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         scene_of: (G,) scene index of each guide.
         h_start, h_goal: (G, n_hand) hands at the first and last layer.
         rngs: one random generator per guide, so that a guide's search does not depend on the rest of the batch.
+        deadline: a ``time.perf_counter()`` value after which no further growth round starts.
     """
+    import time
+
     na = robot.n_arm
     lo, hi = robot.lower[na:], robot.upper[na:]
     step = options.hand_step
@@ -283,7 +287,7 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         _sweep(fw, bw, active, rngs, layers, scene_of, lo, hi, step, bound, options.hand_samples, checker)
         _sweep(bw, fw, active, rngs, layers, scene_of, lo, hi, step, bound, options.hand_samples, checker)
         _connect(fw, bw, active, found, rngs, layers, scene_of, step, checker)
-        if not active.any():
+        if not active.any() or (deadline is not None and time.perf_counter() > deadline):
             break
     return [None if f is None else np.concatenate([layers[g] + f[:, :na], f[:, na:]], axis=1)
             for g, f in enumerate(found)]

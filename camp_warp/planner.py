@@ -123,6 +123,17 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     counts = [dict.fromkeys(count_keys, 0) for _ in scenes]
     failures: list[str | None] = [None] * len(scenes)
     t_start = time.perf_counter()
+    deadline = t_start + options.time_limit
+
+    def out_of_time(stage: str) -> list[PlanResult] | None:
+        """Failures for every scene once the time limit has passed (checked between stages)."""
+        if time.perf_counter() <= deadline:
+            return None
+        total = time.perf_counter() - t_start
+        why = f"time limit: {options.time_limit:g} s passed during {stage} ({total:.1f} s)"
+        LOG.info(why)
+        return [PlanResult(False, None, total, dict(times), failures[i] or why, counts[i])
+                for i in range(len(scenes))]
 
     LAUNCHES.counts = {}
     # 1. Arm guides.
@@ -132,6 +143,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
     LOG.info("arm guides: %d found in %.1f s", sum(g.path is not None for gs in guides for g in gs), times["guides"])
+    if (late := out_of_time("the arm guides")) is not None:
+        return late
     paths, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
@@ -170,7 +183,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     t0 = time.perf_counter()
     if len(layers):
         layers_a = layers
-        hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs)
+        hands = layered_hand_search(layers_a, scene_of, np.stack(h0), np.stack(h1), robot, checker, options, rngs,
+                                    deadline)
         times["hand_search"] = time.perf_counter() - t0
         LOG.info("layered hand search: %d of %d guides connected in %.1f s", sum(h is not None for h in hands),
                  len(hands), times["hand_search"])
@@ -185,6 +199,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     else:
         times["hand_search"] = times["arm_relaxation"] = 0.0
         paths, assembled = [], None
+    if (late := out_of_time("the hand search")) is not None:
+        return late
     cand, cand_scene = [], []
     for si in range(len(scenes)):
         mine = [g for g in range(len(paths)) if scene_of[g] == si]
@@ -236,6 +252,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     else:
         w_coarse, q_coarse = w0, traj0
     times["coarse"] = time.perf_counter() - t0
+    if (late := out_of_time("the coarse optimisation")) is not None:
+        return late
     LOG.info("coarse optimisation of %d candidates: %.1f s", len(cand), times["coarse"])
     LAUNCHES.stage = "ranking"
     finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))

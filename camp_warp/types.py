@@ -216,7 +216,8 @@ class PlanOptions:
     # Whole plan.
     duration: float = 10.0             # [s] trajectory duration, for the velocity limits
     clearance: float = 0.0             # [m] required clearance in the exact check
-    time_limit: float = 300.0          # [s] for the whole plan
+    time_limit: float = 300.0          # [s] for the whole plan, checked between stages and hand-search rounds:
+    #                                    once it has passed, every scene fails with a "time limit" failure
     seed: int = 0
 
 

@@ -188,3 +188,11 @@ def test_launches_per_stage_do_not_grow_with_the_batch():
     stages = ("hand_search", "arm_relaxation", "coarse", "ranking", "fine")
     assert all(a.launches.get(s, 0) > 0 for s in ("hand_search", "coarse", "fine"))
     assert {s: a.launches.get(s, 0) for s in stages} == {s: b[0].launches.get(s, 0) for s in stages}
+
+
+def test_time_limit_stops_the_plan_with_a_named_failure():
+    sc = cw.make_scene("wall_traversal", 10)
+    res = cw.plan(sc, dataclasses.replace(SMALL, time_limit=1e-3), device="cpu")
+    assert not res.success and res.trajectory is None
+    assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")
+    assert "hand_search" not in res.stage_times         # nothing after the guides ran
