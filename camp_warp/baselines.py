@@ -583,22 +583,8 @@ def plan_batch_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = N
         poly = _hand_along(a[0], s.q_start[na:], s.q_goal[na:])
         trajs.append(resample_polyline(poly, options.n_waypoints, robot.velocity_limit))
     planning_time = time.perf_counter() - t_start
-    t0 = time.perf_counter()
-    reports = iter(_validate([(s, q) for s, q in zip(scenes, trajs) if q is not None], options, device))
-    t_val = time.perf_counter() - t0
-    results = []
-    for s, q, a, why in zip(scenes, trajs, arms, reasons):
-        times = {"arm_rrt": t_arm, "hand": planning_time - t_arm, "validation": t_val}
-        counts = {"n_instances": options.n_guides if why is None or "no RRT" in why else 0,
-                  "n_found": 0 if a is None else a[1]}
-        if q is None:
-            results.append(PlanResult(False, None, planning_time, times, why, counts))
-            continue
-        rep = next(reports)
-        ok = rep.success
-        results.append(PlanResult(ok, q if ok else None, planning_time, times,
-                                  None if ok else f"exact check: {_why(rep)}", counts, rep))
-    return results
+    return _arm_results(scenes, trajs, arms, reasons, {"arm_rrt": t_arm, "hand": planning_time - t_arm},
+                        planning_time, options, device)
 
 
 def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = None,
@@ -635,25 +621,32 @@ def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | N
         idx = np.flatnonzero(at_pre)
         phase_end.append((int(idx[0]) if len(idx) else 0, int(idx[-1]) if len(idx) else len(q) - 1))
     planning_time = time.perf_counter() - t_start
+
+    def phases(ends):
+        return lambda w: ("hand to the preshape" if w < ends[0] else "arm with the preshape" if w < ends[1]
+                          else "hand to the goal")
+
+    return _arm_results(scenes, trajs, arms, reasons,
+                        {"preshape": t_pre, "arm_rrt": t_arm, "hand": planning_time - t_pre - t_arm},
+                        planning_time, options, device, [None if e is None else phases(e) for e in phase_end])
+
+
+def _arm_results(scenes, trajs, arms, reasons, times, planning_time, options, device, phases=None):
+    """Results of the arm-search baselines: every trajectory validated in one batch, failures named."""
     t0 = time.perf_counter()
     reports = iter(_validate([(s, q) for s, q in zip(scenes, trajs) if q is not None], options, device))
-    t_val = time.perf_counter() - t0
+    times = dict(times, validation=time.perf_counter() - t0)
     results = []
-    for s, q, a, why, ends in zip(scenes, trajs, arms, reasons, phase_end):
-        times = {"preshape": t_pre, "arm_rrt": t_arm, "hand": planning_time - t_pre - t_arm, "validation": t_val}
+    for k, (q, a, why) in enumerate(zip(trajs, arms, reasons)):
         counts = {"n_instances": options.n_guides if why is None or "no RRT" in why else 0,
                   "n_found": 0 if a is None else a[1]}
         if q is None:
-            results.append(PlanResult(False, None, planning_time, times, why, counts))
+            results.append(PlanResult(False, None, planning_time, dict(times), why, counts))
             continue
         rep = next(reports)
         ok = rep.success
-
-        def phase(w, e=ends):
-            return ("hand to the preshape" if w < e[0] else "arm with the preshape" if w < e[1]
-                    else "hand to the goal")
-
-        results.append(PlanResult(ok, q if ok else None, planning_time, times,
+        phase = phases[k] if phases is not None else None
+        results.append(PlanResult(ok, q if ok else None, planning_time, dict(times),
                                   None if ok else f"exact check: {_why(rep, phase)}", counts, rep))
     return results
 
