@@ -7,7 +7,6 @@ Progress goes to stderr, one line per planning stage; ``--quiet`` silences it.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import logging
 import subprocess
 import sys
@@ -41,30 +40,9 @@ def _scene(args, robot=None):
 def _options(args):
     """PlanOptions from --seed and --set key=value pairs."""
     import camp_warp as cw
-    from camp_warp.errors import InputError
+    from camp_warp.settings import replace_from_strings
 
-    fields = {f.name: f for f in dataclasses.fields(cw.PlanOptions)}
-    values = {"seed": args.seed}
-    for item in args.set or []:
-        key, sep, raw = item.partition("=")
-        if not sep or key not in fields:
-            raise InputError(f"--set {item!r}: expected key=value with key one of {sorted(fields)}")
-        default = getattr(cw.PlanOptions(), key)
-        try:
-            if isinstance(default, bool):
-                if raw.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError(raw)
-                value = raw.lower() in ("true", "1")
-            elif isinstance(default, int) or (default is None and raw.isdigit()):
-                value = int(raw)
-            elif isinstance(default, float):
-                value = float(raw)
-            else:
-                value = raw
-        except ValueError as e:
-            raise InputError(f"--set {item!r}: {raw!r} is not a valid {type(default).__name__}") from e
-        values[key] = value
-    return cw.PlanOptions(**values)
+    return replace_from_strings(cw.PlanOptions(seed=args.seed), args.set or [])
 
 
 def _save(args, result, scene) -> None:
