@@ -165,7 +165,8 @@ def _render(args) -> int:
     return 0
 
 
-BENCHMARKS = ("camp_tasks", "distance_throughput", "validation_throughput")
+BENCHMARKS = ("table1_cooperation", "table2_planners", "table3_ablation", "throughput", "camp_tasks",
+              "distance_throughput", "validation_throughput")
 
 
 def _bench(args) -> int:

@@ -1,0 +1,303 @@
+"""What the table scripts share: their arguments, the resumable trial log, the run loop, markdown and bar plots.
+
+A table script names its tasks, its methods and the paper's numbers, then calls ``main``. Every (task, method,
+scene seed) trial goes through ``camp_warp.plan_batch`` and is logged as one JSON record; the log is rewritten
+atomically after every batch, so an interrupted run resumes where it stopped when started again with the same
+settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+import camp_warp as cw
+from camp_warp.device import resolve_device
+from camp_warp.settings import replace_from_strings
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+@dataclass(frozen=True)
+class Method:
+    """A row of a table: a planner of ``camp_warp`` and the ``PlanOptions`` fields it changes."""
+
+    name: str                                   # the key of the trial records
+    label: str                                  # as the paper prints it
+    method: str                                 # the ``method`` of ``camp_warp.plan_batch``
+    overrides: tuple[tuple[str, object], ...] = ()
+
+
+METHODS = {m.name: m for m in (
+    Method("rrt_connect", "RRT-Connect", "rrt_connect"),
+    Method("a_then_h", "A->H", "a_then_h"),
+    Method("p_then_a_then_h", "P->A->H", "p_then_a_then_h"),
+    Method("chomp", "CHOMP", "chomp"),
+    Method("astar_chomp", "A*+CHOMP", "astar_chomp"),
+    Method("camp", "CAMP", "camp"),
+    Method("camp_fixed_arm", "CAMP, fixed arm (no relaxation)", "camp", (("arm_relaxation", False),)),
+    Method("camp_joint", "CAMP, joint-space optimisation", "camp", (("representation", "joint"),)),
+    Method("camp_fine_only", "CAMP, fine stage only", "camp", (("optimization", "fine_only"),)),
+)}
+
+TASK_LABELS = {
+    "wall_traversal": "Wall Traversal",
+    "multi_sphere_avoidance": "Multi-Sphere Avoidance",
+    "narrow_passage_traversal": "Narrow Passage Traversal",
+    "ball_in_box_pregrasp": "Ball-in-Box Pregrasp",
+    "display_button_press": "Display Button Press",
+    "cabinet_cylinder_pregrasp": "Cabinet Cylinder Pregrasp",
+}
+
+
+def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--trials", type=int, default=100, help="trials per task-method cell (default 100, the paper's "
+                   "batch); the scene seeds are --first-seed onwards")
+    p.add_argument("--first-seed", type=int, default=0)
+    p.add_argument("--tasks", nargs="+", default=list(tasks), choices=cw.TASKS, metavar="TASK",
+                   help=f"default: {' '.join(tasks)}")
+    p.add_argument("--methods", nargs="+", default=list(methods), choices=list(methods), metavar="METHOD",
+                   help=f"default: {' '.join(methods)}")
+    p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
+    p.add_argument("--batch-size", type=int, default=1,
+                   help="scenes per plan_batch call (default 1: each trial solved alone, as in the paper; in a "
+                        "batch, a trial's P.T. is its batch's)")
+    p.add_argument("--group", type=int, default=10,
+                   help="trials per group for the mean +- std of S.R. and P.T. (the paper: 10 groups of 100)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
+    p.add_argument("--baseline-set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a BaselineOptions field")
+    p.add_argument("--out", default=str(RESULTS / name),
+                   help="writes OUT.json (every trial, resumable), OUT.md (the table) and OUT.png (bar plot)")
+    p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
+    p.add_argument("--no-plot", action="store_true", help="skip the bar plot")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    return p
+
+
+def device_label(device: str) -> str:
+    import platform
+
+    import warp as wp
+
+    if device.startswith("cuda"):
+        return f"{device} ({wp.get_device(device).name})"
+    return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+class TrialLog:
+    """The JSON record of every trial of a run, rewritten atomically (a temporary file, then a rename)."""
+
+    def __init__(self, path: Path, config: dict, fresh: bool = False):
+        self.path = Path(path)
+        self.config = config
+        self.trials: list[dict] = []
+        if self.path.exists() and not fresh:
+            data = json.loads(self.path.read_text())
+            if data.get("config") != config:
+                diff = sorted(k for k in set(config) | set(data.get("config", {}))
+                              if config.get(k) != data.get("config", {}).get(k))
+                raise SystemExit(f"{self.path} holds trials run with other settings (differing: {', '.join(diff)});"
+                                 f" pass --fresh to discard them or --out to write elsewhere")
+            self.trials = data["trials"]
+        self._keys = {self.key(t) for t in self.trials}
+
+    @staticmethod
+    def key(t: dict) -> tuple:
+        return t["task"], t["method"], t["seed"]
+
+    def done(self, task: str, method: str, seed: int) -> bool:
+        return (task, method, seed) in self._keys
+
+    def add(self, records: list[dict]) -> None:
+        self.trials.extend(records)
+        self._keys.update(self.key(t) for t in records)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text(json.dumps({"config": self.config, "trials": self.trials}, indent=1))
+        os.replace(tmp, self.path)
+
+    def cell(self, task: str, method: str, seeds) -> list[dict]:
+        seeds = set(seeds)
+        return sorted((t for t in self.trials if t["task"] == task and t["method"] == method and t["seed"] in seeds),
+                      key=lambda t: t["seed"])
+
+
+def _record(task, method, scene, result, batch_time, batch_size, card) -> dict:
+    failure = result.failure
+    return {
+        "task": task, "method": method, "seed": scene.seed, "success": bool(result.success),
+        "failure": failure, "failure_stage": None if failure is None else failure.split(":")[0],
+        "planning_time": float(result.planning_time), "batch_time": batch_time, "batch_size": batch_size,
+        "stage_times": {k: float(v) for k, v in result.stage_times.items()},
+        "counts": {k: int(v) for k, v in result.counts.items()},
+        "ntl": cw.normalized_trajectory_length(result.trajectory) if result.success else None,
+        "card": card,
+    }
+
+
+def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptions, card: str) -> None:
+    """Plans every trial of the run that the log does not hold yet, batch by batch, with a progress bar."""
+    from tqdm import tqdm
+
+    robot = cw.load_robot()
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    todo = [(t, m, s) for t in args.tasks for m in args.methods for s in seeds if not log.done(t, m, s)]
+    total = len(args.tasks) * len(args.methods) * args.trials
+    with tqdm(total=total, initial=total - len(todo), unit="trial", file=sys.stderr, disable=args.quiet,
+              dynamic_ncols=True) as bar:
+        for (task, name), cell in itertools.groupby(todo, key=lambda x: x[:2]):
+            m = METHODS[name]
+            cell_seeds = [s for _, _, s in cell]
+            for i in range(0, len(cell_seeds), args.batch_size):
+                chunk = cell_seeds[i: i + args.batch_size]
+                bar.set_postfix_str(f"{task} {name} seeds {chunk[0]}-{chunk[-1]}")
+                scenes = [cw.make_scene(task, s, robot=robot) for s in chunk]
+                opts = replace(options, **dict(m.overrides))
+                t0 = time.perf_counter()
+                results = cw.plan_batch(scenes, opts, method=m.method, device=args.device, baseline=baseline)
+                wall = time.perf_counter() - t0
+                log.add([_record(task, name, s, r, wall, len(chunk), card) for s, r in zip(scenes, results)])
+                bar.update(len(chunk))
+
+
+@dataclass
+class Cell:
+    """A task-method cell's summary: S.R. [%] and P.T. [s] as mean and std over groups (std None for one group)."""
+
+    n: int
+    sr: float
+    sr_std: float | None
+    pt: float
+    pt_std: float | None
+    per_scene: float          # batch wall time per scene
+    ntl: float | None         # over the successful trials
+    low_initial: int          # trials with at most two valid initial candidates (CAMP only)
+    failures: dict[str, int]  # failure stage -> trials
+
+
+def summarise(trials: list[dict], group: int) -> Cell | None:
+    if not trials:
+        return None
+    groups = [trials[i: i + group] for i in range(0, len(trials), group)]
+    sr = [100.0 * np.mean([t["success"] for t in g]) for g in groups]
+    pt = [float(np.mean([t["planning_time"] for t in g])) for g in groups]
+    ok = [t["ntl"] for t in trials if t["success"]]
+    stages: dict[str, int] = {}
+    for t in trials:
+        if not t["success"]:
+            stages[t["failure_stage"]] = stages.get(t["failure_stage"], 0) + 1
+    return Cell(
+        n=len(trials),
+        sr=100.0 * float(np.mean([t["success"] for t in trials])),
+        sr_std=float(np.std(sr)) if len(groups) > 1 else None,
+        pt=float(np.mean([t["planning_time"] for t in trials])),
+        pt_std=float(np.std(pt)) if len(groups) > 1 else None,
+        per_scene=float(np.mean([t["batch_time"] / t["batch_size"] for t in trials])),
+        ntl=float(np.mean(ok)) if ok else None,
+        low_initial=sum(t["counts"].get("n_valid_initial", 0) <= 2 for t in trials),
+        failures=stages,
+    )
+
+
+def _pm(mean, std, digits) -> str:
+    if mean is None:
+        return "–"
+    return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
+
+
+def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: list[str],
+             low_initial: bool = False) -> str:
+    """The table: our numbers beside the paper's (``paper[(task, method)]``: keys sr, sr_std, pt, pt_std, ntl,
+    low_initial; a missing key prints as a dash)."""
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    head = ["task", "method", "trials", "S.R. [%]", "paper S.R. [%]", "P.T. [s]", "paper P.T. [s]",
+            "per scene in batch [s]", "N.T.L.", "paper N.T.L."]
+    if low_initial:
+        head += ["≤ 2 valid initial", "paper ≤ 2 valid initial"]
+    head.append("failures by stage")
+    lines = [f"### {title}", "",
+             f"Ours: {args.trials} trials per cell (scene seeds {seeds[0]}-{seeds[-1]}), device {card}, "
+             f"plan_batch of {args.batch_size} scene(s) per call, mean ± std over groups of {args.group} trials. "
+             f"PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
+             f"{', '.join(args.baseline_set) or 'none'}.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task in args.tasks:
+        for name in args.methods:
+            c = summarise(log.cell(task, name, seeds), args.group)
+            ref = paper.get((task, name), {})
+            if c is None:
+                continue
+            row = [TASK_LABELS[task], METHODS[name].label, str(c.n), _pm(c.sr, c.sr_std, 1),
+                   _pm(ref.get("sr"), ref.get("sr_std"), 1), _pm(c.pt, c.pt_std, 2),
+                   _pm(ref.get("pt"), ref.get("pt_std"), 2), f"{c.per_scene:.2f}", _pm(c.ntl, None, 3),
+                   _pm(ref.get("ntl"), None, 3)]
+            if low_initial:
+                row += [f"{c.low_initial} / {c.n}", str(ref["low_initial"]) if "low_initial" in ref else "–"]
+            row.append(", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–")
+            lines.append("| " + " | ".join(row) + " |")
+    lines += [""] + [f"- {n}" for n in notes]
+    return "\n".join(lines) + "\n"
+
+
+def bar_plot(path: Path, title: str, args, log: TrialLog, paper: dict) -> None:
+    """S.R. per task and method, ours beside the paper's, one panel per task."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    fig, axes = plt.subplots(1, len(args.tasks), figsize=(2.2 + 2.0 * len(args.methods) * len(args.tasks) / 2, 3.6),
+                             squeeze=False, sharey=True)
+    x = np.arange(len(args.methods))
+    for ax, task in zip(axes[0], args.tasks):
+        cells = [summarise(log.cell(task, m, seeds), args.group) for m in args.methods]
+        ours = [c.sr if c else 0.0 for c in cells]
+        err = [c.sr_std or 0.0 if c else 0.0 for c in cells]
+        ref = [paper.get((task, m), {}).get("sr", np.nan) for m in args.methods]
+        ax.bar(x - 0.2, ours, 0.4, yerr=err, label="ours", color="tab:blue")
+        ax.bar(x + 0.2, ref, 0.4, label="paper", color="tab:gray", alpha=0.6, hatch="//")
+        ax.set_xticks(x, [METHODS[m].label.split(",")[0] if len(args.methods) > 1 and not m.startswith("camp_")
+                          else METHODS[m].label.replace("CAMP, ", "") for m in args.methods],
+                      rotation=35, ha="right", fontsize=8)
+        ax.set_title(TASK_LABELS[task], fontsize=9)
+        ax.set_ylim(0, 105)
+    axes[0][0].set_ylabel("success rate [%]")
+    axes[0][-1].legend(fontsize=8, loc="upper left")
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: list[str] = (),
+         low_initial: bool = False, argv=None) -> str:
+    """Parses the arguments, runs what the log lacks, writes OUT.json, OUT.md and OUT.png; returns the table."""
+    args = parser(name, doc, tasks, methods).parse_args(argv)
+    if args.trials < 1 or args.batch_size < 1 or args.group < 1:
+        raise SystemExit("--trials, --batch-size and --group must be at least 1")
+    options = replace_from_strings(cw.PlanOptions(), args.set)
+    baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
+    device = resolve_device(args.device)
+    card = device_label(device)
+    config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
+              "batch_size": args.batch_size, "device": card}
+    out = Path(args.out)
+    log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
+    run(args, log, options, baseline, card)
+    table = markdown(title, args, log, paper, card, list(notes), low_initial)
+    out.with_suffix(".md").write_text(table)
+    if not args.no_plot:
+        bar_plot(out.with_suffix(".png"), title, args, log, paper)
+    print(table)
+    return table

@@ -1,0 +1,93 @@
+"""CAMP batch throughput: plan_batch on 1, 10 and 100 scenes of each task, plans per second and stage times.
+
+Every stage after the arm guides runs all scenes of a batch in the same kernel launches, so the GPU stages should
+grow far slower than the batch; the guides (OMPL on the host's CPU cores) grow with it. The JSON record is
+rewritten atomically after every batch and an interrupted run resumes.
+
+python benchmarks/throughput.py --sizes 1 10 100 --device cuda:0
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+
+import camp_warp as cw
+from camp_warp.device import resolve_device
+from camp_warp.settings import replace_from_strings
+
+import tables
+
+STAGES = ("guides", "layering", "hand_search", "arm_relaxation", "encode", "coarse", "ranking", "fine", "validation")
+
+
+def main(argv=None) -> str:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--sizes", nargs="+", type=int, default=[1, 10, 100], help="scenes per batch")
+    p.add_argument("--tasks", nargs="+", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
+    p.add_argument("--first-seed", type=int, default=0, help="a batch of N holds the scenes of seeds FIRST..FIRST+N-1")
+    p.add_argument("--device", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
+    p.add_argument("--out", default=str(tables.RESULTS / "throughput"), help="writes OUT.json and OUT.md")
+    p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    a = p.parse_args(argv)
+    if min(a.sizes) < 1:
+        raise SystemExit("--sizes must be at least 1")
+    from tqdm import tqdm
+
+    options = replace_from_strings(cw.PlanOptions(), a.set)
+    card = tables.device_label(resolve_device(a.device))
+    config = {"script": "throughput", "set": sorted(a.set), "device": card}
+    # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).
+    log = tables.TrialLog(Path(a.out).with_suffix(".json"), config, fresh=a.fresh)
+    robot = cw.load_robot()
+    todo = [(t, n) for t in a.tasks for n in a.sizes if not log.done(t, "camp", n)]
+    with tqdm(total=len(a.tasks) * len(a.sizes), initial=len(a.tasks) * len(a.sizes) - len(todo), unit="batch",
+              file=sys.stderr, disable=a.quiet, dynamic_ncols=True) as bar:
+        for task, n in todo:
+            bar.set_postfix_str(f"{task}, {n} scenes")
+            scenes = [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed, a.first_seed + n)]
+            t0 = time.perf_counter()
+            results = cw.plan_batch(scenes, options, device=a.device)
+            wall = time.perf_counter() - t0
+            log.add([{"task": task, "method": "camp", "seed": n, "scenes": n, "wall": wall,
+                      "planning_time": results[0].planning_time, "successes": sum(r.success for r in results),
+                      "stage_times": {k: float(v) for k, v in results[0].stage_times.items()},
+                      "launches": dict(results[0].launches), "card": card}])
+            bar.update()
+    stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
+    head = ["task", "scenes", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
+            *[f"{s} [s]" for s in stages]]
+    lines = ["### CAMP batch throughput", "",
+             f"plan_batch on the scenes of seeds {a.first_seed} onwards, device {card}. PlanOptions changes: "
+             f"{', '.join(a.set) or 'none'}. Plans per second count every scene of the batch over its P.T. "
+             f"(the solver's time, validation excluded); stage columns are the batch's wall time per stage.", "",
+             "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for task in a.tasks:
+        for n in a.sizes:
+            r = next((t for t in log.trials if t["task"] == task and t["seed"] == n), None)
+            if r is None:
+                continue
+            pt = r["planning_time"]
+            lines.append("| " + " | ".join([
+                tables.TASK_LABELS[task], str(n), f"{r['successes']} / {n}", f"{pt:.2f}", f"{n / pt:.3f}",
+                f"{r['successes'] / pt:.3f}", *[f"{r['stage_times'].get(s, 0.0):.2f}" for s in stages]]) + " |")
+    for n in a.sizes:
+        rows = [t for t in log.trials if t["seed"] == n and t["task"] in a.tasks]
+        if rows:
+            total = sum(t["planning_time"] for t in rows)
+            lines.append(f"| all tasks | {n} each | {sum(t['successes'] for t in rows)} / {n * len(rows)} | "
+                         f"{total:.2f} | {n * len(rows) / total:.3f} | "
+                         f"{sum(t['successes'] for t in rows) / total:.3f} |" + " |" * len(stages))
+    table = "\n".join(lines) + "\n"
+    Path(a.out).with_suffix(".md").write_text(table)
+    print(table)
+    return table
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,147 @@
+"""The benchmark scripts, end to end on tiny settings (2 trials, one task), as subprocesses; and their summaries."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
+sys.path.insert(0, str(BENCH))
+import tables  # noqa: E402
+
+TINY = ["--set", "n_guides=2", "--set", "guide_processes=1", "--set", "guide_iterations=1500", "--set",
+        "hand_rounds=8", "--set", "coarse_iterations=30", "--set", "fine_iterations=40", "--set", "n_waypoints=100",
+        "--device", "cpu", "--quiet"]
+TINY_BASELINE = ["--baseline-set", "rrt_time_limit=2", "--baseline-set", "chomp_iterations=30",
+                 "--baseline-set", "chomp_candidates=2", "--baseline-set", "astar_anchors=6"]
+
+
+def script(name, *args):
+    return subprocess.run([sys.executable, str(BENCH / f"{name}.py"), *args], capture_output=True, text=True,
+                          timeout=900)
+
+
+def records(path):
+    return json.loads(Path(path).read_text())["trials"]
+
+
+@pytest.fixture(scope="module")
+def table1(tmp_path_factory):
+    out = tmp_path_factory.mktemp("t1") / "table1"
+    args = ["--trials", "2", "--tasks", "narrow_passage_traversal", "--batch-size", "2", "--out", str(out), *TINY]
+    return out, args, script("table1_cooperation", *args)
+
+
+def test_table1_runs_and_prints_the_paper_beside_ours(table1):
+    out, _, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    trials = records(out.with_suffix(".json"))
+    assert sorted((t["method"], t["seed"]) for t in trials) == [(m, s) for m in ("a_then_h", "camp", "p_then_a_then_h")
+                                                                for s in (0, 1)]
+    for t in trials:
+        assert t["task"] == "narrow_passage_traversal" and t["batch_size"] == 2 and t["card"].startswith("cpu")
+        assert t["planning_time"] >= 0 and isinstance(t["success"], bool)
+        assert (t["failure"] is None) == t["success"] and (t["ntl"] is None) != t["success"]
+    md = out.with_suffix(".md").read_text()
+    assert md.strip() in run.stdout
+    rows = [line for line in md.splitlines() if line.startswith("| Narrow Passage Traversal")]
+    assert [r.split(" | ")[1] for r in rows] == ["A->H", "P->A->H", "CAMP"]
+    assert [r.split(" | ")[4] for r in rows] == ["37.0", "85.0", "93.0"]     # the paper's S.R. column
+    for r, m in zip(rows, ("a_then_h", "p_then_a_then_h", "camp")):
+        mine = [t for t in trials if t["method"] == m]
+        assert r.split(" | ")[3] == f"{100 * np.mean([t['success'] for t in mine]):.1f}"
+    img = Image.open(out.with_suffix(".png"))
+    assert img.size[0] > 200 and img.size[1] > 200
+    assert len(set(np.asarray(img.convert("L")).ravel().tolist())) > 10   # not blank
+
+
+def test_table1_resumes_and_refuses_other_settings(table1):
+    out, args, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    log = out.with_suffix(".json")
+    data = json.loads(log.read_text())
+    before = data["trials"]
+    dropped = next(t for t in before if t["method"] == "a_then_h" and t["seed"] == 1)
+    data["trials"] = [t for t in before if t is not dropped]
+    log.write_text(json.dumps(data))                       # as if the run stopped before that trial
+    again = script("table1_cooperation", *args)
+    assert again.returncode == 0, again.stderr[-3000:]
+    after = records(log)
+    assert len(after) == len(before)
+    kept = {(t["method"], t["seed"]): t for t in after}
+    for t in before:                                       # the others were not planned again: identical records
+        if t is not dropped:
+            assert kept[(t["method"], t["seed"])] == t
+    redone = kept[("a_then_h", 1)]
+    assert redone["success"] == dropped["success"] and redone["failure"] == dropped["failure"]
+    assert redone["batch_size"] == 1
+    other = script("table1_cooperation", *args, "--set", "hand_step=0.2")
+    assert other.returncode != 0 and "other settings" in other.stderr
+    assert records(log) == after
+
+
+def test_table2_runs_every_planner(tmp_path):
+    out = tmp_path / "table2"
+    run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2", "--out",
+                 str(out), *TINY, *TINY_BASELINE)
+    assert run.returncode == 0, run.stderr[-3000:]
+    trials = records(out.with_suffix(".json"))
+    assert sorted({t["method"] for t in trials}) == ["astar_chomp", "camp", "chomp", "rrt_connect"]
+    assert len(trials) == 8
+    md = out.with_suffix(".md").read_text()
+    assert "98.5 ± 1.3" in md and "3.40 ± 1.13" in md       # the paper's CAMP wall-traversal cell
+    assert "QRRT*" in md and "not run" in md
+    assert out.with_suffix(".png").is_file()
+
+
+def test_table3_counts_low_initial_candidates(tmp_path):
+    out = tmp_path / "table3"
+    run = script("table3_ablation", "--trials", "2", "--batch-size", "2", "--no-plot", "--out", str(out), *TINY)
+    assert run.returncode == 0, run.stderr[-3000:]
+    trials = records(out.with_suffix(".json"))
+    assert sorted({t["method"] for t in trials}) == ["camp", "camp_fine_only", "camp_fixed_arm", "camp_joint"]
+    md = out.with_suffix(".md").read_text()
+    for m in ("camp_fixed_arm", "camp"):
+        mine = [t for t in trials if t["method"] == m]
+        low = sum(t["counts"]["n_valid_initial"] <= 2 for t in mine)
+        label = tables.METHODS[m].label
+        row = next(line for line in md.splitlines() if f"| {label} |" in line)
+        assert f"| {low} / 2 |" in row
+    assert "12 / 100" in md and not out.with_suffix(".png").exists()
+
+
+def test_throughput_reports_each_batch_size(tmp_path):
+    out = tmp_path / "throughput"
+    run = script("throughput", "--sizes", "1", "2", "--tasks", "wall_traversal", "--out", str(out), *TINY)
+    assert run.returncode == 0, run.stderr[-3000:]
+    batches = records(out.with_suffix(".json"))
+    assert [b["scenes"] for b in batches] == [1, 2]
+    for b in batches:
+        assert b["planning_time"] > 0 and 0 <= b["successes"] <= b["scenes"]
+        assert {"guides", "coarse", "fine", "validation"} <= set(b["stage_times"])
+    md = out.with_suffix(".md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| Wall Traversal | 2 |"))
+    assert row.split(" | ")[4] == f"{2 / batches[1]['planning_time']:.3f}"
+
+
+def _trial(seed, success, pt, ntl=None, n_valid_initial=8):
+    return {"task": "t", "method": "m", "seed": seed, "success": success, "planning_time": pt,
+            "batch_time": 2 * pt, "batch_size": 2, "ntl": ntl, "counts": {"n_valid_initial": n_valid_initial},
+            "failure_stage": None if success else "arm guides"}
+
+
+def test_summary_groups_trials_for_mean_and_std():
+    trials = [_trial(0, True, 1.0, 1.2), _trial(1, False, 3.0, n_valid_initial=2), _trial(2, True, 2.0, 1.4),
+              _trial(3, True, 2.0, 1.6)]
+    c = tables.summarise(trials, group=2)
+    assert c.n == 4 and c.sr == 75.0 and c.sr_std == pytest.approx(25.0)        # groups: 50 %, 100 %
+    assert c.pt == 2.0 and c.pt_std == pytest.approx(0.0)                        # groups: 2.0, 2.0
+    assert c.per_scene == pytest.approx(2.0) and c.ntl == pytest.approx(1.4)
+    assert c.low_initial == 1 and c.failures == {"arm guides": 1}
+    one = tables.summarise(trials, group=10)
+    assert one.sr_std is None and one.pt_std is None
+    assert tables.summarise([], group=10) is None
