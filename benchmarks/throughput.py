@@ -5,6 +5,8 @@ grow far slower than the batch; the guides (OMPL on the host's CPU cores) grow w
 rewritten atomically after every batch and an interrupted run resumes.
 
 python benchmarks/throughput.py --sizes 1 10 100 --device cuda:0
+python benchmarks/throughput.py --sizes 100 --devices 1 2 4          # plans/s against the number of GPUs
+python benchmarks/throughput.py --sizes 4 --devices 1 2 --device-pool cpu cpu   # a dry run of the sharding
 """
 
 from __future__ import annotations
@@ -29,7 +31,11 @@ def main(argv=None) -> str:
     p.add_argument("--sizes", nargs="+", type=int, default=[1, 10, 100], help="scenes per batch")
     p.add_argument("--tasks", nargs="+", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
     p.add_argument("--first-seed", type=int, default=0, help="a batch of N holds the scenes of seeds FIRST..FIRST+N-1")
-    p.add_argument("--device", default=None)
+    p.add_argument("--device", default=None, help="the one device (without --devices)")
+    p.add_argument("--devices", nargs="+", type=int, default=None, metavar="K",
+                   help="also spread each batch over the first K devices of --device-pool, for each K given")
+    p.add_argument("--device-pool", nargs="+", default=None, metavar="DEVICE",
+                   help="devices for --devices (default: every visible GPU)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
     p.add_argument("--out", default=str(tables.RESULTS / "throughput"), help="writes OUT.json and OUT.md")
     p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
@@ -40,49 +46,70 @@ def main(argv=None) -> str:
     from tqdm import tqdm
 
     options = replace_from_strings(cw.PlanOptions(), a.set)
-    card = tables.device_label(resolve_device(a.device))
-    config = {"script": "throughput", "set": sorted(a.set), "device": card}
+    from camp_warp.multi_device import resolve_devices
+
+    pool = resolve_devices(a.device_pool or "all") if a.devices else []
+    if a.devices and max(a.devices) > len(pool):
+        raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
+    counts = a.devices or [1]
+    card = tables.device_label(pool[0] if pool else resolve_device(a.device))
+    config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool}
     # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).
     log = tables.TrialLog(Path(a.out).with_suffix(".json"), config, fresh=a.fresh)
     robot = cw.load_robot()
-    todo = [(t, n) for t in a.tasks for n in a.sizes if not log.done(t, "camp", n)]
-    with tqdm(total=len(a.tasks) * len(a.sizes), initial=len(a.tasks) * len(a.sizes) - len(todo), unit="batch",
-              file=sys.stderr, disable=a.quiet, dynamic_ncols=True) as bar:
-        for task, n in todo:
-            bar.set_postfix_str(f"{task}, {n} scenes")
+    def key(k):
+        return "camp" if not a.devices else f"camp@{k}"
+
+    todo = [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
+    total = len(a.tasks) * len(a.sizes) * len(counts)
+    with tqdm(total=total, initial=total - len(todo), unit="batch", file=sys.stderr, disable=a.quiet,
+              dynamic_ncols=True) as bar:
+        for task, n, k in todo:
+            bar.set_postfix_str(f"{task}, {n} scenes" + (f", {k} device(s)" if a.devices else ""))
             scenes = [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed, a.first_seed + n)]
             t0 = time.perf_counter()
-            results = cw.plan_batch(scenes, options, device=a.device)
+            if a.devices:
+                results = cw.plan_batch(scenes, options, devices=pool[:k])
+            else:
+                results = cw.plan_batch(scenes, options, device=a.device)
             wall = time.perf_counter() - t0
-            log.add([{"task": task, "method": "camp", "seed": n, "scenes": n, "wall": wall,
-                      "planning_time": results[0].planning_time, "successes": sum(r.success for r in results),
+            # Over several devices the shards plan at once: the batch's P.T. is its slowest shard's (worker start-up
+            # and kernel loading excluded, as setup is from the paper's P.T.; the wall time includes them).
+            pt = max(r.planning_time for r in results)
+            log.add([{"task": task, "method": key(k), "seed": n, "scenes": n, "devices": k, "wall": wall,
+                      "planning_time": pt, "successes": sum(r.success for r in results),
                       "stage_times": {k: float(v) for k, v in results[0].stage_times.items()},
                       "launches": dict(results[0].launches), "card": card}])
             bar.update()
     stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
-    head = ["task", "scenes", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
+    head = ["task", "scenes", "devices", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
             *[f"{s} [s]" for s in stages]]
     lines = ["### CAMP batch throughput", "",
              f"plan_batch on the scenes of seeds {a.first_seed} onwards, device {card}. PlanOptions changes: "
              f"{', '.join(a.set) or 'none'}. Plans per second count every scene of the batch over its P.T. "
-             f"(the solver's time, validation excluded); stage columns are the batch's wall time per stage.", "",
+             f"(the solver's time, validation excluded; over several devices, the slowest shard's); stage columns are "
+             f"the batch's wall time per stage (the first shard's over several devices).", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for task in a.tasks:
         for n in a.sizes:
-            r = next((t for t in log.trials if t["task"] == task and t["seed"] == n), None)
-            if r is None:
-                continue
-            pt = r["planning_time"]
-            lines.append("| " + " | ".join([
-                tables.TASK_LABELS[task], str(n), f"{r['successes']} / {n}", f"{pt:.2f}", f"{n / pt:.3f}",
-                f"{r['successes'] / pt:.3f}", *[f"{r['stage_times'].get(s, 0.0):.2f}" for s in stages]]) + " |")
+            for k in counts:
+                r = next((t for t in log.trials if t["task"] == task and t["seed"] == n and t["method"] == key(k)),
+                         None)
+                if r is None:
+                    continue
+                pt = r["planning_time"]
+                lines.append("| " + " | ".join([
+                    tables.TASK_LABELS[task], str(n), str(k), f"{r['successes']} / {n}", f"{pt:.2f}",
+                    f"{n / pt:.3f}", f"{r['successes'] / pt:.3f}",
+                    *[f"{r['stage_times'].get(s, 0.0):.2f}" for s in stages]]) + " |")
     for n in a.sizes:
-        rows = [t for t in log.trials if t["seed"] == n and t["task"] in a.tasks]
-        if rows:
-            total = sum(t["planning_time"] for t in rows)
-            lines.append(f"| all tasks | {n} each | {sum(t['successes'] for t in rows)} / {n * len(rows)} | "
-                         f"{total:.2f} | {n * len(rows) / total:.3f} | "
-                         f"{sum(t['successes'] for t in rows) / total:.3f} |" + " |" * len(stages))
+        for k in counts:
+            rows = [t for t in log.trials if t["seed"] == n and t["task"] in a.tasks and t["method"] == key(k)]
+            if rows:
+                total = sum(t["planning_time"] for t in rows)
+                ok = sum(t["successes"] for t in rows)
+                lines.append(f"| all tasks | {n} each | {k} | {ok} / {n * len(rows)} | {total:.2f} | "
+                             f"{n * len(rows) / total:.3f} | {ok / total:.3f} |" + " |" * len(stages))
     table = "\n".join(lines) + "\n"
     Path(a.out).with_suffix(".md").write_text(table)
     print(table)

@@ -91,7 +91,7 @@ def _violation(robot, ra, obs, scene_of, q) -> np.ndarray:
 
 
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
-               device: str | None = None, baseline=None) -> list[PlanResult]:
+               device: str | None = None, baseline=None, devices=None) -> list[PlanResult]:
     """Plans every scene; all stages after the arm guides run the scenes' candidates together.
 
     Args:
@@ -99,22 +99,41 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         options: the planner's settings (``PlanOptions()``: the paper's).
         method: ``"camp"``, or a baseline of ``camp_warp.baselines`` (``"rrt_connect"``, ``"a_then_h"``,
             ``"p_then_a_then_h"``, ``"chomp"``, ``"astar_chomp"``), judged by the same exact validator.
-        baseline: ``BaselineOptions`` for the baselines (their own budgets and settings).
         device: Warp device (``None``: CUDA if available, else the CPU).
+        baseline: ``BaselineOptions`` for the baselines (their own budgets and settings).
+        devices: instead of ``device``, several devices: ``"all"`` (every visible GPU) or a list of names. The
+            scenes are split into contiguous shards, one worker process per device (``camp_warp.multi_device``);
+            each scene's result is the one a single device gives it.
 
     Returns:
-        One ``PlanResult`` per scene; a trajectory is returned only when the exact validator passes it.
+        One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
+        passes it.
     """
     options = options or PlanOptions()
     if method not in METHODS:
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
+    if devices is not None:
+        if device is not None:
+            raise PlanInputError("give device or devices, not both")
+        from camp_warp.multi_device import plan_sharded
+
+        return plan_sharded(scenes, options, method, devices, baseline)
+    device = resolve_device(device)
     if method != "camp":
         from camp_warp.baselines import BASELINES
 
-        return BASELINES[method](scenes, options, device, baseline)
+        results = BASELINES[method](scenes, options, device, baseline)
+    else:
+        results = _plan_camp(scenes, options, device)
+    for r in results:
+        r.device = device
+    return results
+
+
+def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> list[PlanResult]:
+    """CAMP (Algorithm 1) on one device."""
     scenes = list(scenes)
     _check_inputs(scenes, options)
-    device = resolve_device(device)
     robot = scenes[0].robot
     na = robot.n_arm
     times: dict[str, float] = {}

@@ -233,6 +233,7 @@ class PlanResult:
     counts: dict[str, int] = field(default_factory=dict)
     report: ValidationReport | None = None
     launches: dict[str, int] = field(default_factory=dict)   # kernel launches per stage, for the whole batch
+    device: str = ""                   # the Warp device that planned it
 
     @property
     def n_valid_initial(self) -> int:

@@ -1,0 +1,114 @@
+"""``plan_batch`` over several devices: the scenes in contiguous shards, one worker process per device.
+
+Each worker runs the whole single-device ``plan_batch`` on its shard, arm guides included, with its share of the
+host's CPU cores for OMPL. Every scene's random streams depend on the scene and the seed only (``scene_key``), not
+on the batch around it, so a scene gets the same plan on whichever shard it lands. Results come back in input
+order; an error on one device fails that device's scenes, with the error in their ``failure``, and no others.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import traceback
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+
+from camp_warp.device import init_warp, resolve_device
+from camp_warp.errors import CampError, InputError
+from camp_warp.guides import MAIN_GUARD_HINT
+from camp_warp.types import PlanOptions, PlanResult, Scene
+
+
+def resolve_devices(devices: str | Sequence[str]) -> list[str]:
+    """``"all"``: every CUDA device Warp sees (the CPU when there is none); otherwise the named devices, in order.
+
+    A device may be named more than once (``["cpu", "cpu"]`` runs two CPU workers: a dry run of the sharding).
+    """
+    import warp as wp
+
+    init_warp()
+    if isinstance(devices, str):
+        if devices == "all":
+            return [str(d) for d in wp.get_cuda_devices()] or ["cpu"]
+        devices = [devices]
+    out = [resolve_device(d) for d in devices]
+    if not out:
+        raise InputError("devices is empty: name at least one device, or pass devices='all'")
+    return out
+
+
+def shards(n_scenes: int, n_devices: int) -> list[range]:
+    """Contiguous, balanced index ranges, one per device that gets a scene (the first devices take the remainder)."""
+    if n_devices < 1:
+        raise InputError("at least one device is needed")
+    base, extra = divmod(n_scenes, n_devices)
+    out, start = [], 0
+    for k in range(n_devices):
+        size = base + (k < extra)
+        if size:
+            out.append(range(start, start + size))
+        start += size
+    return out
+
+
+def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, deterministic):
+    import warp as wp
+
+    from camp_warp.planner import plan_batch
+
+    if deterministic is not None:
+        wp.config.deterministic = deterministic
+    try:
+        return plan_batch(scenes, options, method, device=device, baseline=baseline), None
+    except Exception as e:  # the error travels back as text: exceptions of other libraries may not pickle
+        return None, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
+
+
+def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, devices, baseline=None
+                 ) -> list[PlanResult]:
+    """``plan_batch`` of ``scenes`` with the scenes split over ``devices`` (see ``resolve_devices``)."""
+    import warp as wp
+
+    from camp_warp.planner import _check_inputs, plan_batch
+
+    scenes = list(scenes)
+    _check_inputs(scenes, options)
+    names = resolve_devices(devices)
+    parts = shards(len(scenes), len(names))
+    if len(parts) == 1:
+        return plan_batch(scenes, options, method, device=names[0], baseline=baseline)
+    if getattr(mp.current_process(), "_inheriting", False):
+        raise CampError(MAIN_GUARD_HINT)
+    if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches
+        options = replace(options, guide_processes=max(1, (os.cpu_count() or 1) // len(parts)))
+    deterministic = wp.config.deterministic or None
+    with ProcessPoolExecutor(len(parts), mp_context=mp.get_context("spawn")) as pool:
+        jobs = [pool.submit(_worker, names[k], [scenes[i] for i in part], options, method, baseline, deterministic)
+                for k, part in enumerate(parts)]
+        outcomes = []
+        for job in jobs:
+            try:
+                outcomes.append(job.result())
+            except Exception as e:   # the worker process itself died
+                outcomes.append((None, f"the worker process failed: {type(e).__name__}: {e}"))
+    return collect(len(scenes), parts, names, outcomes)
+
+
+def collect(n_scenes: int, parts: list[range], names: list[str], outcomes) -> list[PlanResult]:
+    """The shards' results in input order; the scenes of a shard whose device failed get that failure."""
+    results: list[PlanResult | None] = [None] * n_scenes
+    for part, name, (out, error) in zip(parts, names, outcomes):
+        if out is None:
+            first = error.splitlines()[0] if error else "no result"
+            for i in part:
+                results[i] = PlanResult(False, None, 0.0, {}, f"device {name}: {first}", device=name)
+            continue
+        if len(out) != len(part):
+            raise CampError(f"device {name} returned {len(out)} results for {len(part)} scenes")
+        for i, r in zip(part, out):
+            results[i] = r
+    if any(r is None for r in results):
+        raise CampError("some scenes were not assigned to any device")
+    return results

@@ -1,0 +1,74 @@
+"""plan_batch over several devices: the sharding, result order and failure isolation, dry-run on CPU workers."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import camp_warp as cw
+from camp_warp.multi_device import collect, resolve_devices, shards
+from camp_warp.types import PlanResult
+
+SMALL = cw.PlanOptions(n_guides=2, guide_iterations=3000, guide_processes=1, hand_rounds=10, coarse_iterations=40,
+                       fine_iterations=60, n_waypoints=100)
+
+
+@pytest.mark.parametrize("n_scenes, n_devices", [(10, 3), (4, 4), (2, 4), (7, 1), (0, 2), (100, 8)])
+def test_shards_are_contiguous_balanced_and_cover_every_scene(n_scenes, n_devices):
+    parts = shards(n_scenes, n_devices)
+    assert [i for p in parts for i in p] == list(range(n_scenes))
+    assert len(parts) == min(n_scenes, n_devices)
+    sizes = [len(p) for p in parts]
+    assert all(sizes) and (not sizes or max(sizes) - min(sizes) <= 1)
+    assert sizes == sorted(sizes, reverse=True)
+
+
+def test_device_lists():
+    wp.init()
+    cuda = [str(d) for d in wp.get_cuda_devices()]
+    assert resolve_devices("all") == (cuda or ["cpu"])
+    assert resolve_devices(["cpu", "cpu"]) == ["cpu", "cpu"]
+    assert resolve_devices("cpu") == ["cpu"]
+    with pytest.raises(cw.InputError, match="empty"):
+        resolve_devices([])
+    with pytest.raises(cw.DeviceError, match="unknown device"):
+        resolve_devices(["cpu", "cuda:7"])
+    with pytest.raises(cw.InputError):
+        shards(3, 0)
+
+
+def _result(tag):
+    return PlanResult(True, np.full((2, 1), tag, float), 1.0, {}, None)
+
+
+def test_a_failed_device_fails_only_its_scenes_and_order_is_kept():
+    parts = shards(5, 3)                                  # [0, 1], [2, 3], [4]
+    outcomes = [([_result(0), _result(1)], None), (None, "RuntimeError: out of memory\ntraceback ..."),
+                ([_result(4)], None)]
+    out = collect(5, parts, ["cuda:0", "cuda:1", "cuda:2"], outcomes)
+    assert [r.success for r in out] == [True, True, False, False, True]
+    assert [r.trajectory[0, 0] for r in out if r.success] == [0, 1, 4]
+    assert out[2].failure == out[3].failure == "device cuda:1: RuntimeError: out of memory"
+    assert out[2].device == "cuda:1" and out[2].trajectory is None
+    with pytest.raises(cw.CampError, match="returned 1 results for 2 scenes"):
+        collect(5, parts, ["a", "b", "c"], [([_result(0)], None), outcomes[1], outcomes[2]])
+
+
+def test_sharded_plans_equal_one_device_in_input_order(robot):
+    scenes = [cw.make_scene("wall_traversal", s, robot=robot) for s in (12, 10, 11)]
+    one = cw.plan_batch(scenes, SMALL, device="cpu")
+    two = cw.plan_batch(scenes, SMALL, devices=["cpu", "cpu"])
+    assert [r.device for r in two] == ["cpu"] * 3
+    assert any(r.success for r in one)
+    for a, b in zip(one, two):
+        assert a.success == b.success and a.failure == b.failure
+        assert a.counts == b.counts
+        if a.success:
+            np.testing.assert_array_equal(a.trajectory, b.trajectory)
+
+
+def test_bad_input_is_raised_before_any_worker_starts(robot):
+    scene = cw.make_scene("wall_traversal", 0, robot=robot)
+    with pytest.raises(cw.InputError, match="not both"):
+        cw.plan_batch([scene], SMALL, device="cpu", devices=["cpu", "cpu"])
+    with pytest.raises(cw.InputError):
+        cw.plan_batch([], SMALL, devices=["cpu", "cpu"])

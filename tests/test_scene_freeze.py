@@ -1,0 +1,66 @@
+"""The benchmark scenes are frozen: seeds 0-4 of every task must keep their obstacles, start, goal and witness.
+
+The tables compare against the paper only as long as the scenes stay those the calibration measured. A change to
+a task generator that moves any of them fails here; if the change is meant, regenerate the record with
+``python tests/test_scene_freeze.py --write`` and say in the commit what changed and why.
+"""
+
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import camp_warp as cw
+
+RECORD = Path(__file__).with_name("data") / "frozen_scenes.json"
+SEEDS = range(5)
+
+
+def obstacle_hash(scene) -> str:
+    """sha256 of every obstacle's type, name, pose and size (rounded to 1e-9 m, far below any effect)."""
+    h = hashlib.sha256()
+    for o in scene.obstacles:
+        h.update(f"{o.type}|{o.name}|".encode())
+        for a in (o.pos, o.quat, o.size):
+            h.update(np.round(np.asarray(a, float), 9).tobytes())
+        if o.vertices is not None:
+            h.update(np.round(o.vertices, 9).tobytes() + np.asarray(o.faces, np.int64).tobytes())
+    return h.hexdigest()
+
+
+def describe(robot) -> dict:
+    out = {}
+    for task in cw.TASKS:
+        for seed in SEEDS:
+            s = cw.make_scene(task, seed, robot=robot)
+            out[f"{task}/{seed}"] = {"obstacles": obstacle_hash(s), "q_start": s.q_start.tolist(),
+                                     "q_goal": s.q_goal.tolist(), "witness": s.witness.tolist()}
+    return out
+
+
+@pytest.fixture(scope="module")
+def current(robot):
+    return describe(robot)
+
+
+def test_scenes_of_seeds_0_to_4_are_unchanged(current):
+    frozen = json.loads(RECORD.read_text())
+    assert sorted(frozen) == sorted(current)
+    for key, want in frozen.items():
+        got = current[key]
+        assert got["obstacles"] == want["obstacles"], f"{key}: the obstacles changed"
+        # Start, goal and witness come from float32 IK: equal to well below a micro-radian on one platform,
+        # compared with a tolerance that still catches any change of the generator.
+        for field in ("q_start", "q_goal", "witness"):
+            np.testing.assert_allclose(got[field], want[field], rtol=0, atol=1e-4, err_msg=f"{key} {field}")
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] != ["--write"]:
+        raise SystemExit("usage: python tests/test_scene_freeze.py --write")
+    RECORD.parent.mkdir(exist_ok=True)
+    RECORD.write_text(json.dumps(describe(cw.load_robot()), indent=1) + "\n")
+    print(f"wrote {RECORD}")
