@@ -145,3 +145,18 @@ def test_summary_groups_trials_for_mean_and_std():
     one = tables.summarise(trials, group=10)
     assert one.sr_std is None and one.pt_std is None
     assert tables.summarise([], group=10) is None
+
+
+def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
+    out = tmp_path / "devices"
+    run = script("throughput", "--sizes", "2", "--devices", "1", "2", "--device-pool", "cpu", "cpu", "--tasks",
+                 "wall_traversal", "--out", str(out), *TINY)
+    assert run.returncode == 0, run.stderr[-3000:]
+    one, two = records(out.with_suffix(".json"))
+    assert (one["devices"], two["devices"]) == (1, 2) and one["scenes"] == two["scenes"] == 2
+    assert one["successes"] == two["successes"]          # the same scenes, the same plans
+    md = out.with_suffix(".md").read_text()
+    assert "| Wall Traversal | 2 | 2 |" in md and "| Wall Traversal | 2 | 1 |" in md
+    too_many = script("throughput", "--sizes", "1", "--devices", "3", "--device-pool", "cpu", "cpu", "--out",
+                      str(tmp_path / "x"), *TINY)
+    assert too_many.returncode != 0 and "the pool holds 2 device(s)" in too_many.stderr
