@@ -231,8 +231,9 @@ def layer_paths(paths: list[np.ndarray], clearance, n_layers: int, dense: int = 
 
     Args:
         paths: per guide, its (M, n_arm) path.
-        clearance: a function (G * dense, n_arm) arm configurations -> (G * dense,) arm-and-palm clearance [m],
-            called once for all guides (one batched check).
+        clearance: a function (G * dense, n_arm) arm configurations -> (G * dense,) clearance [m], called once
+            for all guides (one batched check); the planner measures the whole robot with the hand moving
+            linearly from the start to the goal hand along each guide.
         n_layers: L.
     Returns:
         (G, L, n_arm); the first and last layers are the path's ends.

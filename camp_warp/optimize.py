@@ -151,6 +151,36 @@ class TrajectoryOptimizer:
         self.step.assign(s)
         self.lr = lr
 
+    def objective(self) -> np.ndarray:
+        """J of every candidate at the current weights (C,), float64 on the host from one decode, FK and penalty
+        launch: for line searches and measurements, not for the graph-captured iterations."""
+        c, t, n = self.shape
+        self._decode()
+        kin = forward_kinematics_device(self.ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
+        ra, obs = self.ra, self.obs
+        launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
+               inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
+                       obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
+               outputs=[self.penalty, *self.wrench], device=self.device)
+        q = self.q.numpy().astype(float)
+        q_raw = self.q_raw.numpy().astype(float)
+        cw_ = self.cand_weights.numpy().astype(float)
+        dq = np.diff(q, axis=1)
+        acc = (-q[:, :-4] + 16 * q[:, 1:-3] - 30 * q[:, 2:-2] + 16 * q[:, 3:-1] - q[:, 4:]) / 12.0
+        quality = (dq ** 2).sum(axis=(1, 2)) + (acc ** 2).sum(axis=(1, 2))
+        collision = self.penalty.numpy().astype(float).reshape(c, -1).sum(axis=1)
+        lo, hi = self.robot.lower, self.robot.upper
+        vstep = self.vmax_step.numpy().astype(float)
+        limit = (np.maximum(q_raw - hi, 0) ** 2 + np.maximum(lo - q_raw, 0) ** 2).sum(axis=(1, 2)) \
+            + (np.maximum(np.abs(dq) - vstep, 0) ** 2).sum(axis=(1, 2))
+        w, w0 = self.w.numpy().astype(float), self.w0.numpy().astype(float)
+        anchor = self.anchor.numpy().astype(float)
+        rows = np.arange(w.shape[1])[None, :, None] < self.n_basis.numpy()[self.joint_basis.numpy()][None, None, :]
+        dev = ((w - w0) ** 2 * rows)
+        groups = self.joint_basis.numpy()
+        deviation = sum(anchor[:, r] * dev[:, :, groups == r].sum(axis=(1, 2)) for r in (0, 1))
+        return cw_[:, 0] * quality + cw_[:, 1] * collision + cw_[:, 2] * limit + deviation
+
     def decoded(self) -> np.ndarray:
         self._decode()
         return self.q.numpy().astype(float)

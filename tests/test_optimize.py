@@ -102,3 +102,15 @@ def test_iterations_reduce_the_objective(device, robot):
     q = opt.decoded()
     np.testing.assert_allclose(q[:, 0], traj[:, 0], atol=1e-5)
     np.testing.assert_allclose(q[:, -1], traj[:, -1], atol=1e-5)
+
+
+@pytest.mark.parametrize("device", devices())
+def test_objective_matches_the_float64_reference(device, robot):
+    sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
+    j = opt.objective()
+    assert j.shape == (2,)
+    ref = _objective(robot, sc, basis, w, w0, traj[:, 0], traj[:, -1], sw, 0.4)
+    assert float(j.sum()) == pytest.approx(ref, rel=2e-3)
+    for c in range(2):
+        one = _objective(robot, sc, basis, w[c:c + 1], w0[c:c + 1], traj[c:c + 1, 0], traj[c:c + 1, -1], sw, 0.4)
+        assert j[c] == pytest.approx(one, rel=2e-3)
