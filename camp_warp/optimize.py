@@ -1,5 +1,9 @@
 """Batched trajectory optimisation over the VMP weights of every candidate of every scene (Adam).
 
+Adam was chosen by measurement (``benchmarks/optimizer_choice.py``, numbers in ``benchmarks/NOTES.md``): on CAMP's
+coarse-stage problems it matches L-BFGS with a line search at equal gradient counts and needs no host read, so an
+iteration can be one CUDA graph; steepest descent falls behind.
+
 One iteration is a fixed sequence of launches (decode, FK, witness distances, waypoint gradient, weight gradient,
 Adam, step counter) with no host read, so on CUDA it is captured once as a graph and replayed.
 
