@@ -70,7 +70,9 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
     p.add_argument("--batch-size", type=int, default=1,
                    help="scenes per plan_batch call (default 1: each trial solved alone, as in the paper; in a "
-                        "batch, a trial's P.T. is its batch's)")
+                        "batch, a trial's P.T. is its batch's). PlanOptions.time_limit bounds a whole call: on the "
+                        "CPU, where a batch takes about as long as its scenes one after another, raise it with "
+                        "--set time_limit=... for batches")
     p.add_argument("--group", type=int, default=10,
                    help="trials per group for the mean +- std of S.R. and P.T. (the paper: 10 groups of 100)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")

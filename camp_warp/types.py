@@ -216,8 +216,9 @@ class PlanOptions:
     # Whole plan.
     duration: float = 10.0             # [s] trajectory duration, for the velocity limits
     clearance: float = 0.0             # [m] required clearance in the exact check
-    time_limit: float = 300.0          # [s] for the whole plan, checked between stages and hand-search rounds:
-    #                                    once it has passed, every scene fails with a "time limit" failure
+    time_limit: float = 300.0          # [s] for the whole plan_batch call (all its scenes), checked between
+    #                                    stages and hand-search rounds: once it has passed, every scene of the
+    #                                    call fails with a "time limit" failure
     seed: int = 0
 
 
