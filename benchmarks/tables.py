@@ -267,7 +267,8 @@ def bar_plot(path: Path, title: str, args, log: TrialLog, paper: dict) -> None:
         ours = [c.sr if c else 0.0 for c in cells]
         err = [c.sr_std or 0.0 if c else 0.0 for c in cells]
         ref = [paper.get((task, m), {}).get("sr", np.nan) for m in args.methods]
-        ax.bar(x - 0.2, ours, 0.4, yerr=err, label="ours", color="tab:blue")
+        bars = ax.bar(x - 0.2, ours, 0.4, yerr=err, label="ours", color="tab:blue")
+        ax.bar_label(bars, labels=[f"{v:.0f}" if c else "" for v, c in zip(ours, cells)], fontsize=7, padding=1)
         ax.bar(x + 0.2, ref, 0.4, label="paper", color="tab:gray", alpha=0.6, hatch="//")
         ax.set_xticks(x, [METHODS[m].label.split(",")[0] if len(args.methods) > 1 and not m.startswith("camp_")
                           else METHODS[m].label.replace("CAMP, ", "") for m in args.methods],
