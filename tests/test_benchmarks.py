@@ -124,8 +124,8 @@ def test_throughput_reports_each_batch_size(tmp_path):
         assert b["planning_time"] > 0 and 0 <= b["successes"] <= b["scenes"]
         assert {"guides", "coarse", "fine", "validation"} <= set(b["stage_times"])
     md = out.with_suffix(".md").read_text()
-    row = next(line for line in md.splitlines() if line.startswith("| Wall Traversal | 2 |"))
-    assert row.split(" | ")[4] == f"{2 / batches[1]['planning_time']:.3f}"
+    row = next(line for line in md.splitlines() if line.startswith("| Wall Traversal | 2 | 1 |"))
+    assert row.split(" | ")[5] == f"{2 / batches[1]['planning_time']:.3f}"      # plans per second
 
 
 def _trial(seed, success, pt, ntl=None, n_valid_initial=8):
