@@ -96,15 +96,22 @@ class TrajectoryOptimizer:
                   inputs=[self.basis_d, self.joint_basis, self.phase, self.lower, self.upper, self.q_first,
                           self.q_last, self.w], outputs=[self.q, self.q_raw], device=self.device)
 
-    def _iteration(self):
+    def _penalty(self):
+        """FK of the decoded waypoints, then the collision penalty and its wrenches; returns the kinematics."""
         c, t, n = self.shape
         ra, obs = self.ra, self.obs
-        self._decode()
-        kin = self._kin = forward_kinematics_device(ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
+        kin = forward_kinematics_device(ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
         launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
-                  inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
-                          obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
-                  outputs=[self.penalty, *self.wrench], device=self.device)
+               inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
+                       obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
+               outputs=[self.penalty, *self.wrench], device=self.device)
+        return kin
+
+    def _iteration(self):
+        c, t, n = self.shape
+        ra = self.ra
+        self._decode()
+        kin = self._kin = self._penalty()
         launch(kt.waypoint_grad_kernel, dim=(c, t, n),
                   inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
                           self.vmax_step, self.cand_weights, self.q, self.q_raw, *self.wrench, kin.janchor,
@@ -160,12 +167,7 @@ class TrajectoryOptimizer:
         launch: for line searches and measurements, not for the graph-captured iterations."""
         c, t, n = self.shape
         self._decode()
-        kin = forward_kinematics_device(self.ra, self.q.reshape((c * t, n)), self.robot.ncapsule)
-        ra, obs = self.ra, self.obs
-        launch(kt.wrench_kernel, dim=(c * t, self.penalty.shape[1]),
-               inputs=[ra.capsule_radius, ra.pairs, self.item_scene, obs.start, obs.type, obs.pos, obs.quat,
-                       obs.size, obs.plane_start, obs.planes, self.margin, kin.p0, kin.p1],
-               outputs=[self.penalty, *self.wrench], device=self.device)
+        self._penalty()
         q = self.q.numpy().astype(float)
         q_raw = self.q_raw.numpy().astype(float)
         cw_ = self.cand_weights.numpy().astype(float)
