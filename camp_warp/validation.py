@@ -213,18 +213,26 @@ def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: i
                 mjw.kinematics(mw, d)
                 mjw.collision(mw, d)
                 nacon = int(d.nacon.numpy()[0])
-                if nacon <= per_world * nw:
+                # The broadphase's candidate pairs share the contact pool's size, and MuJoCo-Warp drops the pairs
+                # beyond it without a word (so a deep penetration can go unseen): both counts must fit.
+                needed = max(nacon, int(d.ncollision.numpy()[0]))
+                if needed <= per_world * nw:
                     break
-                per_world *= 2   # overflow: MuJoCo-Warp dropped contacts; grow the pool and redo this chunk
+                per_world = max(2 * per_world, -(-needed // nw) + 1)   # grow the pool and redo this chunk
             worlds.append(d.contact.worldid.numpy()[:nacon] + start)
             geoms.append(d.contact.geom.numpy()[:nacon])
             dists.append(d.contact.dist.numpy()[:nacon].astype(float))
     return np.concatenate(worlds), np.concatenate(geoms), np.concatenate(dists)
 
 
-def _per_configuration(vm: _ValidationModel, qpos: np.ndarray, device: str, margin: float):
-    """Per configuration: min env distance, min self distance and the geom pair of each (-1 where none)."""
-    if device == "cpu":
+def _per_configuration(vm: _ValidationModel, qpos: np.ndarray, device: str, margin: float,
+                       backend: str | None = None):
+    """Per configuration: min env distance, min self distance and the geom pair of each (-1 where none).
+
+    ``backend`` defaults to plain MuJoCo on the CPU and MuJoCo-Warp on CUDA; "mujoco_warp" on ``"cpu"`` runs
+    MuJoCo-Warp on Warp's CPU device (how the tests check that path without a GPU).
+    """
+    if (backend or ("mujoco" if device == "cpu" else "mujoco_warp")) == "mujoco":
         world, geom, dist = _contacts_cpu(vm, qpos)
     else:
         world, geom, dist = _contacts_warp(vm, qpos, device)

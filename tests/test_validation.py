@@ -168,6 +168,26 @@ def test_bad_input(robot):
         cw.validate(sc, np.stack([sc.q_start] * 2), cw.ValidationOptions(clearance=0.05), device="cpu")
 
 
+def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
+    """The MuJoCo-Warp path (contact pool, broadphase pool, overflow regrowth) on Warp's CPU device against
+    plain MuJoCo, on paths that pass through obstacles: many broadphase pairs per configuration."""
+    from camp_warp.validation import _per_configuration, validation_model
+
+    margin = cw.ValidationOptions().margin
+    for task, seed in (("multi_sphere_avoidance", 1), ("wall_traversal", 0)):
+        sc = cw.make_scene(task, seed)
+        rng = np.random.default_rng(seed)
+        q = np.linspace(sc.q_start, sc.q_goal, 24) + rng.normal(0.0, 0.02, (24, sc.robot.n))
+        vm = validation_model(sc, margin)
+        qpos = qpos_from_q(sc.robot, np.clip(q, sc.robot.lower, sc.robot.upper))
+        ref = _per_configuration(vm, qpos, "cpu", margin, backend="mujoco")
+        got = _per_configuration(vm, qpos, "cpu", margin, backend="mujoco_warp")
+        assert np.isfinite(ref[0]).sum() >= 4 and (ref[0] < 0).any()   # near misses and penetrations both occur
+        for a, b in zip(ref[:2], got[:2]):
+            np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
+            np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], atol=1e-4)
+
+
 @pytest.mark.skipif("cuda:0" not in devices(), reason="needs a CUDA device")
 def test_mujoco_warp_matches_mujoco():
     items = []
