@@ -20,7 +20,6 @@ _POOLS: dict[int, ProcessPoolExecutor] = {}
 MAIN_GUARD_HINT = ("Arm guides are planned in worker processes started with 'spawn', which import the main "
                    "script again: in a script, call plan/plan_batch under `if __name__ == \"__main__\":`, or pass "
                    "PlanOptions(guide_processes=1) to plan the guides in this process.")
-GUIDE_MARGIN = 0.005   # [m] arm and palm clearance along the guides
 
 
 @dataclass
@@ -34,6 +33,88 @@ class GuideResult:
 def arm_capsule_mask(robot) -> np.ndarray:
     """(ncapsule,) bool: capsules that no hand joint moves (arm links, palm)."""
     return ~robot.body_dofs[robot.capsule_body][:, robot.n_arm:].any(axis=1)
+
+
+APPROACH_CLEARANCE = 0.02   # [m] an end closer than this to an obstacle (whole robot) is left along the fingers ...
+APPROACH_ROOM = 0.03        # [m] ... until the palm and the straight fingers are this far from every obstacle
+APPROACH_MAX = 0.40         # [m] longest retreat
+APPROACH_STEP = 0.005       # [m] palm step of the straight retreat
+
+
+def finger_axis(robot) -> np.ndarray:
+    """(3,) the direction the fingers point, in the palm site's body frame, from the hand at its zero posture
+    (straight fingers): of the fingers' root-to-tip directions, the one that agrees best with the others (so the
+    parallel fingers outvote the thumb)."""
+    from camp_warp.collision import kinematics_numpy
+
+    na = robot.n_arm
+    q = np.clip(np.zeros((1, robot.n)), robot.lower, robot.upper)
+    kin = kinematics_numpy(robot, q, "cpu")
+    parent = robot.model.body_parentid
+    dirs = []
+    for name in robot.fingertip_sites:
+        b, local = robot.sites[name]
+        root = b
+        while parent[root] != root and robot.body_dofs[parent[root], na:].any():
+            root = parent[root]
+        v = kin["xpos"][0, b] + kin["xmat"][0, b] @ local - kin["xpos"][0, root]
+        if np.linalg.norm(v) > 1e-6:
+            dirs.append(v / np.linalg.norm(v))
+    if not dirs:
+        return np.array([0.0, 0.0, 1.0])
+    dirs = np.array(dirs)
+    axis = dirs[np.argmax((dirs @ dirs.T).sum(axis=1))]
+    return kin["xmat"][0, robot.sites[robot.palm_site][0]].T @ axis
+
+
+def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolution: float = 0.02) -> np.ndarray:
+    """(k, n_arm) arm configurations that move the palm straight back along the fingers from ``q_end``, its
+    orientation held, until the hand (palm and straight fingers) is APPROACH_ROOM from every obstacle; ``[0]`` is the
+    end's arm. Empty of moves (k = 1) when the end has room (whole-robot clearance >= APPROACH_CLEARANCE).
+
+    A palm-only guide may reach a tight end from any side, while the fingers ahead of the palm must come in along
+    their own length (through a slot, into a tube or a box): the straight retreat is that approach, and the
+    guide search connects to its far end. It stops early where the arm leaves the checker's free space, IK
+    misses the palm's line by more than a millimetre, a joint jumps, or after APPROACH_MAX.
+    """
+    from camp_warp.collision import kinematics_numpy, world_distance
+    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
+
+    robot = scene.robot
+    na = robot.n_arm
+    q_end = np.asarray(q_end, float)
+    if not scene.obstacles or world_distance(scene, q_end[None], device="cpu").min() >= APPROACH_CLEARANCE:
+        return q_end[None, :na].copy()
+    palm_body, local = robot.sites[robot.palm_site]
+    kin = kinematics_numpy(robot, q_end[None], "cpu")
+    rot = kin["xmat"][0, palm_body]
+    p0 = kin["xpos"][0, palm_body] + rot @ local
+    axis = rot @ finger_axis(robot)
+    body = robot.body_names[palm_body]
+    keep = [AxisTarget(body, np.eye(3)[k], rot[:, k], weight=1.0) for k in (0, 2)]
+    active = np.zeros(robot.n, bool)
+    active[:na] = True
+    straight = np.clip(np.zeros(robot.n_hand), robot.lower[na:], robot.upper[na:])
+    hand = robot.body_dofs[robot.capsule_body][:, na:].any(axis=1) | (robot.capsule_body == palm_body)
+    out, q = [q_end[:na].copy()], q_end.copy()
+    for i in range(1, int(np.ceil(APPROACH_MAX / APPROACH_STEP)) + 1):
+        target = PointTarget(robot.palm_site, p0 - i * APPROACH_STEP * axis)
+        res = solve_ik(robot, q[None], [target], keep, active=active, iterations=6, device="cpu")
+        nxt = res.q[0]
+        if res.error[0] > 1e-3 or res.axis_error[0] > 1e-4 or np.abs(nxt[:na] - q[:na]).max() > 0.1:
+            break
+        out.append(nxt[:na].copy())
+        q = nxt
+        if world_distance(scene, np.r_[nxt[:na], straight][None], device="cpu")[0, hand].min() >= APPROACH_ROOM:
+            break
+    path = np.array(out)
+    # One batched check of the whole retreat at the edge resolution; keep it up to its first blocked segment.
+    n = np.maximum(1, np.ceil(np.abs(np.diff(path, axis=0)).max(axis=1) / resolution).astype(int))
+    seg = np.repeat(np.arange(len(path) - 1), n)
+    u = np.concatenate([np.arange(1, k + 1) / k for k in n]) if len(n) else np.zeros(0)
+    ok = checker.valid(path[seg] + u[:, None] * (path[seg + 1] - path[seg])) if len(seg) else np.ones(0, bool)
+    bad = seg[~ok]
+    return path[: (bad.min() + 1 if len(bad) else len(path))]
 
 
 class ArmChecker:
@@ -92,7 +173,13 @@ class ArmChecker:
         return within & env_ok & own_ok
 
 
-def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
+def guide_margins(options: PlanOptions) -> np.ndarray:
+    """(n_guides,) arm-and-palm clearance kept by each guide instance, from ``guide_margin`` down to 0."""
+    n = options.n_guides
+    return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
+
+
+def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float) -> GuideResult:
     import time
 
     from ompl import base as ob
@@ -101,19 +188,22 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
 
     robot = scene.robot
     na = robot.n_arm
-    # A little more clearance than the hand search's nodes keep, so that every layer's hand fiber can be non-empty.
-    # Capped where the start or the goal itself sits closer than that to an obstacle.
+    # Capped where the start or the goal itself sits closer than the margin to an obstacle.
     probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
     ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
-    checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(GUIDE_MARGIN, 0.8 * ends.min())))
+    checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
     ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
     ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
     space = ob.RealVectorStateSpace(na)
     bounds = ob.RealVectorBounds(na)
     lo = np.maximum(robot.lower[:na], -np.pi)
     hi = np.minimum(robot.upper[:na], np.pi)
-    lo = np.minimum(lo, np.minimum(scene.q_start[:na], scene.q_goal[:na]))
-    hi = np.maximum(hi, np.maximum(scene.q_start[:na], scene.q_goal[:na]))
+    # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
+    lead = approach_path(scene, scene.q_start, checker, options.guide_resolution)
+    tail = approach_path(scene, scene.q_goal, checker, options.guide_resolution)
+    ends = np.concatenate([lead, tail])
+    lo = np.minimum(lo, ends.min(axis=0))
+    hi = np.maximum(hi, ends.max(axis=0))
     for i in range(na):
         bounds.setLow(i, float(lo[i]))
         bounds.setHigh(i, float(hi[i]))
@@ -142,8 +232,8 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
     ss.setPlanner(planner)
     start, goal = space.allocState(), space.allocState()
     for i in range(na):
-        start[i] = float(scene.q_start[i])
-        goal[i] = float(scene.q_goal[i])
+        start[i] = float(lead[-1, i])
+        goal[i] = float(tail[-1, i])
     ss.setStartAndGoalStates(start, goal)
     ss.setup()
     if options.guide_iterations is not None:
@@ -165,12 +255,12 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int) -> GuideResult:
     ss.simplifySolution()
     path = ss.getSolutionPath()
     states = np.array([to_np(s) for s in path.getStates()])
+    states = np.concatenate([lead, states[1:-1], tail[::-1]])
     return GuideResult(states, solve_time, time.perf_counter() - t0, seed)
 
 
 def _worker(args):
-    scene, options, seed = args
-    return _solve_one(scene, options, seed)
+    return _solve_one(*args)
 
 
 def scene_key(scene: Scene) -> int:
@@ -181,9 +271,10 @@ def scene_key(scene: Scene) -> int:
 
 
 def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
-    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed, in worker processes."""
-    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]))
-            for s in scenes for g in range(options.n_guides)]
+    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes."""
+    margins = guide_margins(options)
+    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
+             float(margins[g])) for s in scenes for g in range(options.n_guides)]
     nproc = options.guide_processes or min(len(jobs), os.cpu_count() or 1)
     if nproc <= 1:
         results = [_worker(j) for j in jobs]

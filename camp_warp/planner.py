@@ -44,6 +44,8 @@ def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
                                  "pass it to make_scene(..., robot=robot)")
     if not options.time_limit > 0:
         raise PlanInputError(f"time_limit must be positive, got {options.time_limit}")
+    if not (np.isfinite(options.guide_margin) and options.guide_margin >= 0):
+        raise PlanInputError(f"guide_margin must be a finite distance >= 0 [m], got {options.guide_margin}")
     if options.representation not in ("vmp", "joint"):
         raise PlanInputError(f"representation must be 'vmp' or 'joint', got {options.representation!r}")
     if options.optimization not in ("coarse_to_fine", "fine_only"):

@@ -181,6 +181,10 @@ class PlanOptions:
     guide_iterations: int | None = None  # if set, stop each search after this many planner iterations (tests)
     guide_range: float = 0.3           # [rad] RRT-Connect step
     guide_resolution: float = 0.02     # [rad] edge-check resolution
+    # [m] arm-and-palm clearance the widest guide keeps. Instance g of n keeps guide_margin * (n-1-g) / (n-1)
+    # (and never more than 0.8 x the start's or goal's own clearance): wide guides leave the hand room where there
+    # is room, the tightest ones still thread a passage narrower than the margin (narrow passage: 4-8 mm of play).
+    guide_margin: float = 0.005
     guide_processes: int | None = None  # worker processes (None: min(n_guides, CPU count))
     # Layered Hand-RRT.
     n_layers: int = 20                 # L

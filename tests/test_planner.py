@@ -4,7 +4,9 @@ import numpy as np
 import pytest
 
 import camp_warp as cw
-from camp_warp.guides import LAYER_FLOOR, ArmChecker, layer_path, layer_paths, plan_guides
+from camp_warp.collision import kinematics_numpy, site_positions, world_distance
+from camp_warp.guides import (APPROACH_ROOM, LAYER_FLOOR, ArmChecker, approach_path, finger_axis, guide_margins,
+                              layer_path, layer_paths, plan_guides)
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
@@ -155,6 +157,46 @@ def test_plan_batch_equals_planning_alone():
             np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
 
 
+def test_finger_axis_is_the_straight_fingers_direction(robot):
+    axis = finger_axis(robot)
+    q = np.zeros((1, robot.n))
+    kin = kinematics_numpy(robot, q, "cpu")
+    axis_world = kin["xmat"][0, robot.sites[robot.palm_site][0]] @ axis
+    assert np.isclose(np.linalg.norm(axis), 1.0)
+    # With the fingers straight, each long finger's pip joint, and its tip, lie on a line along the axis.
+    for finger in ("index", "middle", "ring", "little"):
+        pip = kin["janchor"][0, robot.joint_names.index(f"{finger}_pip")]
+        tip = site_positions(robot, q, [f"{finger}_tip"], device="cpu")[0, 0]
+        assert (tip - pip) @ axis_world / np.linalg.norm(tip - pip) > np.cos(np.radians(2.0))
+
+
+def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
+    sc = cw.make_scene("narrow_passage_traversal", 0, robot=robot)
+    check = ArmChecker(sc, sc.q_start[6:], margin=0.002)
+    assert len(approach_path(sc, sc.q_start, check)) == 1        # the start has room: nothing to leave
+    path = approach_path(sc, sc.q_goal, check)
+    np.testing.assert_array_equal(path[0], sc.q_goal[:6])
+    q = np.repeat(sc.q_goal[None], len(path), axis=0)
+    q[:, :6] = path
+    palm = site_positions(robot, q, [robot.palm_site], device="cpu")[:, 0]
+    kin = kinematics_numpy(robot, q, "cpu")
+    rot = kin["xmat"][:, robot.sites[robot.palm_site][0]]
+    axis = rot[0] @ finger_axis(robot)
+    back = (palm[0] - palm) @ axis
+    lateral = np.linalg.norm((palm - palm[0]) + back[:, None] * axis, axis=1)
+    hand = robot.body_dofs[robot.capsule_body][:, 6:].any(axis=1) | (robot.capsule_body == robot.sites[robot.palm_site][0])
+    straight = world_distance(sc, np.c_[path[-2:], np.zeros((2, robot.n_hand))], device="cpu")[:, hand].min(axis=1)
+    assert straight[1] >= APPROACH_ROOM > straight[0]        # out just as far as the straight hand has room
+    assert np.all(np.diff(back) > 0) and lateral.max() < 1e-3   # straight back along the fingers
+    assert np.abs(rot - rot[0]).max() < 0.02                      # the palm keeps its orientation
+    dense = layer_path(path, 4 * len(path))
+    assert check.valid(dense).all()
+    # The guides end with that retreat, reversed, and the guide margins run from guide_margin down to zero.
+    g = plan_guides([sc], dataclasses.replace(SMALL, n_guides=1, guide_margin=0.002))[0][0]
+    np.testing.assert_allclose(g.path[-len(path):], path[::-1])
+    np.testing.assert_allclose(guide_margins(cw.PlanOptions(n_guides=3, guide_margin=0.004)), [0.004, 0.002, 0.0])
+
+
 def test_bad_plan_inputs(robot):
     sc = cw.make_scene("wall_traversal", 0)
     crossed = sc.q_start.copy()
@@ -169,6 +211,8 @@ def test_bad_plan_inputs(robot):
         cw.plan_batch([], SMALL)
     with pytest.raises(cw.CampError, match="time_limit"):
         cw.plan(sc, dataclasses.replace(SMALL, time_limit=0.0), device="cpu")
+    with pytest.raises(cw.CampError, match="guide_margin"):
+        cw.plan(sc, dataclasses.replace(SMALL, guide_margin=float("nan")), device="cpu")
     other = cw.make_scene("wall_traversal", 1, robot=cw.load_robot())
     with pytest.raises(cw.CampError, match="same Robot"):
         cw.plan_batch([sc, other], SMALL, device="cpu")
