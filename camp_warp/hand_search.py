@@ -134,7 +134,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
     """One growth sweep over all layers (away from the root) for the active guides; one check per layer.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
-    tree at the target layer, or a small move), extends the nearest node of the current layer towards it by at
+    tree at the target layer, a small move, or the parent's own hand), extends the nearest node of the current layer towards it by at
     most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples also move the arm
     offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that is empty at the
     guide itself), the search can still pass.
@@ -165,12 +165,20 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             pidx[stay] = rng.integers(0, len(cur), int(stay.sum()))
             parent = cur[pidx]
             target[stay] = parent[stay, na:] + rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
+            # A few hold the parent's hand: where the arm slides along a slot or tube, the posture that fits one
+            # layer fits the next, while almost every random move in 16-D collides.
+            hold = (kind > 0.75) & (kind <= 0.8)
+            target[hold] = parent[hold, na:]
             x = parent.copy()
             x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
             if bound > 0 and nxt not in (0, n_layers - 1):
-                move = rng.random(samples) < OFFSET_SHARE
+                u = rng.random(samples)
+                move = u < OFFSET_SHARE
                 x[move, :na] = np.clip(x[move, :na] + rng.uniform(-0.5 * bound, 0.5 * bound, (int(move.sum()), na)),
                                        -bound, bound)
+                # Some return to the guide itself: in a slot the guide's own arm is often the only one that fits,
+                # and an offset inherited from a roomier layer would keep the whole subtree off it.
+                x[u > 1.0 - OFFSET_SHARE / 2, :na] = 0.0
             if nxt in (0, n_layers - 1):
                 x[:, :na] = 0.0
             batch_g.append(np.full(samples, g))
@@ -184,14 +192,27 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
         # Push the samples into the layer's fiber (hand joints, and the arm within its offset bound), then keep
         # the step bound.
         free_arm = bound > 0 and nxt not in (0, n_layers - 1)
+        raw = bx
         q = checker.repel(q, scene_of[bg], np.arange(0 if free_arm else na, q.shape[1]))
         parent_x = np.concatenate([tree.nodes[g][layer][p][None] for g, p in zip(bg, bp)])
         bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if free_arm else bx[:, :na],
                              np.clip(q[:, na:], parent_x[:, na:] - step, parent_x[:, na:] + step)], axis=1)
         ok = checker.free(np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1), scene_of[bg])
+        # The push can overshoot between two close walls: a sample that was free before it stays as drawn.
+        kept = ~ok & checker.free(np.concatenate([ref + raw[:, :na], raw[:, na:]], axis=1), scene_of[bg])
+        bx[kept] = raw[kept]
+        ok |= kept
+        # Edges whose midpoint is free are preferred: where a guide has any at this layer, only those are kept;
+        # where it has none, the others stay, for the midpoint checks and arm relaxation to repair.
+        mid = 0.5 * (parent_x + bx)
+        mid_ok = ok & checker.free(np.concatenate([0.5 * (layers[bg, layer] + ref) + mid[:, :na], mid[:, na:]],
+                                                  axis=1), scene_of[bg])
         for g in np.unique(bg[ok]):
+            mine = ok & (bg == g)
+            if (mine & mid_ok).any():
+                mine &= mid_ok
             room = MAX_NODES_PER_LAYER - len(tree.nodes[g][nxt])
-            idx = np.flatnonzero(ok & (bg == g))[:room]
+            idx = np.flatnonzero(mine)[:room]
             tree.nodes[g][nxt] = np.vstack([tree.nodes[g][nxt], bx[idx]])
             tree.parents[g][nxt] = np.concatenate([tree.parents[g][nxt], bp[idx]])
 
@@ -355,11 +376,12 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
             refs[g] = ref
         fixes = _relax(paths, refs, runs, scene_of, robot, checker, options, rngs)
         done = {}
-        for (g, w0, w1), fix in zip(runs, fixes):
+        for (g, b0, b1), fix in zip(runs, fixes):
             done.setdefault(g, []).append(fix)
             if fix is not None:
-                paths[g][2 * w0: 2 * w1 + 3] = fix
-                repaired[g] += w1 - w0 + 1
+                w0, w1, nodes = fix
+                paths[g][2 * w0: 2 * w1 + 3] = nodes
+                repaired[g] += b1 - b0 + 1
         failed = {g for g, fx in done.items() if any(f is None for f in fx)}
     # A candidate is complete when every node and the midpoint between every two consecutive nodes is free.
     live = [g for g in range(g_count) if paths[g] is not None and g not in failed]
@@ -371,7 +393,8 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
 
 
 def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
-    """Replans each run of blocked windows: new nodes 2*w0 .. 2*w1+2, or None where no repair was found.
+    """Replans each run of blocked windows: (w0, w1, new nodes 2*w0 .. 2*w1+2) for the windows w0..w1 it
+    replanned (the run, widened in later rounds), or None where no repair was found.
 
     A layered local search, the window's analogue of the Hand-RRT: node k of the run is sampled around its
     original (hand perturbed, arm offset |delta| <= b_a from the guide's arm, ``refs``), pushed out of collision, and kept
@@ -387,13 +410,25 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
     lo, hi = robot.lower, robot.upper
     joints = np.arange(n) if options.arm_relaxation else np.arange(na, n)
     last = len(paths[runs[0][0]]) - 1
-    out: list[np.ndarray | None] = [None] * len(runs)
+    n_windows = last // 2
+    # How far each run may widen into the free windows around it: half of each gap to the next run of its guide.
+    lim = {}
+    for r, (g, w0, w1) in enumerate(runs):
+        before = max([e for gg, _, e in runs if gg == g and e < w0], default=-1)
+        after = min([b for gg, b, _ in runs if gg == g and b > w1], default=n_windows)
+        lim[r] = (w0 - (w0 - before - 1) // 2 if before >= 0 else 0,
+                  w1 + (after - w1 - 1) // 2 if after < n_windows else n_windows - 1)
+    out: list = [None] * len(runs)
     for _round in range(RELAX_ROUNDS):
         todo = [r for r in range(len(runs)) if out[r] is None]
         if not todo:
             break
-        base = {r: paths[runs[r][0]][2 * runs[r][1]: 2 * runs[r][2] + 3] for r in todo}
-        ref = {r: refs[runs[r][0]][2 * runs[r][1]: 2 * runs[r][2] + 3] for r in todo}
+        # Each fresh search widens the run by a window on each side: a hand change squeezed into the blocked
+        # window (fingers flattening at a slot's mouth) gets room to spread over its neighbours.
+        span = {r: (runs[r][0], max(runs[r][1] - _round, lim[r][0]), min(runs[r][2] + _round, lim[r][1]))
+                for r in todo}
+        base = {r: paths[span[r][0]][2 * span[r][1]: 2 * span[r][2] + 3] for r in todo}
+        ref = {r: refs[span[r][0]][2 * span[r][1]: 2 * span[r][2] + 3] for r in todo}
         kept = {r: [] for r in todo}       # per stage: (nodes (s, n), parent index (s,))
         alive = set(todo)
         for k in range(max(len(b) for b in base.values())):
@@ -402,7 +437,7 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
                 break
             xs, parents, prevs, nexts = [], [], [], []
             for r in stage:
-                g, w0, _ = runs[r]
+                g, w0, _ = span[r]
                 rng, b = rngs[g], base[r]
                 if k == 0:
                     prev = np.repeat(paths[g][2 * w0 - 1: 2 * w0] if w0 > 0 else b[:1], m, axis=0)
@@ -416,7 +451,13 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
                 if 0 < index < last:
                     scale = rng.uniform(0.0, 1.0, (m, 1))
                     near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
-                    x[:, na:] = np.where(near[:, None], prev[:, na:], x[:, na:])
+                    # ... stepping towards the anchor after the run by an equal share of the stages left, so
+                    # that the last node can reach it within a step.
+                    after_run = 2 * w0 + len(b)
+                    toward = prev[:, na:]
+                    if after_run <= last:
+                        toward = toward + (paths[g][after_run][na:] - toward) / (len(b) - k)
+                    x[:, na:] = np.where(near[:, None], toward, x[:, na:])
                     x[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
                     # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
                     a = ref[r]
@@ -429,30 +470,36 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
                 after = 2 * w0 + k + 1
                 nexts.append(paths[g][after] if k == len(b) - 1 and after <= last else None)
             scen = np.concatenate([np.full(m, scene_of[runs[r][0]]) for r in stage])
-            pushed = checker.repel(np.concatenate(xs), scen, joints).reshape(len(stage), m, n)
+            drawn = np.concatenate(xs).reshape(len(stage), m, n)
+            pushed = checker.repel(drawn.reshape(-1, n), scen, joints).reshape(len(stage), m, n)
+            # Each sample is tried as pushed and as drawn: the push can overshoot between two close walls.
             tests, owners, step_ok = [], [], []
             for i, r in enumerate(stage):
-                g, w0, _ = runs[r]
-                b, x = base[r], pushed[i]
+                g, w0, _ = span[r]
+                b = base[r]
                 index = 2 * w0 + k
-                x[:, :na] = np.clip(x[:, :na], ref[r][k] - bound, ref[r][k] + bound)
-                if index in (0, last):
-                    x[:] = b[k]
-                ok = np.abs(x[:, na:] - prevs[i][:, na:]).max(axis=1) <= step
-                parts = [x, 0.5 * (prevs[i] + x)]
-                if nexts[i] is not None:
-                    ok &= np.abs(x[:, na:] - nexts[i][na:]).max(axis=1) <= step
-                    parts.append(0.5 * (x + nexts[i]))
-                tests.append(np.stack(parts, axis=1).reshape(-1, n))
+                for x in (pushed[i], drawn[i]):
+                    x[:, :na] = np.clip(x[:, :na], ref[r][k] - bound, ref[r][k] + bound)
+                    if index in (0, last):
+                        x[:] = b[k]
+                    ok = np.abs(x[:, na:] - prevs[i][:, na:]).max(axis=1) <= step
+                    parts = [x, 0.5 * (prevs[i] + x)]
+                    if nexts[i] is not None:
+                        ok &= np.abs(x[:, na:] - nexts[i][na:]).max(axis=1) <= step
+                        parts.append(0.5 * (x + nexts[i]))
+                    tests.append(np.stack(parts, axis=1).reshape(-1, n))
+                    step_ok.append(ok)
                 owners.append(len(parts))
-                step_ok.append(ok)
-            scen = np.concatenate([np.full(m * c, scene_of[runs[r][0]]) for r, c in zip(stage, owners)])
+            scen = np.concatenate([np.full(2 * m * c, scene_of[runs[r][0]]) for r, c in zip(stage, owners)])
             free = checker.free(np.concatenate(tests), scen)
             at = 0
             for i, r in enumerate(stage):
                 c = owners[i]
-                good = free[at: at + m * c].reshape(m, c).all(axis=1) & step_ok[i]
-                at += m * c
+                good_pushed = free[at: at + m * c].reshape(m, c).all(axis=1) & step_ok[2 * i]
+                good_drawn = free[at + m * c: at + 2 * m * c].reshape(m, c).all(axis=1) & step_ok[2 * i + 1]
+                at += 2 * m * c
+                pushed[i][~good_pushed & good_drawn] = drawn[i][~good_pushed & good_drawn]
+                good = good_pushed | good_drawn
                 if not good.any():
                     alive.discard(r)
                     continue
@@ -465,5 +512,5 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
                 nodes_k, parent_k = kept[r][k]
                 chain.append(nodes_k[j])
                 j = parent_k[j]
-            out[r] = np.array(chain[::-1])
+            out[r] = (span[r][1], span[r][2], np.array(chain[::-1]))
     return out
