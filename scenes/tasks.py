@@ -38,6 +38,7 @@ MAX_DRAWS = 40
 START_GOAL_MARGIN = 0.003     # start and goal keep at least 3 mm from every obstacle
 WITNESS_MAX_CLEARANCE = 0.010
 LINE_CHECKS = 200
+BEZEL_CLEARANCE = (0.003, 0.005)   # [m] play of the pointing finger in the display's bezel, each side
 
 # Hand postures, in the order of the default robot's hand joints:
 # thumb (opposition, abduction, mcp, ip), then index, middle, ring, little (abduction, mcp, pip).
@@ -269,7 +270,7 @@ def _button_press(rng, robot) -> _Draw:
     _, hi_all = _hand_extent(robot, "point")
     stand_off = 0.011
     depth = hi_all[2] - hi_rest[2] + stand_off - rng.uniform(0.004, 0.008)
-    clear = rng.uniform(0.005, 0.009)
+    clear = rng.uniform(*BEZEL_CLEARANCE)
     hole = 2 * 0.0095 + 2 * clear
     r_btn = rng.uniform(0.007, 0.009)
     panel_t = 0.02
