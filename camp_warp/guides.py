@@ -67,15 +67,15 @@ def finger_axis(robot) -> np.ndarray:
     return kin["xmat"][0, robot.sites[robot.palm_site][0]].T @ axis
 
 
-def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolution: float = 0.02) -> np.ndarray:
+def retreat_line(scene: Scene, q_end: np.ndarray) -> np.ndarray:
     """(k, n_arm) arm configurations that move the palm straight back along the fingers from ``q_end``, its
     orientation held, until the hand (palm and straight fingers) is APPROACH_ROOM from every obstacle; ``[0]`` is the
-    end's arm. Empty of moves (k = 1) when the end has room (whole-robot clearance >= APPROACH_CLEARANCE).
+    end's arm. Empty of moves (k = 1) when the end has room (whole-robot clearance >= APPROACH_CLEARANCE). It stops
+    early where IK misses the palm's line by more than a millimetre, a joint jumps, or after APPROACH_MAX.
 
     A palm-only guide may reach a tight end from any side, while the fingers ahead of the palm must come in along
     their own length (through a slot, into a tube or a box): the straight retreat is that approach, and the
-    guide search connects to its far end. It stops early where the arm leaves the checker's free space, IK
-    misses the palm's line by more than a millimetre, a joint jumps, or after APPROACH_MAX.
+    guide search connects to its far end (``approach_path``).
     """
     from camp_warp.collision import kinematics_numpy, world_distance
     from camp_warp.ik import AxisTarget, PointTarget, solve_ik
@@ -107,8 +107,14 @@ def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolu
         q = nxt
         if world_distance(scene, np.r_[nxt[:na], straight][None], device="cpu")[0, hand].min() >= APPROACH_ROOM:
             break
-    path = np.array(out)
-    # One batched check of the whole retreat at the edge resolution; keep it up to its first blocked segment.
+    return np.array(out)
+
+
+def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolution: float = 0.02,
+                  line: np.ndarray | None = None) -> np.ndarray:
+    """The straight retreat from ``q_end`` (``retreat_line``, or ``line`` when given) up to its first segment that
+    leaves the checker's free space, checked in one batch at the edge ``resolution``."""
+    path = retreat_line(scene, q_end) if line is None else np.asarray(line, float)
     n = np.maximum(1, np.ceil(np.abs(np.diff(path, axis=0)).max(axis=1) / resolution).astype(int))
     seg = np.repeat(np.arange(len(path) - 1), n)
     u = np.concatenate([np.arange(1, k + 1) / k for k in n]) if len(n) else np.zeros(0)
@@ -179,7 +185,8 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
     return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
 
 
-def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float) -> GuideResult:
+def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
+               lines: tuple[np.ndarray, np.ndarray] | None = None) -> GuideResult:
     import time
 
     from ompl import base as ob
@@ -199,8 +206,9 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float) -> 
     lo = np.maximum(robot.lower[:na], -np.pi)
     hi = np.minimum(robot.upper[:na], np.pi)
     # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
-    lead = approach_path(scene, scene.q_start, checker, options.guide_resolution)
-    tail = approach_path(scene, scene.q_goal, checker, options.guide_resolution)
+    lines = lines or (None, None)
+    lead = approach_path(scene, scene.q_start, checker, options.guide_resolution, lines[0])
+    tail = approach_path(scene, scene.q_goal, checker, options.guide_resolution, lines[1])
     ends = np.concatenate([lead, tail])
     lo = np.minimum(lo, ends.min(axis=0))
     hi = np.maximum(hi, ends.max(axis=0))
@@ -263,6 +271,27 @@ def _worker(args):
     return _solve_one(*args)
 
 
+def _line_worker(args):
+    return retreat_line(*args)
+
+
+def _map(nproc: int, fn, jobs: list) -> list:
+    """``fn`` over ``jobs`` in a reused pool of ``nproc`` spawned worker processes."""
+    import multiprocessing as mp
+    from concurrent.futures.process import BrokenProcessPool
+
+    if getattr(mp.current_process(), "_inheriting", False):
+        # A spawned worker is importing the user's script, and the script plans at import time.
+        raise CampError(MAIN_GUARD_HINT)
+    if nproc not in _POOLS:
+        _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
+    try:
+        return list(_POOLS[nproc].map(fn, jobs))
+    except BrokenProcessPool as e:
+        _POOLS.pop(nproc).shutdown(wait=False)
+        raise CampError(f"an arm-guide worker process died. {MAIN_GUARD_HINT}") from e
+
+
 def scene_key(scene: Scene) -> int:
     """A number that identifies a scene by its task and seed (not by its place in a batch)."""
     import zlib
@@ -271,27 +300,22 @@ def scene_key(scene: Scene) -> int:
 
 
 def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
-    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes."""
-    margins = guide_margins(options)
-    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
-             float(margins[g])) for s in scenes for g in range(options.n_guides)]
-    nproc = options.guide_processes or min(len(jobs), os.cpu_count() or 1)
-    if nproc <= 1:
-        results = [_worker(j) for j in jobs]
-    else:
-        import multiprocessing as mp
-        from concurrent.futures.process import BrokenProcessPool
+    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes.
 
-        if getattr(mp.current_process(), "_inheriting", False):
-            # A spawned worker is importing the user's script, and the script plans at import time.
-            raise CampError(MAIN_GUARD_HINT)
-        if nproc not in _POOLS:
-            _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
-        try:
-            results = list(_POOLS[nproc].map(_worker, jobs))
-        except BrokenProcessPool as e:
-            _POOLS.pop(nproc).shutdown(wait=False)
-            raise CampError(f"an arm-guide worker process died. {MAIN_GUARD_HINT}") from e
+    The straight retreats from each scene's start and goal (margin-independent IK) are solved first, once per end,
+    in the same workers; each search then cuts them to its own margin.
+    """
+    margins = guide_margins(options)
+    ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
+    nproc = options.guide_processes or min(len(scenes) * options.n_guides, os.cpu_count() or 1)
+    if nproc <= 1:
+        lines = [_line_worker(e) for e in ends]
+    else:
+        lines = _map(nproc, _line_worker, ends)
+    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
+             float(margins[g]), (lines[2 * i], lines[2 * i + 1]))
+            for i, s in enumerate(scenes) for g in range(options.n_guides)]
+    results = [_worker(j) for j in jobs] if nproc <= 1 else _map(nproc, _worker, jobs)
     out, k = [], 0
     for _ in scenes:
         out.append(results[k: k + options.n_guides])
