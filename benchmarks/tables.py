@@ -274,9 +274,10 @@ def bar_plot(path: Path, title: str, args, log: TrialLog, paper: dict) -> None:
                           else METHODS[m].label.replace("CAMP, ", "") for m in args.methods],
                       rotation=35, ha="right", fontsize=8)
         ax.set_title(TASK_LABELS[task], fontsize=9)
-        ax.set_ylim(0, 105)
+        ax.set_ylim(0, 128)                    # room above full bars for their labels and the legend
+        ax.set_yticks([0, 25, 50, 75, 100])
     axes[0][0].set_ylabel("success rate [%]")
-    axes[0][-1].legend(fontsize=8, loc="upper left")
+    axes[0][-1].legend(fontsize=8, loc="upper left", ncol=2)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
