@@ -134,10 +134,10 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
     """One growth sweep over all layers (away from the root) for the active guides; one check per layer.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
-    tree at the target layer, a small move, or the parent's own hand), extends the nearest node of the current layer towards it by at
-    most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples also move the arm
-    offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that is empty at the
-    guide itself), the search can still pass.
+    tree at the target layer, a small move, or the parent's own hand), extends the nearest node of the current
+    layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples
+    also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that
+    is empty at the guide itself), the search can still pass.
     """
     n_layers = layers.shape[1]
     nh = lo.shape[0]
@@ -203,7 +203,8 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
         bx[kept] = raw[kept]
         ok |= kept
         # Edges whose midpoint is free are preferred: where a guide has any at this layer, only those are kept;
-        # where it has none, the others stay, for the midpoint checks and arm relaxation to repair.
+        # where it has none, the others stay, for the midpoint checks and arm relaxation to repair. (Both checks
+        # cover every sample, so that a stage's launches do not depend on the batch.)
         mid = 0.5 * (parent_x + bx)
         mid_ok = ok & checker.free(np.concatenate([0.5 * (layers[bg, layer] + ref) + mid[:, :na], mid[:, na:]],
                                                   axis=1), scene_of[bg])

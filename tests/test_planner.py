@@ -184,7 +184,8 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     axis = rot[0] @ finger_axis(robot)
     back = (palm[0] - palm) @ axis
     lateral = np.linalg.norm((palm - palm[0]) + back[:, None] * axis, axis=1)
-    hand = robot.body_dofs[robot.capsule_body][:, 6:].any(axis=1) | (robot.capsule_body == robot.sites[robot.palm_site][0])
+    palm_body = robot.sites[robot.palm_site][0]
+    hand = robot.body_dofs[robot.capsule_body][:, 6:].any(axis=1) | (robot.capsule_body == palm_body)
     straight = world_distance(sc, np.c_[path[-2:], np.zeros((2, robot.n_hand))], device="cpu")[:, hand].min(axis=1)
     assert straight[1] >= APPROACH_ROOM > straight[0]        # out just as far as the straight hand has room
     assert np.all(np.diff(back) > 0) and lateral.max() < 1e-3   # straight back along the fingers
