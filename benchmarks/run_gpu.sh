@@ -2,8 +2,10 @@
 # On a machine with a CUDA GPU: the CUDA variants of the kernel and validation tests, the kernel benchmarks, and
 # the planner on every task.
 # Usage: bash benchmarks/run_gpu.sh [tests|bench|plan|all] [RESULTS_DIR]
-#   plan: CAMP with plan_batch on 8 seeds of each of the six tasks (Table II's CAMP rows), then Tables III and I
-#         on 8 trials; every script resumes from RESULTS_DIR (default benchmarks/results/gpu) when run again.
+#   plan: CAMP with plan_batch on TRIALS seeds (default 20) of each of the six tasks in batches of BATCH (default
+#         20), Table II's CAMP rows, summarised per task by camp_tasks.py; then Tables III and I, which take their
+#         CAMP rows from that log; every script resumes from RESULTS_DIR (default benchmarks/results/gpu).
+#   baselines: Table II's other planners on the same trials.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}
@@ -16,12 +18,22 @@ if [[ $what == tests || $what == all ]]; then
 fi
 if [[ $what == bench || $what == all ]]; then
   python3 benchmarks/distance_throughput.py --repeats 20 || status=1
-  python3 benchmarks/validation_throughput.py || status=1
+  python3 benchmarks/validation_throughput.py --out "$results/validation_throughput" || status=1
 fi
+all_tasks="wall_traversal multi_sphere_avoidance narrow_passage_traversal ball_in_box_pregrasp display_button_press
+  cabinet_cylinder_pregrasp"
+common=(--device cuda:0 --trials "${TRIALS:-20}" --batch-size "${BATCH:-20}" --group 10)
 if [[ $what == plan || $what == all ]]; then
-  common=(--device cuda:0 --trials 8 --batch-size 8 --group 4)
-  python3 benchmarks/table2_planners.py --methods camp "${common[@]}" --out "$results/table2_camp" || status=1
-  python3 benchmarks/table3_ablation.py "${common[@]}" --out "$results/table3" || status=1
-  python3 benchmarks/table1_cooperation.py "${common[@]}" --out "$results/table1" || status=1
+  python3 benchmarks/table2_planners.py --methods camp --tasks ${TASKS:-$all_tasks} "${common[@]}" \
+    --out "$results/table2_camp" || status=1
+  python3 benchmarks/camp_tasks.py --from-log "$results/table2_camp.json" --out "$results/camp_tasks" || status=1
+  python3 benchmarks/table3_ablation.py "${common[@]}" --reuse "$results/table2_camp.json" --out "$results/table3" \
+    || status=1
+  python3 benchmarks/table1_cooperation.py "${common[@]}" --reuse "$results/table2_camp.json" \
+    --out "$results/table1" || status=1
+fi
+if [[ $what == baselines ]]; then
+  python3 benchmarks/table2_planners.py "${common[@]}" --reuse "$results/table2_camp.json" \
+    --out "$results/table2" || status=1
 fi
 exit $status

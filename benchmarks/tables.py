@@ -81,6 +81,9 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     p.add_argument("--out", default=str(RESULTS / name),
                    help="writes OUT.json (every trial, resumable), OUT.md (the table) and OUT.png (bar plot)")
     p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
+    p.add_argument("--reuse", nargs="+", default=[], metavar="LOG.json",
+                   help="take the trials this run needs from other tables' logs run with the same settings (CAMP "
+                        "is a row of all three tables: plan it once)")
     p.add_argument("--no-plot", action="store_true", help="skip the bar plot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
@@ -127,6 +130,22 @@ class TrialLog:
         tmp = self.path.with_name(self.path.name + ".tmp")
         tmp.write_text(json.dumps({"config": self.config, "trials": self.trials}, indent=1))
         os.replace(tmp, self.path)
+
+    def reuse(self, path: Path, wanted) -> int:
+        """Adds the records of another log that this run wants (``wanted``: (task, method, seed) keys it lacks),
+        when that log was run with the same settings (its script aside); returns how many were added."""
+        data = json.loads(Path(path).read_text())
+        theirs, mine = dict(data.get("config", {})), dict(self.config)
+        theirs.pop("script", None)
+        mine.pop("script", None)
+        if theirs != mine:
+            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+            raise SystemExit(f"--reuse {path}: its trials were run with other settings (differing: {', '.join(diff)})")
+        wanted = set(wanted) - self._keys
+        records = [t for t in data["trials"] if self.key(t) in wanted]
+        if records:
+            self.add(records)
+        return len(records)
 
     def cell(self, task: str, method: str, seeds) -> list[dict]:
         seeds = set(seeds)
@@ -298,6 +317,10 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
               "batch_size": args.batch_size, "device": card}
     out = Path(args.out)
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
+    seeds = range(args.first_seed, args.first_seed + args.trials)
+    for path in args.reuse:
+        n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds))
+        print(f"reused {n} trials from {path}", file=sys.stderr)
     run(args, log, options, baseline, card)
     table = markdown(title, args, log, paper, card, list(notes), low_initial)
     out.with_suffix(".md").write_text(table)

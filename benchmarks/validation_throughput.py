@@ -36,6 +36,8 @@ def main():
     p.add_argument("--trajectories", type=int, default=100)
     p.add_argument("--waypoints", type=int, default=200)
     p.add_argument("--cpu-trajectories", type=int, default=12, help="plain MuJoCo is timed on this many")
+    p.add_argument("--out", default=str(Path(__file__).parent / "results" / "validation_throughput"),
+                   help="writes OUT.json and OUT.md")
     a = p.parse_args()
     wp.init()
     items = trajectories(a.trajectories, a.waypoints)
@@ -60,14 +62,18 @@ def main():
                      "seconds": dt, "per_s": nconf / dt})
         agree = all(c.collision_free == g.collision_free for c, g in zip(cpu, gpu[: len(cpu)]))
         rows[-1]["verdicts_agree_with_cpu"] = agree
-    print(f"\n{a.trajectories} trajectories x {a.waypoints} waypoints, densified to 2 mm: {nconf} configurations")
-    print("| backend | configurations | seconds | configurations / s |")
-    print("|---|---|---|---|")
+    lines = [f"{a.trajectories} trajectories x {a.waypoints} waypoints, densified to 2 mm: {nconf} configurations "
+             f"(plain MuJoCo timed on the first {len(cpu_items)}, {cpu_conf} configurations)", "",
+             "| backend | configurations | seconds | configurations / s | verdicts agree with MuJoCo |",
+             "|---|---|---|---|---|"]
     for r in rows:
-        print(f"| {r['backend']} | {r['configurations']} | {r['seconds']:.3f} | {r['per_s']:,.0f} |")
-    out = Path(__file__).parent / "results"
-    out.mkdir(exist_ok=True)
-    (out / "validation_throughput.json").write_text(json.dumps(rows, indent=2))
+        agree = r.get("verdicts_agree_with_cpu", "-")
+        lines.append(f"| {r['backend']} | {r['configurations']} | {r['seconds']:.3f} | {r['per_s']:,.0f} | {agree} |")
+    print("\n" + "\n".join(lines))
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(rows, indent=2))
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

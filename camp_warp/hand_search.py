@@ -19,40 +19,52 @@ import numpy as np
 import warp as wp
 
 from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
+from camp_warp.device import launch
 from camp_warp.io import ObstacleArrays, RobotArrays
+from camp_warp.kernels import search as ks
 from camp_warp.types import PlanOptions, Robot
 
 NODE_MARGIN = 0.002   # [m] nodes keep this clearance from obstacles, for robustness against the exact check
 
 
 class BatchChecker:
-    """Collision-free test for configurations of many scenes in one launch (capsule model)."""
+    """Collision-free test for configurations of many scenes in one launch (capsule model).
+
+    Every call reads back only per-configuration values ((B,) verdicts, (B, n) configurations): the per-capsule
+    and per-pair distances and gradients are reduced on the device (``kernels/search.py``).
+    """
 
     def __init__(self, robot: Robot, ra: RobotArrays, obs: ObstacleArrays, margin: float = NODE_MARGIN):
         self.robot, self.ra, self.obs, self.margin = robot, ra, obs, margin
         self.launches = 0
+        dev = ra.device
+        self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
+        self._upper = wp.array(robot.upper.astype(np.float32), dtype=float, device=dev)
+
+    def _put(self, q: np.ndarray, scene_index: np.ndarray) -> tuple[wp.array, wp.array]:
+        dev = self.ra.device
+        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
+        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        return qd, item
 
     def free(self, q: np.ndarray, scene_index: np.ndarray) -> np.ndarray:
         """(B,) bool for configurations q (B, n) of scenes ``scene_index`` (B,)."""
         if len(q) == 0:
             return np.zeros(0, bool)
-        dev = self.ra.device
-        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
-        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
-        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
-        ds, _ = self_distance_device(self.ra, kin, self.robot.npair, False)
-        self.launches += 4
-        r = self.robot
+        r, dev = self.robot, self.ra.device
+        qd, item = self._put(q, scene_index)
+        kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
+        ds, _ = self_distance_device(self.ra, kin, r.npair, False)
+        ok = wp.empty(len(q), dtype=int, device=dev)
+        launch(ks.clear_kernel, dim=len(q), inputs=[d, self.margin, ds, r.npair], outputs=[ok], device=dev)
+        self.launches += 5
         within = np.all((q >= r.lower) & (q <= r.upper), axis=1)
-        own = ds.numpy().min(axis=1) > 0.0 if r.npair else np.ones(len(q), bool)
-        return within & (d.numpy().min(axis=1) > self.margin) & own
+        return within & (ok.numpy() != 0)
 
     def clearance(self, q: np.ndarray, scene_index: np.ndarray, capsules: np.ndarray) -> np.ndarray:
         """(B,) smallest environment distance of the selected capsules (a bool mask) for configurations q."""
-        dev = self.ra.device
-        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
-        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        qd, item = self._put(q, scene_index)
         kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
         d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
         self.launches += 3
@@ -61,31 +73,28 @@ class BatchChecker:
     def repel(self, q: np.ndarray, scene_index: np.ndarray, joints: np.ndarray, iterations: int = 4,
               margin: float = 0.008, max_step: float = 0.08) -> np.ndarray:
         """Moves the given joints of configurations q (B, n) out of collision by a few gradient steps on the
-        soft penalty sum (margin - d)^2 over capsule distances (environment and self): a cheap projection of
-        samples onto the feasible fiber. One launch per kernel per iteration for the whole batch."""
+        soft penalty sum (margin - d)^2 over capsule distances (environment, and self pairs under 2 mm): a cheap
+        projection of samples onto the feasible fiber. Each step moves no joint by more than ``max_step`` and
+        stays within the limits. The iterations run on the device, one launch per kernel each, for the whole
+        batch; the configurations come back once, in float32 precision."""
         if len(q) == 0:
             return q
-        dev = self.ra.device
-        r = self.robot
-        q = np.array(q, float)
-        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        r, dev = self.robot, self.ra.device
+        qd, item = self._put(q, scene_index)
+        mask = np.zeros(r.n, np.int32)
+        mask[joints] = 1
+        movable = wp.array(mask, dtype=int, device=dev)
+        move = wp.empty((len(q), r.n), dtype=float, device=dev)
         for _ in range(iterations):
-            qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
             kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
             d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True)
             ds, gs = self_distance_device(self.ra, kin, r.npair, True)
-            self.launches += 4
-            pen = np.maximum(margin - d.numpy(), 0.0)
-            grad = -2.0 * np.einsum("bc,bcj->bj", pen, g.numpy())
-            if r.npair:
-                pen_s = np.maximum(0.002 - ds.numpy(), 0.0)
-                grad -= 2.0 * np.einsum("bc,bcj->bj", pen_s, gs.numpy())
-            move = np.zeros_like(q)
-            move[:, joints] = -grad[:, joints]
-            norm = np.abs(move).max(axis=1, keepdims=True)
-            move *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12)) * (norm > 0)
-            q = np.clip(q + move, r.lower, r.upper)
-        return q
+            launch(ks.penalty_move_kernel, dim=(len(q), r.n),
+                   inputs=[d, g, margin, ds, gs, r.npair, 0.002, movable], outputs=[move], device=dev)
+            launch(ks.apply_move_kernel, dim=len(q), inputs=[qd, move, max_step, self._lower, self._upper],
+                   device=dev)
+            self.launches += 6
+        return qd.numpy().astype(float)
 
 
 @dataclass

@@ -84,6 +84,22 @@ def test_table1_resumes_and_refuses_other_settings(table1):
     assert records(log) == after
 
 
+def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
+    out, args, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    camp = [t for t in records(out.with_suffix(".json")) if t["method"] == "camp"]
+    t3 = tmp_path / "table3"
+    common = [a for a in args if a != str(out) and a != "--out"]
+    again = script("table3_ablation", *common, "--methods", "camp", "--no-plot", "--out", str(t3), "--reuse",
+                   str(out.with_suffix(".json")))
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "reused 2 trials" in again.stderr
+    assert records(t3.with_suffix(".json")) == camp            # taken over, not planned again
+    other = script("table3_ablation", *common, "--methods", "camp", "--no-plot", "--set", "hand_step=0.2",
+                   "--out", str(tmp_path / "other"), "--reuse", str(out.with_suffix(".json")))
+    assert other.returncode != 0 and "other settings" in other.stderr
+
+
 def test_table2_runs_every_planner(tmp_path):
     out = tmp_path / "table2"
     run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2", "--out",

@@ -46,6 +46,40 @@ def test_guides_are_valid_and_reproducible():
         assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
 
 
+def test_checker_reductions_match_float64_numpy():
+    """The device-side reductions of the hand search's checker against float64 NumPy on the per-capsule and
+    per-pair distances and gradients: the free verdict, and one repulsion step (penalty gradient, step cap,
+    limits), on random configurations around a cluttered scene's start, many of them colliding."""
+    sc = cw.make_scene("multi_sphere_avoidance", 2)
+    robot = sc.robot
+    rng = np.random.default_rng(7)
+    q = np.clip(sc.q_start + rng.normal(0, 0.3, (300, robot.n)), robot.lower - 0.05, robot.upper + 0.05)
+    q[:100] = np.clip(q[:100], robot.lower, robot.upper)
+    check = _checker(robot, sc)
+    d, g = world_distance(sc, q, device="cpu", grad=True)
+    ds, gs = cw.self_distance(robot, q, device="cpu", grad=True)
+    d, g, ds, gs = (np.asarray(a, np.float64) for a in (d, g, ds, gs))
+    within = np.all((q >= robot.lower) & (q <= robot.upper), axis=1)
+    ref = within & (d.min(axis=1) > check.margin) & (ds.min(axis=1) > 0)
+    assert 20 < ref.sum() < 280                          # both verdicts occur
+    np.testing.assert_array_equal(check.free(q, np.zeros(len(q), int)), ref)
+
+    joints = np.arange(robot.n_arm, robot.n)             # the hand only
+    q0 = np.clip(q, robot.lower, robot.upper)
+    d, g = world_distance(sc, q0, device="cpu", grad=True)
+    ds, gs = cw.self_distance(robot, q0, device="cpu", grad=True)
+    move = 2 * np.einsum("bc,bcj->bj", np.maximum(0.008 - d, 0), g.astype(float))
+    move += 2 * np.einsum("bc,bcj->bj", np.maximum(0.002 - ds, 0), gs.astype(float))
+    move[:, :robot.n_arm] = 0
+    norm = np.abs(move).max(axis=1, keepdims=True)
+    move *= np.minimum(1.0, 0.08 / np.maximum(norm, 1e-12))
+    expect = np.clip(q0 + move, robot.lower, robot.upper)
+    got = check.repel(q0, np.zeros(len(q0), int), joints, iterations=1)
+    assert (norm[:, 0] > 0).sum() > 50                   # many samples are pushed
+    np.testing.assert_allclose(got, expect, atol=2e-5)
+    np.testing.assert_array_equal(got[:, :robot.n_arm], q0[:, :robot.n_arm].astype(np.float32))
+
+
 def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
     start = np.r_[HOME_ARM, POSTURES["relaxed"]]
     goal = np.r_[HOME_ARM, POSTURES["flat"]]

@@ -1,0 +1,76 @@
+"""Per-configuration reductions for the hand search's batched checks, so that only (B,) or (B, n) values leave the
+device: the free test over every capsule and self pair, and the repulsion step's penalty gradient.
+
+The distance kernels write one value (and one gradient row) per capsule and per self pair; for the default robot
+that is 24 + 218 rows of 22 floats per configuration, which the host would otherwise read back and sum.
+"""
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def clear_kernel(
+    dist: wp.array2d(dtype=float),      # (B, ncapsule) environment distances
+    margin: float,
+    dself: wp.array2d(dtype=float),     # (B, npair) self distances (npair may be 0)
+    nself: int,
+    ok: wp.array(dtype=int),            # (B,) out: 1 where every capsule clears the margin and no pair touches
+):
+    b = wp.tid()
+    good = int(1)
+    for c in range(dist.shape[1]):
+        if dist[b, c] <= margin:
+            good = 0
+    for p in range(nself):
+        if dself[b, p] <= 0.0:
+            good = 0
+    ok[b] = good
+
+
+@wp.kernel
+def penalty_move_kernel(
+    dist: wp.array2d(dtype=float),      # (B, ncapsule)
+    grad: wp.array3d(dtype=float),      # (B, ncapsule, n) d dist / d q
+    margin: float,
+    dself: wp.array2d(dtype=float),     # (B, npair)
+    gself: wp.array3d(dtype=float),     # (B, npair, n), unread when nself is 0
+    nself: int,
+    self_margin: float,
+    movable: wp.array(dtype=int),       # (n,) 1 for the joints the step may move
+    move: wp.array2d(dtype=float),      # (B, n) out: minus the gradient of sum (margin - d)^2 over penetrating rows
+):
+    b, j = wp.tid()
+    s = float(0.0)
+    if movable[j] != 0:
+        for c in range(dist.shape[1]):
+            pen = margin - dist[b, c]
+            if pen > 0.0:
+                s += pen * grad[b, c, j]
+        for p in range(nself):
+            pen = self_margin - dself[b, p]
+            if pen > 0.0:
+                s += pen * gself[b, p, j]
+    move[b, j] = 2.0 * s
+
+
+@wp.kernel
+def apply_move_kernel(
+    q: wp.array2d(dtype=float),         # (B, n) in and out
+    move: wp.array2d(dtype=float),      # (B, n)
+    max_step: float,                    # largest joint change of one step [rad]
+    lower: wp.array(dtype=float),       # (n,) joint limits
+    upper: wp.array(dtype=float),
+):
+    """q += move, scaled so that no joint moves by more than max_step, then clipped to the limits."""
+    b = wp.tid()
+    n = q.shape[1]
+    norm = float(0.0)
+    for j in range(n):
+        norm = wp.max(norm, wp.abs(move[b, j]))
+    scale = float(0.0)
+    if norm > 0.0:
+        scale = wp.min(1.0, max_step / norm)
+    for j in range(n):
+        q[b, j] = wp.clamp(q[b, j] + scale * move[b, j], lower[j], upper[j])
