@@ -143,7 +143,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
     """One growth sweep over all layers (away from the root) for the active guides; one check per layer.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
-    tree at the target layer, a small move, or the parent's own hand), extends the nearest node of the current
+    tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node of the current
     layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples
     also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that
     is empty at the guide itself), the search can still pass.
@@ -178,6 +178,12 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             # layer fits the next, while almost every random move in 16-D collides.
             hold = (kind > 0.75) & (kind <= 0.8)
             target[hold] = parent[hold, na:]
+            # And some head for the straight hand (the zero posture): the hand that passes slots and tubes along
+            # its fingers, as the guides' straight retreats assume. From a hooked goal behind a slot's wall, the
+            # backward tree must unhook within the few layers the retreat leaves; random targets in 16-D
+            # almost never do.
+            straight = (kind > 0.65) & (kind <= 0.75)
+            target[straight] = np.clip(0.0, lo, hi)
             x = parent.copy()
             x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
             if bound > 0 and nxt not in (0, n_layers - 1):

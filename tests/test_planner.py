@@ -2,6 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import devices
 
 import camp_warp as cw
 from camp_warp.collision import kinematics_numpy, site_positions, world_distance
@@ -46,7 +47,8 @@ def test_guides_are_valid_and_reproducible():
         assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
 
 
-def test_checker_reductions_match_float64_numpy():
+@pytest.mark.parametrize("device", devices())
+def test_checker_reductions_match_float64_numpy(device):
     """The device-side reductions of the hand search's checker against float64 NumPy on the per-capsule and
     per-pair distances and gradients: the free verdict, and one repulsion step (penalty gradient, step cap,
     limits), on random configurations around a cluttered scene's start, many of them colliding."""
@@ -55,9 +57,9 @@ def test_checker_reductions_match_float64_numpy():
     rng = np.random.default_rng(7)
     q = np.clip(sc.q_start + rng.normal(0, 0.3, (300, robot.n)), robot.lower - 0.05, robot.upper + 0.05)
     q[:100] = np.clip(q[:100], robot.lower, robot.upper)
-    check = _checker(robot, sc)
-    d, g = world_distance(sc, q, device="cpu", grad=True)
-    ds, gs = cw.self_distance(robot, q, device="cpu", grad=True)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    d, g = world_distance(sc, q, device=device, grad=True)
+    ds, gs = cw.self_distance(robot, q, device=device, grad=True)
     d, g, ds, gs = (np.asarray(a, np.float64) for a in (d, g, ds, gs))
     within = np.all((q >= robot.lower) & (q <= robot.upper), axis=1)
     ref = within & (d.min(axis=1) > check.margin) & (ds.min(axis=1) > 0)
@@ -66,8 +68,8 @@ def test_checker_reductions_match_float64_numpy():
 
     joints = np.arange(robot.n_arm, robot.n)             # the hand only
     q0 = np.clip(q, robot.lower, robot.upper)
-    d, g = world_distance(sc, q0, device="cpu", grad=True)
-    ds, gs = cw.self_distance(robot, q0, device="cpu", grad=True)
+    d, g = world_distance(sc, q0, device=device, grad=True)
+    ds, gs = cw.self_distance(robot, q0, device=device, grad=True)
     move = 2 * np.einsum("bc,bcj->bj", np.maximum(0.008 - d, 0), g.astype(float))
     move += 2 * np.einsum("bc,bcj->bj", np.maximum(0.002 - ds, 0), gs.astype(float))
     move[:, :robot.n_arm] = 0
