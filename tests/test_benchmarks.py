@@ -100,6 +100,21 @@ def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
     assert other.returncode != 0 and "other settings" in other.stderr
 
 
+def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_path):
+    out, _, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    camp = [t for t in records(out.with_suffix(".json")) if t["method"] == "camp"]
+    summary = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), "--out", str(tmp_path / "ct"))
+    assert summary.returncode == 0, summary.stderr[-3000:]
+    row = next(line for line in (tmp_path / "ct.md").read_text().splitlines()
+               if line.startswith("| narrow_passage_traversal"))
+    cells = row.split(" | ")
+    n_ok = sum(t["success"] for t in camp)
+    assert cells[1] == f"{n_ok}/2 ({100 * n_ok / 2:.0f} %)"
+    assert cells[2] == f"{camp[0]['planning_time']:.2f}"                      # one batch of 2
+    assert cells[3] == f"{camp[0]['planning_time'] / 2:.2f}" and cells[4] == "1 x 2"
+
+
 def test_table2_runs_every_planner(tmp_path):
     out = tmp_path / "table2"
     run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2", "--out",
