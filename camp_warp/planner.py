@@ -1,8 +1,9 @@
 """CAMP (the paper's Algorithm 1) over a batch of scenes.
 
 guides (OMPL, processes) -> layering -> layered Hand-RRT -> midpoint checks + arm relaxation -> candidates
--> VMP encode -> coarse optimisation of all candidates -> rank, keep the top N_f per scene -> fine optimisation
--> decode -> one exact validation of every survivor -> the valid trajectory of best quality per scene.
+-> hand shortcuts -> VMP encode -> coarse optimisation of all candidates -> rank, keep the top N_f per scene
+-> fine optimisation -> decode -> one exact validation of every survivor -> the valid trajectory of best quality
+per scene.
 
 Every stage after the guides handles all scenes' candidates together: one launch per kernel covers them all.
 """
@@ -19,7 +20,7 @@ from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.guides import layer_paths, plan_guides, scene_key
-from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble
+from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble, shortcut_hands
 from camp_warp.io import check_q, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
 from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
@@ -245,6 +246,11 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
         total = time.perf_counter() - t_start
         return [PlanResult(False, None, total, dict(times), failures[i], counts[i]) for i in range(len(scenes))]
     cand_scene = np.array(cand_scene, int)
+    if options.hand_shortcut:
+        LAUNCHES.stage = "shortcut"
+        t0 = time.perf_counter()
+        cand = shortcut_hands(cand, cand_scene, checker, na)
+        times["shortcut"] = time.perf_counter() - t0
 
     # 4. VMP encode.
     t0 = time.perf_counter()

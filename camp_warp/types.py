@@ -191,6 +191,9 @@ class PlanOptions:
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
     hand_samples: int = 64             # samples per guide, per layer and per growth sweep
     hand_rounds: int = 20              # growth sweeps (each tree, every layer) before giving up on a guide
+    # Straighten the hand along each complete candidate where that stays free (hand_search.shortcut_hands); not
+    # in the paper, whose optimisation starts from the search's path as it is.
+    hand_shortcut: bool = True
     # Local arm relaxation.
     arm_relaxation: bool = True
     arm_offset_bound: float = 0.1      # b_a [rad]
