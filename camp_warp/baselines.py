@@ -38,7 +38,7 @@ from camp_warp.collision import (
 from camp_warp.device import resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.geometry import quat_to_mat
-from camp_warp.guides import MAIN_GUARD_HINT, scene_key
+from camp_warp.guides import MAIN_GUARD_HINT, RRTConnectSetup, scene_key
 from camp_warp.io import mesh_planes, put_obstacles, put_robot
 from camp_warp.scenes.tasks import POSTURES
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Scene, ValidationOptions
@@ -249,7 +249,6 @@ def _init_worker(flags) -> None:
 def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
     from ompl import base as ob
     from ompl import geometric as og
-    from ompl import util as ou
 
     scene, robot = job.scene, job.scene.robot
     na = robot.n_arm
@@ -261,42 +260,14 @@ def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
             return x
         return np.concatenate([x, np.broadcast_to(job.hand, x.shape[:-1] + job.hand.shape)], axis=-1)
 
-    ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
-    ou.RNG.setSeed(int(job.seed) % (2**31 - 1) + 1)
-    space = ob.RealVectorStateSpace(dims)
-    bounds = ob.RealVectorBounds(dims)
     # Joint limits; the arm's +-2 pi narrowed to +-pi (the wider range only adds wraps of the same poses), widened
-    # where the start or the goal lies outside.
+    # where the start or the goal lies outside. The motion validator densifies by robot-point motion.
     lo = np.minimum(np.maximum(robot.lower[:dims], -np.pi), np.minimum(scene.q_start[:dims], scene.q_goal[:dims]))
     hi = np.maximum(np.minimum(robot.upper[:dims], np.pi), np.maximum(scene.q_start[:dims], scene.q_goal[:dims]))
-    for i in range(dims):
-        bounds.setLow(i, float(lo[i]))
-        bounds.setHigh(i, float(hi[i]))
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    si = ss.getSpaceInformation()
-
-    def to_np(s) -> np.ndarray:
-        return np.array([s[i] for i in range(dims)])
-
-    ss.setStateValidityChecker(lambda s: bool(checker.free(lift(to_np(s)[None]))[0]))
-
-    class EdgeValidator(ob.MotionValidator):
-        def checkMotion(self, s1, s2, *args):
-            return checker.motion_free(lift(to_np(s1)), lift(to_np(s2)))
-
-    validator = EdgeValidator(si)
-    si.setMotionValidator(validator)
-    si.setStateValidityCheckingResolution(0.01)   # unused: the motion validator densifies by robot-point motion
-    planner = og.RRTConnect(si)
-    planner.setRange(job.step_range)
-    ss.setPlanner(planner)
-    start, goal = space.allocState(), space.allocState()
-    for i in range(dims):
-        start[i] = float(scene.q_start[i])
-        goal[i] = float(scene.q_goal[i])
-    ss.setStartAndGoalStates(start, goal)
-    ss.setup()
+    search = RRTConnectSetup(lo, hi, job.seed, lambda x: checker.free(lift(x[None]))[0],
+                             lambda a, b: checker.motion_free(lift(a), lift(b)), job.step_range,
+                             scene.q_start[:dims], scene.q_goal[:dims])
+    ss, si = search.ss, search.si
     g0, g1 = job.group
     others = [k for k in range(g0, g1) if k != job.slot] if job.first_wins else list(range(g0, job.slot))
     calls = [0]
@@ -326,7 +297,7 @@ def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
         simplifier.reduceVertices(path)
         simplifier.collapseCloseVertices(path)
         simplifier.reduceVertices(path)
-    states = np.array([to_np(s) for s in path.getStates()])
+    states = search.states(path)
     return _SearchOutcome(states, solve_time, time.perf_counter() - t0, found_at, job.slot)
 
 

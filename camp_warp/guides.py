@@ -185,13 +185,66 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
     return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
 
 
+class RRTConnectSetup:
+    """OMPL RRT-Connect over the box [lo, hi], seeded, between two states.
+
+    ``valid(x)`` says whether a state (n,) is free and ``motion(a, b)`` whether the straight edge between two is;
+    ``resolution`` is OMPL's state-checking resolution (a fraction of the space's extent), unused while ``motion``
+    checks every edge. ``ss`` is the set-up ``og.SimpleSetup``, ``si`` its space information, ``to_np`` turns an
+    OMPL state into an array. The motion validator lives as long as this object."""
+
+    def __init__(self, lo: np.ndarray, hi: np.ndarray, seed: int, valid, motion, step_range: float,
+                 start: np.ndarray, goal: np.ndarray, resolution: float = 0.01):
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        n = len(lo)
+        ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
+        ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
+        space = ob.RealVectorStateSpace(n)
+        bounds = ob.RealVectorBounds(n)
+        for i in range(n):
+            bounds.setLow(i, float(lo[i]))
+            bounds.setHigh(i, float(hi[i]))
+        space.setBounds(bounds)
+        self.ss = og.SimpleSetup(space)
+        self.si = self.ss.getSpaceInformation()
+        to_np = self.to_np
+
+        class EdgeValidator(ob.MotionValidator):
+            def checkMotion(self, s1, s2, *args):
+                return bool(motion(to_np(s1), to_np(s2)))
+
+        self.ss.setStateValidityChecker(lambda s: bool(valid(to_np(s))))
+        self._validator = EdgeValidator(self.si)
+        self.si.setMotionValidator(self._validator)
+        self.si.setStateValidityCheckingResolution(resolution)
+        planner = og.RRTConnect(self.si)
+        planner.setRange(step_range)
+        self.ss.setPlanner(planner)
+        a, b = space.allocState(), space.allocState()
+        for i in range(n):
+            a[i] = float(start[i])
+            b[i] = float(goal[i])
+        self.ss.setStartAndGoalStates(a, b)
+        self.ss.setup()
+        self.n = n
+
+    def to_np(self, state) -> np.ndarray:
+        return np.array([state[i] for i in range(self.n)])
+
+    def states(self, path=None) -> np.ndarray:
+        """(M, n) states of ``path`` (an ``og.PathGeometric``; default: the solution path)."""
+        path = self.ss.getSolutionPath() if path is None else path
+        return np.array([self.to_np(s) for s in path.getStates()])
+
+
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                lines: tuple[np.ndarray, np.ndarray] | None = None) -> GuideResult:
     import time
 
     from ompl import base as ob
-    from ompl import geometric as og
-    from ompl import util as ou
 
     robot = scene.robot
     na = robot.n_arm
@@ -199,10 +252,6 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
     ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
     checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
-    ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
-    ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
-    space = ob.RealVectorStateSpace(na)
-    bounds = ob.RealVectorBounds(na)
     lo = np.maximum(robot.lower[:na], -np.pi)
     hi = np.minimum(robot.upper[:na], np.pi)
     # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
@@ -212,38 +261,14 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     ends = np.concatenate([lead, tail])
     lo = np.minimum(lo, ends.min(axis=0))
     hi = np.maximum(hi, ends.max(axis=0))
-    for i in range(na):
-        bounds.setLow(i, float(lo[i]))
-        bounds.setHigh(i, float(hi[i]))
-    space.setBounds(bounds)
-    ss = og.SimpleSetup(space)
-    si = ss.getSpaceInformation()
-
-    def to_np(s):
-        return np.array([s[i] for i in range(na)])
-
-    ss.setStateValidityChecker(lambda s: bool(checker.valid(to_np(s)[None])[0]))
     resolution = options.guide_resolution
 
-    class EdgeValidator(ob.MotionValidator):
-        def checkMotion(self, s1, s2, *args):
-            a, b = to_np(s1), to_np(s2)
-            n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
-            pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-            return bool(checker.valid(pts).all())
+    def motion(a, b):
+        n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
+        return bool(checker.valid(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
 
-    validator = EdgeValidator(si)
-    si.setMotionValidator(validator)
-    si.setStateValidityCheckingResolution(resolution / max(space.getMaximumExtent(), 1e-9))
-    planner = og.RRTConnect(si)
-    planner.setRange(options.guide_range)
-    ss.setPlanner(planner)
-    start, goal = space.allocState(), space.allocState()
-    for i in range(na):
-        start[i] = float(lead[-1, i])
-        goal[i] = float(tail[-1, i])
-    ss.setStartAndGoalStates(start, goal)
-    ss.setup()
+    search = RRTConnectSetup(lo, hi, seed, lambda x: checker.valid(x[None])[0], motion, options.guide_range,
+                             lead[-1], tail[-1], resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
     if options.guide_iterations is not None:
         budget = [int(options.guide_iterations)]
 
@@ -255,14 +280,13 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     else:
         ptc = ob.timedPlannerTerminationCondition(float(options.guide_time_limit))
     t0 = time.perf_counter()
-    ss.solve(ptc)
+    search.ss.solve(ptc)
     solve_time = time.perf_counter() - t0
-    if not ss.haveExactSolutionPath():
+    if not search.ss.haveExactSolutionPath():
         return GuideResult(None, solve_time, 0.0, seed)
     t0 = time.perf_counter()
-    ss.simplifySolution()
-    path = ss.getSolutionPath()
-    states = np.array([to_np(s) for s in path.getStates()])
+    search.ss.simplifySolution()
+    states = search.states()
     states = np.concatenate([lead, states[1:-1], tail[::-1]])
     return GuideResult(states, solve_time, time.perf_counter() - t0, seed)
 
