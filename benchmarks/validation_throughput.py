@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -31,6 +32,14 @@ def trajectories(n, waypoints, seed=0):
     return items
 
 
+_T0 = time.perf_counter()
+
+
+def log(message: str) -> None:
+    """A progress line on stderr with the seconds since start: a run cut off early still shows where it was."""
+    print(f"[{time.perf_counter() - _T0:7.1f} s] {message}", file=sys.stderr, flush=True)
+
+
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--trajectories", type=int, default=100)
@@ -41,6 +50,7 @@ def main():
     a = p.parse_args()
     wp.init()
     items = trajectories(a.trajectories, a.waypoints)
+    log(f"{len(items)} trajectories through {len({id(sc) for sc, _ in items})} scenes")
     nconf = sum(len(densify(sc.robot, t, 0.002)[0]) for sc, t in items)
     rows = []
     cpu_items = items[: a.cpu_trajectories]
@@ -50,13 +60,16 @@ def main():
     cpu = cw.validate_batch(cpu_items, device="cpu")
     dt = time.perf_counter() - t
     rows.append({"backend": "mujoco, 1 CPU core", "configurations": cpu_conf, "seconds": dt, "per_s": cpu_conf / dt})
+    log(f"plain MuJoCo: {cpu_conf} configurations in {dt:.2f} s")
     if wp.is_cuda_available():
         cw.validate_batch(items, device="cuda:0")   # warm-up: model upload and kernel compilation
+        log(f"MuJoCo-Warp warm-up done ({nconf} configurations)")
         times = []
         for _ in range(3):
             t = time.perf_counter()
             gpu = cw.validate_batch(items, device="cuda:0")
             times.append(time.perf_counter() - t)
+            log(f"MuJoCo-Warp: {times[-1]:.3f} s")
         dt = float(np.median(times))
         rows.append({"backend": f"mujoco_warp, {wp.get_device('cuda:0').name}", "configurations": nconf,
                      "seconds": dt, "per_s": nconf / dt})
