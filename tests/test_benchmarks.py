@@ -191,3 +191,17 @@ def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
     too_many = script("throughput", "--sizes", "1", "--devices", "3", "--device-pool", "cpu", "cpu", "--out",
                       str(tmp_path / "x"), *TINY)
     assert too_many.returncode != 0 and "the pool holds 2 device(s)" in too_many.stderr
+
+
+def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
+    out = tmp_path / "vt"
+    run = script("validation_throughput", "--trajectories", "2", "--waypoints", "20", "--cpu-trajectories", "1",
+                 "--out", str(out))
+    assert run.returncode == 0, run.stderr[-3000:]
+    rows = json.loads(out.with_suffix(".json").read_text())
+    cpu = rows[0]
+    assert cpu["backend"] == "mujoco, 1 CPU core" and cpu["configurations"] > 20   # densified beyond the waypoints
+    assert cpu["per_s"] == pytest.approx(cpu["configurations"] / cpu["seconds"])
+    md = out.with_suffix(".md").read_text()
+    assert f"| {cpu['configurations']} |" in md and md.strip() in run.stdout
+    assert "plain MuJoCo:" in run.stderr and "2 trajectories through 2 scenes" in run.stderr
