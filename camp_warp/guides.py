@@ -199,7 +199,7 @@ class RRTConnectSetup:
         from ompl import geometric as og
         from ompl import util as ou
 
-        n = len(lo)
+        n = self.n = len(lo)
         ou.setLogLevel(ou.LOG_NONE)   # reseeding in a reused worker logs an error, yet runs repeat exactly
         ou.RNG.setSeed(int(seed) % (2**31 - 1) + 1)
         space = ob.RealVectorStateSpace(n)
@@ -229,7 +229,6 @@ class RRTConnectSetup:
             b[i] = float(goal[i])
         self.ss.setStartAndGoalStates(a, b)
         self.ss.setup()
-        self.n = n
 
     def to_np(self, state) -> np.ndarray:
         return np.array([state[i] for i in range(self.n)])
@@ -268,7 +267,8 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
         return bool(checker.valid(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
 
     search = RRTConnectSetup(lo, hi, seed, lambda x: checker.valid(x[None])[0], motion, options.guide_range,
-                             lead[-1], tail[-1], resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
+                             lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
+                             resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
     if options.guide_iterations is not None:
         budget = [int(options.guide_iterations)]
 
