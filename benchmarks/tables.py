@@ -147,6 +147,34 @@ class TrialLog:
             self.add(records)
         return len(records)
 
+    def drop(self, stale: list[dict]) -> None:
+        """Removes these records (so that the run plans their trials again) and rewrites the log."""
+        ids = {id(t) for t in stale}
+        self.trials = [t for t in self.trials if id(t) not in ids]
+        self._keys = {self.key(t) for t in self.trials}
+        self.add([])
+
+    def drop_stale_scenes(self, tasks, robot) -> int:
+        """Drops the records planned on scenes other than those ``make_scene`` builds now; returns how many.
+
+        Every record keeps its scene's ``obstacle_hash``. Per task, one scene (the lowest logged seed) is built
+        again and compared: a task generator that changed moves every seed's obstacles, so a mismatch drops all
+        of the task's records. Records with no hash (logged before hashes were kept) cannot be checked and are
+        dropped too.
+        """
+        stale = [t for t in self.trials if "scene" not in t]
+        for task in tasks:
+            records = [t for t in self.trials if t["task"] == task and "scene" in t]
+            if not records:
+                continue
+            seed = min(t["seed"] for t in records)
+            current = cw.make_scene(task, seed, robot=robot).obstacle_hash()
+            if any(t["scene"] != current for t in records if t["seed"] == seed):
+                stale += records
+        if stale:
+            self.drop(stale)
+        return len(stale)
+
     def cell(self, task: str, method: str, seeds) -> list[dict]:
         seeds = set(seeds)
         return sorted((t for t in self.trials if t["task"] == task and t["method"] == method and t["seed"] in seeds),
@@ -156,7 +184,8 @@ class TrialLog:
 def _record(task, method, scene, result, batch_time, batch_size, card) -> dict:
     failure = result.failure
     return {
-        "task": task, "method": method, "seed": scene.seed, "success": bool(result.success),
+        "task": task, "method": method, "seed": scene.seed, "scene": scene.obstacle_hash(),
+        "success": bool(result.success),
         "failure": failure, "failure_stage": None if failure is None else failure.split(":")[0],
         "planning_time": float(result.planning_time), "batch_time": batch_time, "batch_size": batch_size,
         "stage_times": {k: float(v) for k, v in result.stage_times.items()},
@@ -321,6 +350,10 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     for path in args.reuse:
         n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds))
         print(f"reused {n} trials from {path}", file=sys.stderr)
+    stale = log.drop_stale_scenes(args.tasks, cw.load_robot())
+    if stale:
+        print(f"{stale} logged trials were planned on other versions of their scenes: planning them again",
+              file=sys.stderr)
     run(args, log, options, baseline, card)
     table = markdown(title, args, log, paper, card, list(notes), low_initial)
     out.with_suffix(".md").write_text(table)

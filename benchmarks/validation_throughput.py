@@ -1,6 +1,6 @@
 """Configurations validated per second: MuJoCo-Warp (one batch) against plain MuJoCo on one CPU core.
 
-100 trajectories x 200 waypoints through the six task scenes (start -> witness -> goal, with noise), densified to
+100 trajectories x 200 waypoints through two scenes of each of the six tasks (start -> witness -> goal, with noise), densified to
 2 mm. Prints a markdown table and writes benchmarks/results/validation_throughput.json.
 """
 
@@ -19,10 +19,11 @@ import camp_warp as cw
 from camp_warp.validation import densify
 
 
-def trajectories(n, waypoints, seed=0):
+def trajectories(n, waypoints, scene_seeds=2, seed=0):
+    """``n`` noisy start -> witness -> goal trajectories, round-robin over ``scene_seeds`` scenes of each task."""
     rng = np.random.default_rng(seed)
     items = []
-    scenes = [cw.make_scene(t, s) for s in range(max(1, n // 12 + 1)) for t in cw.TASKS]
+    scenes = [cw.make_scene(t, s) for s in range(scene_seeds) for t in cw.TASKS]
     for i in range(n):
         sc = scenes[i % len(scenes)]
         knots = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.03, sc.robot.n), sc.q_goal])
@@ -44,12 +45,13 @@ def main():
     p = argparse.ArgumentParser()
     p.add_argument("--trajectories", type=int, default=100)
     p.add_argument("--waypoints", type=int, default=200)
+    p.add_argument("--scene-seeds", type=int, default=2, help="scenes per task that the trajectories go through")
     p.add_argument("--cpu-trajectories", type=int, default=12, help="plain MuJoCo is timed on this many")
     p.add_argument("--out", default=str(Path(__file__).parent / "results" / "validation_throughput"),
                    help="writes OUT.json and OUT.md")
     a = p.parse_args()
     wp.init()
-    items = trajectories(a.trajectories, a.waypoints)
+    items = trajectories(a.trajectories, a.waypoints, a.scene_seeds)
     log(f"{len(items)} trajectories through {len({id(sc) for sc, _ in items})} scenes")
     nconf = sum(len(densify(sc.robot, t, 0.002)[0]) for sc, t in items)
     rows = []

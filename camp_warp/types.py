@@ -127,6 +127,21 @@ class Scene:
 
         return scene_to_mjcf(self)
 
+    def obstacle_hash(self) -> str:
+        """sha256 (hex) of every obstacle's type, name, pose and size, rounded to 1e-9 m: equal hashes, equal
+        obstacles. Benchmark logs keep it per trial, so a trial planned on an older version of a scene is told
+        apart from one planned on the current one."""
+        import hashlib
+
+        h = hashlib.sha256()
+        for o in self.obstacles:
+            h.update(f"{o.type}|{o.name}|".encode())
+            for a in (o.pos, o.quat, o.size):
+                h.update(np.round(np.asarray(a, float), 9).tobytes())
+            if o.vertices is not None:
+                h.update(np.round(o.vertices, 9).tobytes() + np.asarray(o.faces, np.int64).tobytes())
+        return h.hexdigest()
+
     def __repr__(self) -> str:
         return f"Scene({self.task!r}, seed={self.seed}, {len(self.obstacles)} obstacles)"
 

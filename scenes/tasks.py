@@ -39,6 +39,7 @@ START_GOAL_MARGIN = 0.003     # start and goal keep at least 3 mm from every obs
 WITNESS_MAX_CLEARANCE = 0.010
 LINE_CHECKS = 200
 BEZEL_CLEARANCE = (0.003, 0.005)   # [m] play of the pointing finger in the display's bezel, each side
+BALL_BOX_CLEARANCE = (0.003, 0.005)  # [m] play of the compact hand in the ball box's rim hole, each side
 
 # Hand postures, in the order of the default robot's hand joints:
 # thumb (opposition, abduction, mcp, ip), then index, middle, ring, little (abduction, mcp, pip).
@@ -225,7 +226,7 @@ def _ball_in_box(rng, robot) -> _Draw:
     lo, hi = _hand_extent(robot, "compact")
     mid = 0.5 * (lo + hi)
     rot = _hand_rotation((0, 0, -1), (1, 0, 0))
-    clear = rng.uniform(0.005, 0.009)
+    clear = rng.uniform(*BALL_BOX_CLEARANCE)
     hole = (hi[0] - lo[0] + 2 * clear, hi[1] - lo[1] + 2 * clear)   # hand x along world x, hand y along -y
     inner = rng.uniform(0.22, 0.26)
     height = rng.uniform(0.22, 0.25)

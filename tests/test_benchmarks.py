@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from PIL import Image
 
+import camp_warp as cw
+
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
 sys.path.insert(0, str(BENCH))
 import tables  # noqa: E402
@@ -42,7 +44,9 @@ def test_table1_runs_and_prints_the_paper_beside_ours(table1):
     trials = records(out.with_suffix(".json"))
     assert sorted((t["method"], t["seed"]) for t in trials) == [(m, s) for m in ("a_then_h", "camp", "p_then_a_then_h")
                                                                 for s in (0, 1)]
+    hashes = {s: cw.make_scene("narrow_passage_traversal", s).obstacle_hash() for s in (0, 1)}
     for t in trials:
+        assert t["scene"] == hashes[t["seed"]]
         assert t["task"] == "narrow_passage_traversal" and t["batch_size"] == 2 and t["card"].startswith("cpu")
         assert t["planning_time"] >= 0 and isinstance(t["success"], bool)
         assert (t["failure"] is None) == t["success"] and (t["ntl"] is None) != t["success"]
@@ -82,6 +86,29 @@ def test_table1_resumes_and_refuses_other_settings(table1):
     other = script("table1_cooperation", *args, "--set", "hand_step=0.2")
     assert other.returncode != 0 and "other settings" in other.stderr
     assert records(log) == after
+
+
+def test_trial_log_drops_trials_planned_on_other_versions_of_their_scenes(robot, tmp_path):
+    current = {s: cw.make_scene("wall_traversal", s, robot=robot).obstacle_hash() for s in (0, 1)}
+    log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
+
+    def rec(task, method, seed, scene):
+        out = {"task": task, "method": method, "seed": seed, "success": True}
+        if scene is not None:
+            out["scene"] = scene
+        return out
+
+    log.add([rec("wall_traversal", "camp", 0, current[0]), rec("wall_traversal", "chomp", 1, current[1]),
+             rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
+             rec("narrow_passage_traversal", "camp", 0, None)])
+    assert log.drop_stale_scenes(["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"],
+                                 robot) == 3
+    # Wall traversal's hashes match the generator and stay; multi-sphere's lowest seed does not, so the task's
+    # generator changed and all its records go; the record with no hash cannot be checked and goes.
+    assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
+    assert not log.done("multi_sphere_avoidance", "camp", 3) and log.done("wall_traversal", "chomp", 1)
+    on_disk = json.loads((tmp_path / "log.json").read_text())["trials"]
+    assert on_disk == log.trials
 
 
 def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
@@ -196,6 +223,7 @@ def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
 def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
     out = tmp_path / "vt"
     run = script("validation_throughput", "--trajectories", "2", "--waypoints", "20", "--cpu-trajectories", "1",
+                 "--scene-seeds", "1",
                  "--out", str(out))
     assert run.returncode == 0, run.stderr[-3000:]
     rows = json.loads(out.with_suffix(".json").read_text())

@@ -5,7 +5,6 @@ a task generator that moves any of them fails here; if the change is meant, rege
 ``python tests/test_scene_freeze.py --write`` and say in the commit what changed and why.
 """
 
-import hashlib
 import json
 import sys
 from pathlib import Path
@@ -19,24 +18,12 @@ RECORD = Path(__file__).with_name("data") / "frozen_scenes.json"
 SEEDS = range(5)
 
 
-def obstacle_hash(scene) -> str:
-    """sha256 of every obstacle's type, name, pose and size (rounded to 1e-9 m, far below any effect)."""
-    h = hashlib.sha256()
-    for o in scene.obstacles:
-        h.update(f"{o.type}|{o.name}|".encode())
-        for a in (o.pos, o.quat, o.size):
-            h.update(np.round(np.asarray(a, float), 9).tobytes())
-        if o.vertices is not None:
-            h.update(np.round(o.vertices, 9).tobytes() + np.asarray(o.faces, np.int64).tobytes())
-    return h.hexdigest()
-
-
 def describe(robot) -> dict:
     out = {}
     for task in cw.TASKS:
         for seed in SEEDS:
             s = cw.make_scene(task, seed, robot=robot)
-            out[f"{task}/{seed}"] = {"obstacles": obstacle_hash(s), "q_start": s.q_start.tolist(),
+            out[f"{task}/{seed}"] = {"obstacles": s.obstacle_hash(), "q_start": s.q_start.tolist(),
                                      "q_goal": s.q_goal.tolist(), "witness": s.witness.tolist()}
     return out
 
