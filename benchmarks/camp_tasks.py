@@ -97,7 +97,8 @@ def main():
                 results = cw.plan_batch(scenes, options, device=device)
                 batch_time = time.perf_counter() - t0
                 for s, r in zip(scenes, results):
-                    trials.append({"task": task, "method": "camp", "seed": s.seed, "success": r.success,
+                    trials.append({"task": task, "method": "camp", "seed": s.seed, "scene": s.obstacle_hash(),
+                                   "success": r.success,
                                    "failure": r.failure, "planning_time": r.planning_time, "batch_time": batch_time,
                                    "batch_size": len(scenes), "stage_times": r.stage_times, "counts": r.counts,
                                    "ntl": cw.normalized_trajectory_length(r.trajectory) if r.success else None,

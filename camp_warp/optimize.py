@@ -27,6 +27,7 @@ from camp_warp.device import LAUNCHES, launch
 
 from camp_warp.collision import forward_kinematics_device
 from camp_warp.io import ObstacleArrays, RobotArrays
+from camp_warp.kernels import fk as kfk
 from camp_warp.kernels import trajectory as kt
 from camp_warp.types import Robot
 from camp_warp.vmp import Basis
@@ -133,7 +134,13 @@ class TrajectoryOptimizer:
         if wp.get_device(self.device).is_cuda:
             if self._graph is None:
                 before = dict(LAUNCHES.counts)
-                with wp.ScopedCapture(device=self.device, force_module_load=True) as cap:
+                # Load the iteration's own modules before capturing. Forcing every module to load at capture
+                # would also compile each Warp module imported so far but never launched on this device
+                # (MuJoCo-Warp's, once a validation has imported it): 90 s inside the first coarse stage on an
+                # H200 that followed a validation.
+                wp.load_module(kt, device=self.device)
+                wp.load_module(kfk, device=self.device)
+                with wp.ScopedCapture(device=self.device, force_module_load=False) as cap:
                     self._iteration()
                 self._graph = cap.graph
                 LAUNCHES.counts = before   # capturing records the launches, it does not run them
