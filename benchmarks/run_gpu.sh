@@ -4,12 +4,16 @@
 # Usage: bash benchmarks/run_gpu.sh [tests|bench|plan|all] [RESULTS_DIR]
 #   plan: CAMP with plan_batch on TRIALS seeds (default 20) of each of the six tasks in batches of BATCH (default
 #         20), Table II's CAMP rows, summarised per task by camp_tasks.py; then Tables III and I, which take their
-#         CAMP rows from that log; every script resumes from RESULTS_DIR (default benchmarks/results/gpu).
+#         CAMP rows from that log; every script resumes from RESULTS_DIR (default benchmarks/results/gpu_CARD,
+#         CARD from nvidia-smi, e.g. gpu_h200: the logs record the card, and a log resumes only on its own).
 #   baselines: Table II's other planners on the same trials.
+#   throughput: plan_batch on 1, 10 and 100 scenes of each task (plans per second, stage times).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}
-results=${2:-benchmarks/results/gpu}
+card=$(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null | head -1 | grep -oiE 'h100|h200|a100|l40s?' \
+  | head -1 | tr '[:upper:]' '[:lower:]')
+results=${2:-benchmarks/results/gpu_${card:-other}}
 mkdir -p "$results"
 status=0
 if [[ $what == tests || $what == all ]]; then
@@ -35,5 +39,8 @@ fi
 if [[ $what == baselines ]]; then
   python3 benchmarks/table2_planners.py "${common[@]}" --reuse "$results/table2_camp.json" \
     --out "$results/table2" || status=1
+fi
+if [[ $what == throughput ]]; then
+  python3 benchmarks/throughput.py --device cuda:0 --sizes ${SIZES:-1 10 100} --out "$results/throughput" || status=1
 fi
 exit $status
