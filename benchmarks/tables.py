@@ -99,6 +99,38 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
+class SceneHashes:
+    """``Scene.obstacle_hash()`` of the scenes ``make_scene`` builds now, built once per (task, seed)."""
+
+    def __init__(self, robot):
+        self.robot = robot
+        self._hashes: dict[tuple[str, int], str] = {}
+
+    def __call__(self, task: str, seed: int) -> str:
+        if (task, seed) not in self._hashes:
+            self._hashes[(task, seed)] = cw.make_scene(task, seed, robot=self.robot).obstacle_hash()
+        return self._hashes[(task, seed)]
+
+
+def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]:
+    """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
+
+    Every record keeps its scene's ``obstacle_hash`` under "scene". Per task, one scene (the lowest seed among the
+    records) is built again and compared: a task generator that changed moves every seed's obstacles, so a mismatch
+    makes all of the task's records stale. Records with no hash (logged before hashes were kept) cannot be checked
+    and count as stale too.
+    """
+    stale = [t for t in records if t["task"] in tasks and "scene" not in t]
+    for task in tasks:
+        mine = [t for t in records if t["task"] == task and "scene" in t]
+        if not mine:
+            continue
+        seed = min(t["seed"] for t in mine)
+        if any(t["scene"] != hashes(task, seed) for t in mine if t["seed"] == seed):
+            stale += mine
+    return stale
+
+
 class TrialLog:
     """The JSON record of every trial of a run, rewritten atomically (a temporary file, then a rename)."""
 
@@ -131,9 +163,10 @@ class TrialLog:
         tmp.write_text(json.dumps({"config": self.config, "trials": self.trials}, indent=1))
         os.replace(tmp, self.path)
 
-    def reuse(self, path: Path, wanted) -> int:
+    def reuse(self, path: Path, wanted, hashes: SceneHashes | None = None) -> int:
         """Adds the records of another log that this run wants (``wanted``: (task, method, seed) keys it lacks),
-        when that log was run with the same settings (its script aside); returns how many were added."""
+        when that log was run with the same settings (its script aside), leaving out those planned on other
+        versions of their scenes when ``hashes`` is given; returns how many were added."""
         data = json.loads(Path(path).read_text())
         theirs, mine = dict(data.get("config", {})), dict(self.config)
         theirs.pop("script", None)
@@ -143,6 +176,9 @@ class TrialLog:
             raise SystemExit(f"--reuse {path}: its trials were run with other settings (differing: {', '.join(diff)})")
         wanted = set(wanted) - self._keys
         records = [t for t in data["trials"] if self.key(t) in wanted]
+        if hashes is not None:
+            stale = {id(t) for t in stale_records(records, {t["task"] for t in records}, hashes)}
+            records = [t for t in records if id(t) not in stale]
         if records:
             self.add(records)
         return len(records)
@@ -154,23 +190,10 @@ class TrialLog:
         self._keys = {self.key(t) for t in self.trials}
         self.add([])
 
-    def drop_stale_scenes(self, tasks, robot) -> int:
-        """Drops the records planned on scenes other than those ``make_scene`` builds now; returns how many.
-
-        Every record keeps its scene's ``obstacle_hash``. Per task, one scene (the lowest logged seed) is built
-        again and compared: a task generator that changed moves every seed's obstacles, so a mismatch drops all
-        of the task's records. Records with no hash (logged before hashes were kept) cannot be checked and are
-        dropped too.
-        """
-        stale = [t for t in self.trials if "scene" not in t]
-        for task in tasks:
-            records = [t for t in self.trials if t["task"] == task and "scene" in t]
-            if not records:
-                continue
-            seed = min(t["seed"] for t in records)
-            current = cw.make_scene(task, seed, robot=robot).obstacle_hash()
-            if any(t["scene"] != current for t in records if t["seed"] == seed):
-                stale += records
+    def drop_stale_scenes(self, tasks, hashes: SceneHashes) -> int:
+        """Drops the records of ``tasks`` planned on scenes other than those ``make_scene`` builds now (see
+        ``stale_records``); returns how many."""
+        stale = stale_records(self.trials, tasks, hashes)
         if stale:
             self.drop(stale)
         return len(stale)
@@ -347,13 +370,14 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     out = Path(args.out)
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
     seeds = range(args.first_seed, args.first_seed + args.trials)
-    for path in args.reuse:
-        n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds))
-        print(f"reused {n} trials from {path}", file=sys.stderr)
-    stale = log.drop_stale_scenes(args.tasks, cw.load_robot())
+    hashes = SceneHashes(cw.load_robot())
+    stale = log.drop_stale_scenes(args.tasks, hashes)
     if stale:
         print(f"{stale} logged trials were planned on other versions of their scenes: planning them again",
               file=sys.stderr)
+    for path in args.reuse:
+        n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds), hashes)
+        print(f"reused {n} trials from {path}", file=sys.stderr)
     run(args, log, options, baseline, card)
     table = markdown(title, args, log, paper, card, list(notes), low_initial)
     out.with_suffix(".md").write_text(table)

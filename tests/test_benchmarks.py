@@ -88,9 +88,10 @@ def test_table1_resumes_and_refuses_other_settings(table1):
     assert records(log) == after
 
 
-def test_trial_log_drops_trials_planned_on_other_versions_of_their_scenes(robot, tmp_path):
+def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(robot, tmp_path):
+    hashes = tables.SceneHashes(robot)
     current = {s: cw.make_scene("wall_traversal", s, robot=robot).obstacle_hash() for s in (0, 1)}
-    log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
+    assert hashes("wall_traversal", 1) == current[1]
 
     def rec(task, method, seed, scene):
         out = {"task": task, "method": method, "seed": seed, "success": True}
@@ -98,17 +99,25 @@ def test_trial_log_drops_trials_planned_on_other_versions_of_their_scenes(robot,
             out["scene"] = scene
         return out
 
-    log.add([rec("wall_traversal", "camp", 0, current[0]), rec("wall_traversal", "chomp", 1, current[1]),
-             rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
-             rec("narrow_passage_traversal", "camp", 0, None)])
-    assert log.drop_stale_scenes(["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"],
-                                 robot) == 3
+    records = [rec("wall_traversal", "camp", 0, current[0]), rec("wall_traversal", "chomp", 1, current[1]),
+               rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
+               rec("narrow_passage_traversal", "camp", 0, None)]
+    log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
+    log.add([dict(r) for r in records])
+    tasks = ["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"]
+    assert log.drop_stale_scenes(tasks, hashes) == 3
     # Wall traversal's hashes match the generator and stay; multi-sphere's lowest seed does not, so the task's
     # generator changed and all its records go; the record with no hash cannot be checked and goes.
     assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
     assert not log.done("multi_sphere_avoidance", "camp", 3) and log.done("wall_traversal", "chomp", 1)
-    on_disk = json.loads((tmp_path / "log.json").read_text())["trials"]
-    assert on_disk == log.trials
+    assert json.loads((tmp_path / "log.json").read_text())["trials"] == log.trials
+    # Taking trials over from another log leaves the stale ones out as well.
+    other = tables.TrialLog(tmp_path / "other.json", {"script": "u"})
+    other.add([dict(r) for r in records])
+    fresh = tables.TrialLog(tmp_path / "fresh.json", {"script": "t"})
+    wanted = [(t["task"], t["method"], t["seed"]) for t in records]
+    assert fresh.reuse(tmp_path / "other.json", wanted, hashes) == 2
+    assert sorted(fresh.key(t) for t in fresh.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
 
 
 def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
