@@ -139,16 +139,19 @@ def _check_trajectory(robot: Robot, trajectory) -> np.ndarray:
 # convex path, whose margin contacts are approximate (measured: up to 3.4 cm off for capsule-mesh, with verdicts
 # flipped, and 4 mm for capsule-cylinder), so those distances are recomputed with mj_geomDistance.
 _G = mujoco.mjtGeom
-_ANALYTIC = {frozenset((int(a), int(b))) for a, b in [
+_ANALYTIC_PAIRS = [
     (_G.mjGEOM_SPHERE, _G.mjGEOM_SPHERE), (_G.mjGEOM_SPHERE, _G.mjGEOM_CAPSULE), (_G.mjGEOM_SPHERE, _G.mjGEOM_CYLINDER),
-    (_G.mjGEOM_SPHERE, _G.mjGEOM_BOX), (_G.mjGEOM_CAPSULE, _G.mjGEOM_CAPSULE), (_G.mjGEOM_CAPSULE, _G.mjGEOM_BOX)]}
+    (_G.mjGEOM_SPHERE, _G.mjGEOM_BOX), (_G.mjGEOM_CAPSULE, _G.mjGEOM_CAPSULE), (_G.mjGEOM_CAPSULE, _G.mjGEOM_BOX)]
+# analytic[type1, type2]: a table, since the contacts to sort out number in the millions for a large batch.
+_ANALYTIC = np.zeros((int(_G.mjNGEOMTYPES), int(_G.mjNGEOMTYPES)), bool)
+for _a, _b in _ANALYTIC_PAIRS:
+    _ANALYTIC[int(_a), int(_b)] = _ANALYTIC[int(_b), int(_a)] = True
 
 
 def _needs_refinement(model: mujoco.MjModel, geom: np.ndarray) -> np.ndarray:
     t1, t2 = model.geom_type[geom[:, 0]], model.geom_type[geom[:, 1]]
-    plane = (t1 == _G.mjGEOM_PLANE) | (t2 == _G.mjGEOM_PLANE)
-    analytic = np.array([frozenset((int(a), int(b))) in _ANALYTIC for a, b in zip(t1, t2)], bool)
-    return ~(plane | analytic)
+    plane = int(_G.mjGEOM_PLANE)   # an int: NumPy compares with MuJoCo's enum object element by element, slowly
+    return ~((t1 == plane) | (t2 == plane) | _ANALYTIC[t1, t2])
 
 
 def _refine(vm: _ValidationModel, qpos: np.ndarray, world: np.ndarray, geom: np.ndarray, dist: np.ndarray,

@@ -256,3 +256,27 @@ def test_non_convex_mesh_is_rejected(robot):
         cw.world_distance(sc, base.q_start, device="cpu")
     with pytest.raises(cw.InputError, match="not convex"):
         cw.validate(sc, np.stack([base.q_start] * 2), device="cpu")
+
+
+def test_refinement_picks_exactly_the_pairs_without_a_closed_form_collider():
+    """Contacts of geom-type pairs that MuJoCo collides in closed form (or with a plane) keep their distance; every
+    other pair goes to mj_geomDistance. The table lookup agrees with the pair list in both orders."""
+    from camp_warp.validation import _ANALYTIC_PAIRS, _needs_refinement
+
+    g = mujoco.mjtGeom
+    types = [g.mjGEOM_PLANE, g.mjGEOM_SPHERE, g.mjGEOM_CAPSULE, g.mjGEOM_CYLINDER, g.mjGEOM_BOX, g.mjGEOM_MESH]
+    spec = mujoco.MjSpec()
+    for k, t in enumerate(types):
+        geom = spec.worldbody.add_body(pos=[k, 0, 0]).add_geom(type=t, size=[0.1, 0.1, 0.1])
+        if t == g.mjGEOM_MESH:
+            spec.add_mesh(name="m", uservert=[0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1])
+            geom.meshname = "m"
+    model = spec.compile()
+    pairs = np.array([(a, b) for a in range(len(types)) for b in range(len(types))])
+    closed = {frozenset((int(a), int(b))) for a, b in _ANALYTIC_PAIRS}
+    want = [not (types[a] == g.mjGEOM_PLANE or types[b] == g.mjGEOM_PLANE
+                 or frozenset((int(types[a]), int(types[b]))) in closed) for a, b in pairs]
+    assert model.geom_type.tolist() == [int(t) for t in types]
+    np.testing.assert_array_equal(_needs_refinement(model, pairs), want)
+    # Ordered pairs: cylinder with cylinder, capsule and box, box with box, mesh with all but the plane.
+    assert sum(want) == 15
