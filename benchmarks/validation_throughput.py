@@ -1,7 +1,7 @@
 """Configurations validated per second: MuJoCo-Warp (one batch) against plain MuJoCo on one CPU core.
 
-100 trajectories x 200 waypoints through two scenes of each of the six tasks (start -> witness -> goal, with noise), densified to
-2 mm. Prints a markdown table and writes benchmarks/results/validation_throughput.json.
+100 trajectories x 200 waypoints through two scenes of each of the six tasks (start -> witness -> goal, with
+noise), densified to 2 mm. Prints a markdown table and writes benchmarks/results/validation_throughput.json.
 """
 
 from __future__ import annotations
