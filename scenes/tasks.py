@@ -39,7 +39,8 @@ START_GOAL_MARGIN = 0.003     # start and goal keep at least 3 mm from every obs
 WITNESS_MAX_CLEARANCE = 0.010
 LINE_CHECKS = 200
 BEZEL_CLEARANCE = (0.003, 0.005)   # [m] play of the pointing finger in the display's bezel, each side
-BALL_BOX_CLEARANCE = (0.003, 0.005)  # [m] play of the compact hand in the ball box's rim hole, each side
+BALL_BOX_CLEARANCE = (0.005, 0.009)  # [m] play of the compact hand in the ball box's rim hole, each side
+BALL_BOX_COLLAR = (0.07, 0.08)       # [m] depth of the collar that lines the rim hole below the rim
 
 # Hand postures, in the order of the default robot's hand joints:
 # thumb (opposition, abduction, mcp, ip), then index, middle, ring, little (abduction, mcp, pip).
@@ -245,6 +246,17 @@ def _ball_in_box(rng, robot) -> _Draw:
     # The lid is the rim: a plate over the box with a hole that only the compact hand passes.
     hole_c = np.array([cx, cy, rim_z])
     obs += _frame("box_rim", hole_c, 2, hole, (inner + 2 * t, inner + 2 * t), t)
+    # Under the rim a collar lines the hole: the hand passes a tube, not a plate, so its fingers must keep the
+    # compact envelope over the collar's whole depth at once.
+    depth, wall = rng.uniform(*BALL_BOX_COLLAR), 0.006
+    zc = rim_z - t / 2 - depth / 2
+    hx, hy = hole[0] / 2, hole[1] / 2
+    obs += [
+        _box("box_collar_front", (cx - hx - wall / 2, cy, zc), (wall / 2, hy + wall, depth / 2)),
+        _box("box_collar_back", (cx + hx + wall / 2, cy, zc), (wall / 2, hy + wall, depth / 2)),
+        _box("box_collar_right", (cx, cy - hy - wall / 2, zc), (hx, wall / 2, depth / 2)),
+        _box("box_collar_left", (cx, cy + hy + wall / 2, zc), (hx, wall / 2, depth / 2)),
+    ]
     axes = _orient((0, 0, -1), (1, 0, 0))
     # Witness: the compact hand in the rim hole, fingertips below the rim.
     witness = hole_c - rot @ np.array([mid[0], mid[1], 0.0]) + np.array([0, 0, t / 2 + 0.012])
@@ -259,7 +271,7 @@ def _ball_in_box(rng, robot) -> _Draw:
                         np.array([0.012, stand_h / 2, 0]), "ball_stand"))
     return _Draw(obs, [_palm_at(robot, goal, rot)], axes, "open",
                  [_palm_at(robot, witness, rot)], axes, "compact",
-                 {"hole": hole, "ball_radius": r_ball})
+                 {"hole": hole, "collar_depth": depth, "ball_radius": r_ball})
 
 
 def _button_press(rng, robot) -> _Draw:

@@ -4,7 +4,7 @@ import pytest
 
 import camp_warp as cw
 from camp_warp.robot import qpos_from_q
-from camp_warp.scenes.tasks import CONSTRAINED_TASKS, POSTURES
+from camp_warp.scenes.tasks import BALL_BOX_COLLAR, CONSTRAINED_TASKS, POSTURES
 
 SEEDS = range(20)
 _SCENES = {}
@@ -91,6 +91,32 @@ def test_goal_postures():
     assert np.allclose(sc.q_goal[6:], POSTURES["point"])
     sc = scene("ball_in_box_pregrasp", 0)
     assert np.allclose(sc.q_goal[6:], POSTURES["open"]) and np.allclose(sc.witness[6:], POSTURES["compact"])
+
+
+def test_ball_box_collar_lines_the_rim_hole():
+    """The collar under the rim is a straight tube flush with the rim's hole: the hand passes one passage as deep
+    as rim and collar together, and the open goal hand still fits in it."""
+    for seed in range(3):
+        sc = scene("ball_in_box_pregrasp", seed)
+        ob = {o.name: o for o in sc.obstacles}
+        # The rim's hole, from its four plates: "left"/"right" bound it along x, "low"/"high" along y.
+        x0 = ob["box_rim_left"].pos[0] + ob["box_rim_left"].size[0]
+        x1 = ob["box_rim_right"].pos[0] - ob["box_rim_right"].size[0]
+        y0 = ob["box_rim_low"].pos[1] + ob["box_rim_low"].size[1]
+        y1 = ob["box_rim_high"].pos[1] - ob["box_rim_high"].size[1]
+        np.testing.assert_allclose([x1 - x0, y1 - y0], sc.info["hole"], atol=1e-12)
+        inner = {"front": ob["box_collar_front"].pos[0] + ob["box_collar_front"].size[0],
+                 "back": ob["box_collar_back"].pos[0] - ob["box_collar_back"].size[0],
+                 "right": ob["box_collar_right"].pos[1] + ob["box_collar_right"].size[1],
+                 "left": ob["box_collar_left"].pos[1] - ob["box_collar_left"].size[1]}
+        np.testing.assert_allclose(list(inner.values()), [x0, x1, y0, y1], atol=1e-12)
+        rim_bottom = ob["box_rim_low"].pos[2] - ob["box_rim_low"].size[2]
+        for side in inner:
+            c = ob[f"box_collar_{side}"]
+            assert c.pos[2] + c.size[2] == pytest.approx(rim_bottom, abs=1e-12)
+            assert BALL_BOX_COLLAR[0] <= 2 * c.size[2] <= BALL_BOX_COLLAR[1]
+            assert 2 * c.size[2] == pytest.approx(sc.info["collar_depth"], abs=1e-12)
+        assert cw.world_distance(sc, sc.q_goal, device="cpu").min() > 0.003
 
 
 def test_mjcf_joint_names_and_static_obstacles():
