@@ -6,7 +6,9 @@
 #         20), Table II's CAMP rows, summarised per task by camp_tasks.py; then Tables III and I, which take their
 #         CAMP rows from that log; every script resumes from RESULTS_DIR (default benchmarks/results/gpu_CARD,
 #         CARD from nvidia-smi, e.g. gpu_h200: the logs record the card, and a log resumes only on its own).
-#   baselines: Table II's other planners on the same trials.
+#   baselines: Table II's other planners on the same trials; RRT-Connect one scene per call, so that a trial's
+#         16 instances have the 16 cores to themselves and a failure takes its 50 s time limit, as in the paper
+#         (in a batch of 20 they would share the cores and the batch would take 20 x 50 s).
 #   throughput: plan_batch on 1, 10 and 100 scenes of each task (plans per second, stage times).
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -37,8 +39,8 @@ if [[ $what == plan || $what == all ]]; then
     --out "$results/table1" || status=1
 fi
 if [[ $what == baselines ]]; then
-  python3 benchmarks/table2_planners.py "${common[@]}" --reuse "$results/table2_camp.json" \
-    --out "$results/table2" || status=1
+  python3 benchmarks/table2_planners.py "${common[@]}" --method-batch-size rrt_connect=1 \
+    --reuse "$results/table2_camp.json" --out "$results/table2" || status=1
 fi
 if [[ $what == throughput ]]; then
   python3 benchmarks/throughput.py --device cuda:0 --sizes ${SIZES:-1 10 100} --out "$results/throughput" || status=1

@@ -73,6 +73,10 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
                         "batch, a trial's P.T. is its batch's). PlanOptions.time_limit bounds a whole call: on the "
                         "CPU, where a batch takes about as long as its scenes one after another, raise it with "
                         "--set time_limit=... for batches")
+    p.add_argument("--method-batch-size", action="append", default=[], metavar="METHOD=N",
+                   help="scenes per plan_batch call for one method, overriding --batch-size (rrt_connect=1: the "
+                        "searches of a batch share the CPU cores, so a batch of N scenes that fail takes N times "
+                        "their time limit)")
     p.add_argument("--group", type=int, default=10,
                    help="trials per group for the mean +- std of S.R. and P.T. (the paper: 10 groups of 100)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
@@ -87,6 +91,23 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true", help="skip the bar plot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
+
+
+def method_batch_sizes(items: list[str], methods) -> dict[str, int]:
+    """``--method-batch-size`` items ``METHOD=N`` as a dict, checked."""
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or name not in methods or not value.isdigit() or int(value) < 1:
+            raise SystemExit(f"--method-batch-size {item!r}: expected METHOD=N with N >= 1 and METHOD one of "
+                             f"{', '.join(methods)}")
+        out[name] = int(value)
+    return dict(sorted(out.items()))
+
+
+def batch_size(config: dict, method: str) -> int:
+    """The scenes per plan_batch call with which a log of ``config`` plans ``method``."""
+    return config.get("method_batch_size", {}).get(method, config.get("batch_size"))
 
 
 def device_label(device: str) -> str:
@@ -166,16 +187,25 @@ class TrialLog:
     def reuse(self, path: Path, wanted, hashes: SceneHashes | None = None) -> int:
         """Adds the records of another log that this run wants (``wanted``: (task, method, seed) keys it lacks),
         when that log was run with the same settings (its script aside), leaving out those planned on other
-        versions of their scenes when ``hashes`` is given; returns how many were added."""
+        versions of their scenes when ``hashes`` is given, and those of a method that the other log planned with
+        another batch size; returns how many were added."""
         data = json.loads(Path(path).read_text())
         theirs, mine = dict(data.get("config", {})), dict(self.config)
-        theirs.pop("script", None)
-        mine.pop("script", None)
+        for key in ("script", "batch_size", "method_batch_size"):
+            theirs.pop(key, None)
+            mine.pop(key, None)
         if theirs != mine:
             diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
             raise SystemExit(f"--reuse {path}: its trials were run with other settings (differing: {', '.join(diff)})")
         wanted = set(wanted) - self._keys
         records = [t for t in data["trials"] if self.key(t) in wanted]
+        other = {m for m in {t["method"] for t in records}
+                 if batch_size(data["config"], m) != batch_size(self.config, m)}
+        if other:
+            skipped = sum(t["method"] in other for t in records)
+            records = [t for t in records if t["method"] not in other]
+            print(f"--reuse {path}: {skipped} trials of {', '.join(sorted(other))} not taken, planned there with "
+                  f"another batch size", file=sys.stderr)
         if hashes is not None:
             stale = {id(t) for t in stale_records(records, {t["task"] for t in records}, hashes)}
             records = [t for t in records if id(t) not in stale]
@@ -231,8 +261,9 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
         for (task, name), cell in itertools.groupby(todo, key=lambda x: x[:2]):
             m = METHODS[name]
             cell_seeds = [s for _, _, s in cell]
-            for i in range(0, len(cell_seeds), args.batch_size):
-                chunk = cell_seeds[i: i + args.batch_size]
+            size = batch_size(log.config, name)
+            for i in range(0, len(cell_seeds), size):
+                chunk = cell_seeds[i: i + size]
                 bar.set_postfix_str(f"{task} {name} seeds {chunk[0]}-{chunk[-1]}")
                 scenes = [cw.make_scene(task, s, robot=robot) for s in chunk]
                 opts = replace(options, **dict(m.overrides))
@@ -293,6 +324,8 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
     """The table: our numbers beside the paper's (``paper[(task, method)]``: keys sr, sr_std, pt, pt_std, ntl,
     low_initial; a missing key prints as a dash)."""
     seeds = range(args.first_seed, args.first_seed + args.trials)
+    own = [f"{METHODS[m].label}: {n}" for m, n in log.config.get("method_batch_size", {}).items() if m in args.methods]
+    sizes = f" ({'; '.join(own)})" if own else ""
     head = ["task", "method", "trials", "S.R. [%]", "paper S.R. [%]", "P.T. [s]", "paper P.T. [s]",
             "per scene in batch [s]", "N.T.L.", "paper N.T.L."]
     if low_initial:
@@ -300,7 +333,8 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
     head.append("failures by stage")
     lines = [f"### {title}", "",
              f"Ours: {args.trials} trials per cell (scene seeds {seeds[0]}-{seeds[-1]}), device {card}, "
-             f"plan_batch of {args.batch_size} scene(s) per call, mean ± std over groups of {args.group} trials. "
+             f"plan_batch of {args.batch_size} scene(s) per call{sizes}, "
+             f"mean ± std over groups of {args.group} trials. "
              f"PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
              f"{', '.join(args.baseline_set) or 'none'}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -367,6 +401,9 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     card = device_label(device)
     config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
               "batch_size": args.batch_size, "device": card}
+    per_method = method_batch_sizes(args.method_batch_size, methods)
+    if per_method:                             # absent otherwise, so that logs from before the option still match
+        config["method_batch_size"] = per_method
     out = Path(args.out)
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
     seeds = range(args.first_seed, args.first_seed + args.trials)

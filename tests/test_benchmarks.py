@@ -153,16 +153,43 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
 
 def test_table2_runs_every_planner(tmp_path):
     out = tmp_path / "table2"
-    run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2", "--out",
-                 str(out), *TINY, *TINY_BASELINE)
+    run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2",
+                 "--method-batch-size", "rrt_connect=1", "--out", str(out), *TINY, *TINY_BASELINE)
     assert run.returncode == 0, run.stderr[-3000:]
     trials = records(out.with_suffix(".json"))
     assert sorted({t["method"] for t in trials}) == ["astar_chomp", "camp", "chomp", "rrt_connect"]
     assert len(trials) == 8
+    # RRT-Connect planned scene by scene, the others in one batch of two.
+    assert {(t["method"], t["batch_size"]) for t in trials} == {("rrt_connect", 1), ("chomp", 2), ("astar_chomp", 2),
+                                                                 ("camp", 2)}
     md = out.with_suffix(".md").read_text()
+    assert "plan_batch of 2 scene(s) per call (RRT-Connect: 1)" in md
     assert "98.5 ± 1.3" in md and "3.40 ± 1.13" in md       # the paper's CAMP wall-traversal cell
     assert "QRRT*" in md and "not run" in md
     assert out.with_suffix(".png").is_file()
+
+
+def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path, capsys):
+    def rec(method, seed):
+        return {"task": "wall_traversal", "method": method, "seed": seed, "success": True}
+
+    base = {"script": "table2_planners", "set": [], "baseline_set": [], "device": "cpu"}
+    other = tables.TrialLog(tmp_path / "other.json", {**base, "batch_size": 20})
+    other.add([rec(m, s) for m in ("camp", "rrt_connect", "chomp") for s in (0, 1)])
+    mine = tables.TrialLog(tmp_path / "mine.json", {**base, "script": "table1_cooperation", "batch_size": 20,
+                                                    "method_batch_size": {"rrt_connect": 1}})
+    assert tables.batch_size(mine.config, "rrt_connect") == 1 and tables.batch_size(mine.config, "camp") == 20
+    wanted = [("wall_traversal", m, s) for m in ("camp", "rrt_connect") for s in (0, 1)]
+    assert mine.reuse(tmp_path / "other.json", wanted) == 2
+    assert sorted(mine.key(t) for t in mine.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "camp", 1)]
+    assert "2 trials of rrt_connect not taken" in capsys.readouterr().err
+    settings = tables.TrialLog(tmp_path / "settings.json", {**base, "set": ["hand_step=0.2"], "batch_size": 20})
+    with pytest.raises(SystemExit, match="other settings"):
+        settings.reuse(tmp_path / "other.json", wanted)
+    assert tables.method_batch_sizes(["rrt_connect=1", "chomp=4"], tables.METHODS) == {"chomp": 4, "rrt_connect": 1}
+    for bad in ("rrt_connect", "rrt_connect=0", "nope=2", "chomp=x"):
+        with pytest.raises(SystemExit, match="METHOD=N"):
+            tables.method_batch_sizes([bad], tables.METHODS)
 
 
 def test_table3_counts_low_initial_candidates(tmp_path):
