@@ -40,6 +40,7 @@ WITNESS_MAX_CLEARANCE = 0.010
 LINE_CHECKS = 200
 BEZEL_CLEARANCE = (0.003, 0.005)   # [m] play of the pointing finger in the display's bezel, each side
 BALL_BOX_CLEARANCE = (0.005, 0.009)  # [m] play of the compact hand in the ball box's rim hole, each side
+NARROW_CLEARANCE = (0.004, 0.008)    # [m] play of the flat hand in the narrow passage's slot, each side
 BALL_BOX_COLLAR = (0.07, 0.08)       # [m] depth of the collar that lines the rim hole below the rim
 
 # Hand postures, in the order of the default robot's hand joints:
@@ -206,7 +207,7 @@ def _multi_sphere(rng, robot) -> _Draw:
 def _narrow_passage(rng, robot) -> _Draw:
     lo, hi = _hand_extent(robot, "flat")
     mid = 0.5 * (lo + hi)
-    clear = rng.uniform(0.004, 0.008)
+    clear = rng.uniform(*NARROW_CLEARANCE)
     gap = (hi[0] - lo[0]) + 2 * clear                 # slot height: the flat hand's thickness plus clearance
     width = (hi[1] - lo[1]) + rng.uniform(0.02, 0.04)  # slot width: the flat hand's span plus some room
     thick = rng.uniform(0.02, 0.03)
