@@ -40,7 +40,7 @@ WITNESS_MAX_CLEARANCE = 0.010
 LINE_CHECKS = 200
 BEZEL_CLEARANCE = (0.003, 0.005)   # [m] play of the pointing finger in the display's bezel, each side
 BALL_BOX_CLEARANCE = (0.005, 0.009)  # [m] play of the compact hand in the ball box's rim hole, each side
-NARROW_CLEARANCE = (0.004, 0.008)    # [m] play of the flat hand in the narrow passage's slot, each side
+NARROW_CLEARANCE = (0.008, 0.0095)   # [m] play of the flat hand in the narrow passage's slot, each side
 BALL_BOX_COLLAR = (0.07, 0.08)       # [m] depth of the collar that lines the rim hole below the rim
 
 # Hand postures, in the order of the default robot's hand joints:
