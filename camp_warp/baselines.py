@@ -48,8 +48,8 @@ from camp_warp.validation import lever_bounds, validate_batch
 # for the narrow passage and the display button and a compact hand for the ball in the box and the cabinet. This
 # project's display bezel admits only the pointing hand: at the goal arm the "open" posture sits 27-30 mm inside the
 # bezel (seeds 0-2), so the button task holds "point". The slot of the narrow passage is sized to the flat hand, the
-# open hand with its fingers straight: in the slot it leaves 4-7 mm (seeds 0-2), where the grasp-open posture
-# "open" (thumb spread) leaves 1-5 mm, so the passage holds "flat". The two unconstrained tasks take the posture
+# open hand with its fingers straight: in the slot it leaves 8-9.5 mm (seeds 0-2), where the grasp-open posture
+# "open" (thumb spread) leaves 4-5 mm, so the passage holds "flat". The two unconstrained tasks take the posture
 # with the most room at their witness over seeds 0-2: "flat" for the wall opening (33 mm; "compact" collides
 # there), "compact" between the spheres (16 mm; "flat" collides).
 PRESHAPES = (
