@@ -103,7 +103,8 @@ class HandSearchResult:
 
     nodes: list[np.ndarray | None]           # (2L-1, n) per guide
     layer_success: np.ndarray                # (G,) bool: the hand search connected the trees
-    repaired: np.ndarray                     # (G,) windows repaired by arm relaxation
+    # (G,) windows repaired by local replanning: arm relaxation, or the hand alone with arm_relaxation=False
+    repaired: np.ndarray
     blocked: np.ndarray                      # (G,) windows whose midpoint collided
     stats: dict = field(default_factory=dict)
 
