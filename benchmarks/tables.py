@@ -90,6 +90,8 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
                         "is a row of all three tables: plan it once)")
     p.add_argument("--no-plot", action="store_true", help="skip the bar plot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--report-only", action="store_true",
+                   help="plan nothing: write the table from the trials OUT.json holds (missing cells: 'not planned')")
     return p
 
 
@@ -343,6 +345,12 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
             c = summarise(log.cell(task, name, seeds), args.group)
             ref = paper.get((task, name), {})
             if c is None:
+                row = [TASK_LABELS[task], METHODS[name].label, "0", "not planned",
+                       _pm(ref.get("sr"), ref.get("sr_std"), 1), "–", _pm(ref.get("pt"), ref.get("pt_std"), 2), "–",
+                       "–", _pm(ref.get("ntl"), None, 3)]
+                if low_initial:
+                    row += ["–", str(ref["low_initial"]) if "low_initial" in ref else "–"]
+                lines.append("| " + " | ".join(row + ["–"]) + " |")
                 continue
             row = [TASK_LABELS[task], METHODS[name].label, str(c.n), _pm(c.sr, c.sr_std, 1),
                    _pm(ref.get("sr"), ref.get("sr_std"), 1), _pm(c.pt, c.pt_std, 2),
@@ -397,25 +405,37 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
         raise SystemExit("--trials, --batch-size and --group must be at least 1")
     options = replace_from_strings(cw.PlanOptions(), args.set)
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
-    device = resolve_device(args.device)
-    card = device_label(device)
+    out = Path(args.out)
+    if args.report_only and (args.fresh or args.reuse):
+        raise SystemExit("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
+    if args.report_only:                       # the log's own device, so that a table of GPU trials can be written
+        if not out.with_suffix(".json").exists():   # on any machine
+            raise SystemExit(f"--report-only: {out.with_suffix('.json')} does not exist")
+        card = json.loads(out.with_suffix(".json").read_text()).get("config", {}).get("device", "")
+    else:
+        card = device_label(resolve_device(args.device))
     config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
               "batch_size": args.batch_size, "device": card}
     per_method = method_batch_sizes(args.method_batch_size, methods)
     if per_method:                             # absent otherwise, so that logs from before the option still match
         config["method_batch_size"] = per_method
-    out = Path(args.out)
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
     seeds = range(args.first_seed, args.first_seed + args.trials)
     hashes = SceneHashes(cw.load_robot())
-    stale = log.drop_stale_scenes(args.tasks, hashes)
-    if stale:
+    if args.report_only:                       # leaves the log as it is: stale trials only stay out of the table
+        stale = {id(t) for t in stale_records(log.trials, args.tasks, hashes)}
+        log.trials = [t for t in log.trials if id(t) not in stale]
+        if stale:
+            print(f"{len(stale)} logged trials were planned on other versions of their scenes: left out",
+                  file=sys.stderr)
+    elif stale := log.drop_stale_scenes(args.tasks, hashes):
         print(f"{stale} logged trials were planned on other versions of their scenes: planning them again",
               file=sys.stderr)
     for path in args.reuse:
         n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds), hashes)
         print(f"reused {n} trials from {path}", file=sys.stderr)
-    run(args, log, options, baseline, card)
+    if not args.report_only:
+        run(args, log, options, baseline, card)
     table = markdown(title, args, log, paper, card, list(notes), low_initial)
     out.with_suffix(".md").write_text(table)
     if not args.no_plot:

@@ -136,6 +136,31 @@ def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
     assert other.returncode != 0 and "other settings" in other.stderr
 
 
+def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_nothing(table1, tmp_path):
+    out, args, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    data = json.loads(out.with_suffix(".json").read_text())
+    data["config"]["device"] = "cuda:0 (NVIDIA H200)"                 # as if planned on a GPU machine
+    data["trials"] = [t for t in data["trials"] if t["method"] != "p_then_a_then_h"
+                      and not (t["method"] == "a_then_h" and t["seed"] == 1)]
+    log = tmp_path / "t1.json"
+    log.write_text(json.dumps(data))
+    before = log.read_bytes()
+    common = [a for a in args if a != str(out) and a != "--out"]
+    report = script("table1_cooperation", *common, "--no-plot", "--report-only", "--out", str(tmp_path / "t1"))
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert log.read_bytes() == before                                 # nothing planned, nothing rewritten
+    md = (tmp_path / "t1.md").read_text()
+    assert "device cuda:0 (NVIDIA H200)" in md
+    rows = {r.split(" | ")[1]: r.split(" | ") for r in md.splitlines() if r.startswith("| Narrow Passage")}
+    assert rows["P->A->H"][2:5] == ["0", "not planned", "85.0"]
+    assert rows["A->H"][2] == "1" and rows["CAMP"][2] == "2"
+    missing = script("table1_cooperation", *common, "--report-only", "--out", str(tmp_path / "none"))
+    assert missing.returncode != 0 and "does not exist" in missing.stderr
+    reuse = script("table1_cooperation", *common, "--report-only", "--out", str(tmp_path / "t1"), "--reuse", str(log))
+    assert reuse.returncode != 0 and "--report-only" in reuse.stderr
+
+
 def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_path):
     out, _, run = table1
     assert run.returncode == 0, run.stderr[-3000:]
