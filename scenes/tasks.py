@@ -117,7 +117,9 @@ def _hand_extent(robot: Robot, posture: str, skip: str = "") -> tuple[np.ndarray
         q[robot.n_arm:] = POSTURES[posture]
         from camp_warp.collision import kinematics_numpy
 
-        kin = kinematics_numpy(robot, q[None])
+        # On the CPU, as all of scene generation, whatever the default device: a GPU's float32 FK differs in the
+        # last bits, which would move the holes sized from these bounds and change the scene of a seed.
+        kin = kinematics_numpy(robot, q[None], device="cpu")
         palm = robot.body_names.index("palm")
         rot, org = kin["xmat"][0, palm], kin["xpos"][0, palm]
         hand = [c for c in range(robot.ncapsule) if (robot.body_dofs[robot.capsule_body[c], robot.n_arm:].any()

@@ -45,6 +45,20 @@ def test_scenes_of_seeds_0_to_4_are_unchanged(current):
             np.testing.assert_allclose(got[field], want[field], rtol=0, atol=1e-4, err_msg=f"{key} {field}")
 
 
+def test_scene_generation_runs_on_the_cpu_whatever_the_default_device(monkeypatch):
+    # A seed must give the same scene on every machine, so no step may use the default device (a GPU where there
+    # is one, whose float32 results differ from the CPU's in the last bits).
+    import camp_warp.collision as collision
+
+    asked = []
+    real = collision.resolve_device
+    monkeypatch.setattr(collision, "resolve_device", lambda device=None: asked.append(device) or real(device))
+    robot = cw.load_robot()                    # a fresh cache: the hand bounds are computed again
+    for task in cw.TASKS:
+        cw.make_scene(task, 0, robot=robot)
+    assert asked and set(asked) == {"cpu"}
+
+
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         raise SystemExit("usage: python tests/test_scene_freeze.py --write")
