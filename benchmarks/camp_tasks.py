@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
 import camp_warp as cw
+
+import tables
 
 
 def _batches(trials: list[dict]) -> list[list[dict]]:
@@ -75,6 +78,13 @@ def main():
         trials = []
         for path in a.from_log:
             trials += [t for t in json.loads(Path(path).read_text())["trials"] if t["method"] == "camp"]
+        stale = {id(t) for t in tables.stale_records(trials, {t["task"] for t in trials},
+                                                      tables.SceneHashes(cw.load_robot()))}
+        if stale:
+            print(f"{len(stale)} trials planned on other versions of their scenes left out", file=sys.stderr)
+            trials = [t for t in trials if id(t) not in stale]
+        if not trials:
+            raise SystemExit("no CAMP trials on the current scenes in " + ", ".join(a.from_log))
         cards = sorted({t["card"] for t in trials})
         seeds = sorted({t["seed"] for t in trials})
         title = (f"CAMP, plan_batch, default PlanOptions, scene seeds {seeds[0]}-{seeds[-1]}, device "

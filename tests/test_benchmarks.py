@@ -174,6 +174,13 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
     assert cells[1] == f"{n_ok}/2 ({100 * n_ok / 2:.0f} %)"
     assert cells[2] == f"{camp[0]['planning_time']:.2f}"                      # one batch of 2
     assert cells[3] == f"{camp[0]['planning_time'] / 2:.2f}" and cells[4] == "1 x 2"
+    data = json.loads(out.with_suffix(".json").read_text())
+    for t in data["trials"]:
+        t["scene"] = "0" * 64                                # as if planned on another version of the scenes
+    (tmp_path / "old.json").write_text(json.dumps(data))
+    old = script("camp_tasks", "--from-log", str(tmp_path / "old.json"), "--out", str(tmp_path / "old"))
+    assert old.returncode != 0 and "2 trials planned on other versions" in old.stderr
+    assert "no CAMP trials on the current scenes" in old.stderr
 
 
 def test_table2_runs_every_planner(tmp_path):
