@@ -75,14 +75,14 @@ def main():
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if a.from_log:
-        trials = []
-        for path in a.from_log:
-            trials += [t for t in json.loads(Path(path).read_text())["trials"] if t["method"] == "camp"]
-        stale = {id(t) for t in tables.stale_records(trials, {t["task"] for t in trials},
-                                                      tables.SceneHashes(cw.load_robot()))}
-        if stale:
-            print(f"{len(stale)} trials planned on other versions of their scenes left out", file=sys.stderr)
-            trials = [t for t in trials if id(t) not in stale]
+        trials, hashes, left_out = [], tables.SceneHashes(cw.load_robot()), 0
+        for path in a.from_log:                # each log checked on its own: their lowest seeds may differ
+            mine = [t for t in json.loads(Path(path).read_text())["trials"] if t["method"] == "camp"]
+            stale = {id(t) for t in tables.stale_records(mine, {t["task"] for t in mine}, hashes)}
+            left_out += len(stale)
+            trials += [t for t in mine if id(t) not in stale]
+        if left_out:
+            print(f"{left_out} trials planned on other versions of their scenes left out", file=sys.stderr)
         if not trials:
             raise SystemExit("no CAMP trials on the current scenes in " + ", ".join(a.from_log))
         cards = sorted({t["card"] for t in trials})

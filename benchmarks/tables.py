@@ -91,8 +91,24 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     p.add_argument("--no-plot", action="store_true", help="skip the bar plot")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--report-only", action="store_true",
-                   help="plan nothing: write the table from the trials OUT.json holds (missing cells: 'not planned')")
+                   help="plan nothing: write the table of the trials OUT.json holds, with its settings (missing cells: "
+                        "'not planned'; --device, --batch-size, --set are the log's)")
     return p
+
+
+def _logged_config(path: Path, name: str, args) -> dict:
+    """For --report-only: the settings of the log at ``path``, which the table's header then shows."""
+    if args.fresh or args.reuse:
+        raise SystemExit("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
+    if not path.exists():
+        raise SystemExit(f"--report-only: {path} does not exist")
+    data = json.loads(path.read_text())
+    config = data.get("config") if isinstance(data, dict) else None
+    if not isinstance(config, dict) or config.get("script") != name or "trials" not in data:
+        raise SystemExit(f"--report-only: {path} is not a trial log of {name}.py")
+    args.set, args.baseline_set = config.get("set", []), config.get("baseline_set", [])
+    args.batch_size = config.get("batch_size", args.batch_size)
+    return config
 
 
 def method_batch_sizes(items: list[str], methods) -> dict[str, int]:
@@ -138,19 +154,21 @@ class SceneHashes:
 def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]:
     """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
 
-    Every record keeps its scene's ``obstacle_hash`` under "scene". Per task, one scene (the lowest seed among the
-    records) is built again and compared: a task generator that changed moves every seed's obstacles, so a mismatch
-    makes all of the task's records stale. Records with no hash (logged before hashes were kept) cannot be checked
-    and count as stale too.
+    Every record keeps its scene's ``obstacle_hash`` under "scene". Per task and method, one scene (the lowest seed
+    among the records) is built again and compared: a task generator that changed moves every seed's obstacles, so
+    a mismatch makes all of that method's records of the task stale (a method's trials are planned, or taken from
+    another log, together). Records with no hash (logged before hashes were kept) cannot be checked and count as
+    stale too.
     """
     stale = [t for t in records if t["task"] in tasks and "scene" not in t]
     for task in tasks:
-        mine = [t for t in records if t["task"] == task and "scene" in t]
-        if not mine:
-            continue
-        seed = min(t["seed"] for t in mine)
-        if any(t["scene"] != hashes(task, seed) for t in mine if t["seed"] == seed):
-            stale += mine
+        for method in sorted({t["method"] for t in records if t["task"] == task}):
+            mine = [t for t in records if t["task"] == task and t["method"] == method and "scene" in t]
+            if not mine:
+                continue
+            seed = min(t["seed"] for t in mine)
+            if any(t["scene"] != hashes(task, seed) for t in mine if t["seed"] == seed):
+                stale += mine
     return stale
 
 
@@ -322,9 +340,10 @@ def _pm(mean, std, digits) -> str:
 
 
 def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: list[str],
-             low_initial: bool = False) -> str:
+             low_initial: bool = False, left_out: dict | None = None) -> str:
     """The table: our numbers beside the paper's (``paper[(task, method)]``: keys sr, sr_std, pt, pt_std, ntl,
-    low_initial; a missing key prints as a dash)."""
+    low_initial; a missing key prints as a dash). ``left_out[(task, method)]``: stale trials not shown."""
+    left_out = left_out or {}
     seeds = range(args.first_seed, args.first_seed + args.trials)
     own = [f"{METHODS[m].label}: {n}" for m, n in log.config.get("method_batch_size", {}).items() if m in args.methods]
     sizes = f" ({'; '.join(own)})" if own else ""
@@ -345,7 +364,9 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
             c = summarise(log.cell(task, name, seeds), args.group)
             ref = paper.get((task, name), {})
             if c is None:
-                row = [TASK_LABELS[task], METHODS[name].label, "0", "not planned",
+                gone = left_out.get((task, name), 0)
+                shown = f"stale ({gone} left out)" if gone else "not planned"
+                row = [TASK_LABELS[task], METHODS[name].label, "0", shown,
                        _pm(ref.get("sr"), ref.get("sr_std"), 1), "–", _pm(ref.get("pt"), ref.get("pt_std"), 2), "–",
                        "–", _pm(ref.get("ntl"), None, 3)]
                 if low_initial:
@@ -406,25 +427,26 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     options = replace_from_strings(cw.PlanOptions(), args.set)
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
     out = Path(args.out)
-    if args.report_only and (args.fresh or args.reuse):
-        raise SystemExit("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
-    if args.report_only:                       # the log's own device, so that a table of GPU trials can be written
-        if not out.with_suffix(".json").exists():   # on any machine
-            raise SystemExit(f"--report-only: {out.with_suffix('.json')} does not exist")
-        card = json.loads(out.with_suffix(".json").read_text()).get("config", {}).get("device", "")
+    if args.report_only:
+        config = _logged_config(out.with_suffix(".json"), name, args)
+        card = config["device"]
     else:
         card = device_label(resolve_device(args.device))
-    config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
-              "batch_size": args.batch_size, "device": card}
-    per_method = method_batch_sizes(args.method_batch_size, methods)
-    if per_method:                             # absent otherwise, so that logs from before the option still match
-        config["method_batch_size"] = per_method
+        config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
+                  "batch_size": args.batch_size, "device": card}
+        per_method = method_batch_sizes(args.method_batch_size, methods)
+        if per_method:                         # absent otherwise, so that logs from before the option still match
+            config["method_batch_size"] = per_method
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
     seeds = range(args.first_seed, args.first_seed + args.trials)
     hashes = SceneHashes(cw.load_robot())
+    left_out: dict[tuple[str, str], int] = {}
     if args.report_only:                       # leaves the log as it is: stale trials only stay out of the table
-        stale = {id(t) for t in stale_records(log.trials, args.tasks, hashes)}
-        log.trials = [t for t in log.trials if id(t) not in stale]
+        stale = stale_records(log.trials, args.tasks, hashes)
+        for t in stale:
+            left_out[(t["task"], t["method"])] = left_out.get((t["task"], t["method"]), 0) + 1
+        ids = {id(t) for t in stale}
+        log.trials = [t for t in log.trials if id(t) not in ids]
         if stale:
             print(f"{len(stale)} logged trials were planned on other versions of their scenes: left out",
                   file=sys.stderr)
@@ -436,7 +458,10 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
         print(f"reused {n} trials from {path}", file=sys.stderr)
     if not args.report_only:
         run(args, log, options, baseline, card)
-    table = markdown(title, args, log, paper, card, list(notes), low_initial)
+    if args.report_only:
+        notes = [f"Written from the log as it stands (--report-only): a cell with fewer than {args.trials} trials is "
+                 f"incomplete; 'stale' marks trials planned on other versions of their scenes, left out.", *notes]
+    table = markdown(title, args, log, paper, card, list(notes), low_initial, left_out)
     out.with_suffix(".md").write_text(table)
     if not args.no_plot:
         bar_plot(out.with_suffix(".png"), title, args, log, paper)

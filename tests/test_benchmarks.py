@@ -101,13 +101,13 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
 
     records = [rec("wall_traversal", "camp", 0, current[0]), rec("wall_traversal", "chomp", 1, current[1]),
                rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
-               rec("narrow_passage_traversal", "camp", 0, None)]
+               rec("narrow_passage_traversal", "camp", 0, None), rec("wall_traversal", "rrt_connect", 2, "2" * 64)]
     log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
     log.add([dict(r) for r in records])
     tasks = ["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"]
-    assert log.drop_stale_scenes(tasks, hashes) == 3
-    # Wall traversal's hashes match the generator and stay; multi-sphere's lowest seed does not, so the task's
-    # generator changed and all its records go; the record with no hash cannot be checked and goes.
+    assert log.drop_stale_scenes(tasks, hashes) == 4
+    # Wall traversal's CAMP and CHOMP hashes match the generator and stay; its RRT-Connect record and multi-sphere's
+    # lowest seed of each method do not, so those records go; the record with no hash cannot be checked and goes.
     assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
     assert not log.done("multi_sphere_avoidance", "camp", 3) and log.done("wall_traversal", "chomp", 1)
     assert json.loads((tmp_path / "log.json").read_text())["trials"] == log.trials
@@ -143,21 +143,29 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
     data["config"]["device"] = "cuda:0 (NVIDIA H200)"                 # as if planned on a GPU machine
     data["trials"] = [t for t in data["trials"] if t["method"] != "p_then_a_then_h"
                       and not (t["method"] == "a_then_h" and t["seed"] == 1)]
+    for t in data["trials"]:
+        if t["method"] == "camp":
+            t["scene"] = "0" * 64                                      # planned on another version of the scenes
     log = tmp_path / "t1.json"
     log.write_text(json.dumps(data))
     before = log.read_bytes()
-    common = [a for a in args if a != str(out) and a != "--out"]
-    report = script("table1_cooperation", *common, "--no-plot", "--report-only", "--out", str(tmp_path / "t1"))
+    # Only the script and the output are named: device, batch size and settings are the log's.
+    report = script("table1_cooperation", "--trials", "2", "--tasks", "narrow_passage_traversal", "--no-plot",
+                    "--report-only", "--out", str(tmp_path / "t1"))
     assert report.returncode == 0, report.stderr[-3000:]
     assert log.read_bytes() == before                                 # nothing planned, nothing rewritten
     md = (tmp_path / "t1.md").read_text()
-    assert "device cuda:0 (NVIDIA H200)" in md
+    assert "device cuda:0 (NVIDIA H200), plan_batch of 2 scene(s) per call" in md
+    assert "hand_rounds=8" in md and "--report-only" in md
     rows = {r.split(" | ")[1]: r.split(" | ") for r in md.splitlines() if r.startswith("| Narrow Passage")}
     assert rows["P->A->H"][2:5] == ["0", "not planned", "85.0"]
-    assert rows["A->H"][2] == "1" and rows["CAMP"][2] == "2"
-    missing = script("table1_cooperation", *common, "--report-only", "--out", str(tmp_path / "none"))
+    assert rows["CAMP"][2:5] == ["0", "stale (2 left out)", "93.0"]
+    assert rows["A->H"][2] == "1" and len(rows["A->H"]) == len(rows["CAMP"])
+    missing = script("table1_cooperation", "--report-only", "--out", str(tmp_path / "none"))
     assert missing.returncode != 0 and "does not exist" in missing.stderr
-    reuse = script("table1_cooperation", *common, "--report-only", "--out", str(tmp_path / "t1"), "--reuse", str(log))
+    other = script("table3_ablation", "--report-only", "--out", str(tmp_path / "t1"))
+    assert other.returncode != 0 and "not a trial log of table3_ablation.py" in other.stderr
+    reuse = script("table1_cooperation", "--report-only", "--out", str(tmp_path / "t1"), "--reuse", str(log))
     assert reuse.returncode != 0 and "--report-only" in reuse.stderr
 
 
