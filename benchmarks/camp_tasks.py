@@ -108,6 +108,7 @@ def main():
                 batch_time = time.perf_counter() - t0
                 for s, r in zip(scenes, results):
                     trials.append({"task": task, "method": "camp", "seed": s.seed, "scene": s.obstacle_hash(),
+                                   "setup": tables.setup_hash(s),
                                    "success": r.success,
                                    "failure": r.failure, "planning_time": r.planning_time, "batch_time": batch_time,
                                    "batch_size": len(scenes), "stage_times": r.stage_times, "counts": r.counts,

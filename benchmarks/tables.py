@@ -138,23 +138,41 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
+def setup_hash(scene) -> str:
+    """sha256 (hex) of a scene's start, goal and witness, rounded to 1e-9 rad: what ``obstacle_hash`` leaves out. The
+    goal comes from IK, which a change far below a millimetre in its targets can move by milliradians."""
+    import hashlib
+
+    q = np.concatenate([scene.q_start, scene.q_goal] + ([] if scene.witness is None else [scene.witness]))
+    return hashlib.sha256(np.round(q.astype(float), 9).tobytes()).hexdigest()
+
+
 class SceneHashes:
-    """``Scene.obstacle_hash()`` of the scenes ``make_scene`` builds now, built once per (task, seed)."""
+    """``Scene.obstacle_hash()`` (calling it) and ``setup_hash`` (``setup``) of the scenes ``make_scene`` builds now,
+    built once per (task, seed)."""
 
     def __init__(self, robot):
         self.robot = robot
-        self._hashes: dict[tuple[str, int], str] = {}
+        self._hashes: dict[tuple[str, int], tuple[str, str]] = {}
+
+    def _both(self, task: str, seed: int) -> tuple[str, str]:
+        if (task, seed) not in self._hashes:
+            scene = cw.make_scene(task, seed, robot=self.robot)
+            self._hashes[(task, seed)] = scene.obstacle_hash(), setup_hash(scene)
+        return self._hashes[(task, seed)]
 
     def __call__(self, task: str, seed: int) -> str:
-        if (task, seed) not in self._hashes:
-            self._hashes[(task, seed)] = cw.make_scene(task, seed, robot=self.robot).obstacle_hash()
-        return self._hashes[(task, seed)]
+        return self._both(task, seed)[0]
+
+    def setup(self, task: str, seed: int) -> str:
+        return self._both(task, seed)[1]
 
 
 def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]:
     """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
 
-    Every record keeps its scene's ``obstacle_hash`` under "scene". Per task and method, one scene (the lowest seed
+    Every record keeps its scene's ``obstacle_hash`` under "scene", and newer ones its ``setup_hash`` under "setup"
+    (compared where present). Per task and method, one scene (the lowest seed
     among the records) is built again and compared: a task generator that changed moves every seed's obstacles, so
     a mismatch makes all of that method's records of the task stale (a method's trials are planned, or taken from
     another log, together). Records with no hash (logged before hashes were kept) cannot be checked and count as
@@ -167,7 +185,8 @@ def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]
             if not mine:
                 continue
             seed = min(t["seed"] for t in mine)
-            if any(t["scene"] != hashes(task, seed) for t in mine if t["seed"] == seed):
+            if any(t["scene"] != hashes(task, seed) or ("setup" in t and t["setup"] != hashes.setup(task, seed))
+                   for t in mine if t["seed"] == seed):
                 stale += mine
     return stale
 
@@ -258,6 +277,7 @@ def _record(task, method, scene, result, batch_time, batch_size, card) -> dict:
     failure = result.failure
     return {
         "task": task, "method": method, "seed": scene.seed, "scene": scene.obstacle_hash(),
+        "setup": setup_hash(scene),
         "success": bool(result.success),
         "failure": failure, "failure_stage": None if failure is None else failure.split(":")[0],
         "planning_time": float(result.planning_time), "batch_time": batch_time, "batch_size": batch_size,

@@ -44,9 +44,10 @@ def test_table1_runs_and_prints_the_paper_beside_ours(table1):
     trials = records(out.with_suffix(".json"))
     assert sorted((t["method"], t["seed"]) for t in trials) == [(m, s) for m in ("a_then_h", "camp", "p_then_a_then_h")
                                                                 for s in (0, 1)]
-    hashes = {s: cw.make_scene("narrow_passage_traversal", s).obstacle_hash() for s in (0, 1)}
+    scenes = {s: cw.make_scene("narrow_passage_traversal", s) for s in (0, 1)}
     for t in trials:
-        assert t["scene"] == hashes[t["seed"]]
+        assert t["scene"] == scenes[t["seed"]].obstacle_hash()
+        assert t["setup"] == tables.setup_hash(scenes[t["seed"]])
         assert t["task"] == "narrow_passage_traversal" and t["batch_size"] == 2 and t["card"].startswith("cpu")
         assert t["planning_time"] >= 0 and isinstance(t["success"], bool)
         assert (t["failure"] is None) == t["success"] and (t["ntl"] is None) != t["success"]
@@ -93,22 +94,28 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
     current = {s: cw.make_scene("wall_traversal", s, robot=robot).obstacle_hash() for s in (0, 1)}
     assert hashes("wall_traversal", 1) == current[1]
 
-    def rec(task, method, seed, scene):
+    def rec(task, method, seed, scene, setup=None):
         out = {"task": task, "method": method, "seed": seed, "success": True}
         if scene is not None:
             out["scene"] = scene
+        if setup is not None:
+            out["setup"] = setup
         return out
 
     records = [rec("wall_traversal", "camp", 0, current[0]), rec("wall_traversal", "chomp", 1, current[1]),
                rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
-               rec("narrow_passage_traversal", "camp", 0, None), rec("wall_traversal", "rrt_connect", 2, "2" * 64)]
+               rec("narrow_passage_traversal", "camp", 0, None), rec("wall_traversal", "rrt_connect", 2, "2" * 64),
+               rec("wall_traversal", "a_then_h", 0, current[0], "3" * 64),
+               rec("wall_traversal", "p_then_a_then_h", 0, current[0], hashes.setup("wall_traversal", 0))]
     log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
     log.add([dict(r) for r in records])
     tasks = ["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"]
-    assert log.drop_stale_scenes(tasks, hashes) == 4
-    # Wall traversal's CAMP and CHOMP hashes match the generator and stay; its RRT-Connect record and multi-sphere's
-    # lowest seed of each method do not, so those records go; the record with no hash cannot be checked and goes.
-    assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
+    assert log.drop_stale_scenes(tasks, hashes) == 5
+    # Wall traversal's CAMP, CHOMP and P->A->H hashes match the generator and stay; its RRT-Connect record, its A->H
+    # record (same obstacles, another start, goal or witness) and multi-sphere's lowest seed of each method do not,
+    # so those records go; the record with no hash cannot be checked and goes.
+    assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1),
+                                                      ("wall_traversal", "p_then_a_then_h", 0)]
     assert not log.done("multi_sphere_avoidance", "camp", 3) and log.done("wall_traversal", "chomp", 1)
     assert json.loads((tmp_path / "log.json").read_text())["trials"] == log.trials
     # Taking trials over from another log leaves the stale ones out as well.
@@ -116,8 +123,9 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
     other.add([dict(r) for r in records])
     fresh = tables.TrialLog(tmp_path / "fresh.json", {"script": "t"})
     wanted = [(t["task"], t["method"], t["seed"]) for t in records]
-    assert fresh.reuse(tmp_path / "other.json", wanted, hashes) == 2
-    assert sorted(fresh.key(t) for t in fresh.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1)]
+    assert fresh.reuse(tmp_path / "other.json", wanted, hashes) == 3
+    assert sorted(fresh.key(t) for t in fresh.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1),
+                                                          ("wall_traversal", "p_then_a_then_h", 0)]
 
 
 def test_tables_reuse_the_trials_of_another_table(table1, tmp_path):
