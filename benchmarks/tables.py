@@ -172,11 +172,10 @@ def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]
     """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
 
     Every record keeps its scene's ``obstacle_hash`` under "scene", and newer ones its ``setup_hash`` under "setup"
-    (compared where present). Per task and method, one scene (the lowest seed
-    among the records) is built again and compared: a task generator that changed moves every seed's obstacles, so
-    a mismatch makes all of that method's records of the task stale (a method's trials are planned, or taken from
-    another log, together). Records with no hash (logged before hashes were kept) cannot be checked and count as
-    stale too.
+    (compared where present). Per task and method, one scene (the lowest seed among the records) is built again and
+    compared: a task generator that changed moves every seed's obstacles, so a mismatch makes all of that method's
+    records of the task stale (a method's trials are planned, or taken from another log, together). Records with no
+    hash (logged before hashes were kept) cannot be checked and count as stale too.
     """
     stale = [t for t in records if t["task"] in tasks and "scene" not in t]
     for task in tasks:
@@ -383,24 +382,19 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
         for name in args.methods:
             c = summarise(log.cell(task, name, seeds), args.group)
             ref = paper.get((task, name), {})
-            if c is None:
+            if c is None:                      # a cell the log lacks (only with --report-only)
                 gone = left_out.get((task, name), 0)
-                shown = f"stale ({gone} left out)" if gone else "not planned"
-                row = [TASK_LABELS[task], METHODS[name].label, "0", shown,
-                       _pm(ref.get("sr"), ref.get("sr_std"), 1), "–", _pm(ref.get("pt"), ref.get("pt_std"), 2), "–",
-                       "–", _pm(ref.get("ntl"), None, 3)]
-                if low_initial:
-                    row += ["–", str(ref["low_initial"]) if "low_initial" in ref else "–"]
-                lines.append("| " + " | ".join(row + ["–"]) + " |")
-                continue
-            row = [TASK_LABELS[task], METHODS[name].label, str(c.n), _pm(c.sr, c.sr_std, 1),
-                   _pm(ref.get("sr"), ref.get("sr_std"), 1), _pm(c.pt, c.pt_std, 2),
-                   _pm(ref.get("pt"), ref.get("pt_std"), 2), f"{c.per_scene:.2f}", _pm(c.ntl, None, 3),
-                   _pm(ref.get("ntl"), None, 3)]
+                n, sr = "0", f"stale ({gone} left out)" if gone else "not planned"
+                pt = per_scene = ntl = low = failures = "–"
+            else:
+                n, sr, pt = str(c.n), _pm(c.sr, c.sr_std, 1), _pm(c.pt, c.pt_std, 2)
+                per_scene, ntl, low = f"{c.per_scene:.2f}", _pm(c.ntl, None, 3), f"{c.low_initial} / {c.n}"
+                failures = ", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–"
+            row = [TASK_LABELS[task], METHODS[name].label, n, sr, _pm(ref.get("sr"), ref.get("sr_std"), 1), pt,
+                   _pm(ref.get("pt"), ref.get("pt_std"), 2), per_scene, ntl, _pm(ref.get("ntl"), None, 3)]
             if low_initial:
-                row += [f"{c.low_initial} / {c.n}", str(ref["low_initial"]) if "low_initial" in ref else "–"]
-            row.append(", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–")
-            lines.append("| " + " | ".join(row) + " |")
+                row += [low, str(ref["low_initial"]) if "low_initial" in ref else "–"]
+            lines.append("| " + " | ".join(row + [failures]) + " |")
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
@@ -478,7 +472,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
         print(f"reused {n} trials from {path}", file=sys.stderr)
     if not args.report_only:
         run(args, log, options, baseline, card)
-    if args.report_only:
+    else:
         notes = [f"Written from the log as it stands (--report-only): a cell with fewer than {args.trials} trials is "
                  f"incomplete; 'stale' marks trials planned on other versions of their scenes, left out.", *notes]
     table = markdown(title, args, log, paper, card, list(notes), low_initial, left_out)
