@@ -138,6 +138,18 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
+def compile_kernels(device: str | None) -> float:
+    """Compiles (or loads from Warp's kernel cache) every imported Warp module on ``device`` and the CPU, the
+    planner's guide workers' device; returns the seconds it took. Called before the first timed batch, so that no
+    trial's P.T. includes kernel compilation, which a fresh machine otherwise does at the first launch."""
+    import warp as wp
+
+    devices = sorted({resolve_device(device), "cpu"})
+    t0 = time.perf_counter()
+    wp.force_load(device=devices)
+    return time.perf_counter() - t0
+
+
 def setup_hash(scene) -> str:
     """sha256 (hex) of a scene's start, goal and witness, rounded to 1e-9 rad: what ``obstacle_hash`` leaves out. The
     goal comes from IK, which a change far below a millimetre in its targets can move by milliradians."""
@@ -295,6 +307,10 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
     seeds = range(args.first_seed, args.first_seed + args.trials)
     todo = [(t, m, s) for t in args.tasks for m in args.methods for s in seeds if not log.done(t, m, s)]
     total = len(args.tasks) * len(args.methods) * args.trials
+    if todo:
+        took = compile_kernels(args.device)
+        if not args.quiet:
+            print(f"Warp kernels compiled or loaded in {took:.1f} s (before timing)", file=sys.stderr)
     with tqdm(total=total, initial=total - len(todo), unit="trial", file=sys.stderr, disable=args.quiet,
               dynamic_ncols=True) as bar:
         for (task, name), cell in itertools.groupby(todo, key=lambda x: x[:2]):

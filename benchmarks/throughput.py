@@ -62,6 +62,9 @@ def main(argv=None) -> str:
 
     todo = [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
     total = len(a.tasks) * len(a.sizes) * len(counts)
+    if todo:
+        for device in pool[:max(counts)] if a.devices else [a.device]:
+            tables.compile_kernels(device)
     with tqdm(total=total, initial=total - len(todo), unit="batch", file=sys.stderr, disable=a.quiet,
               dynamic_ncols=True) as bar:
         for task, n, k in todo:
