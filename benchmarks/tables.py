@@ -14,6 +14,7 @@ import json
 import os
 import sys
 import time
+from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -470,11 +471,10 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     log = TrialLog(out.with_suffix(".json"), config, fresh=args.fresh)
     seeds = range(args.first_seed, args.first_seed + args.trials)
     hashes = SceneHashes(cw.load_robot())
-    left_out: dict[tuple[str, str], int] = {}
+    left_out: Counter[tuple[str, str]] = Counter()
     if args.report_only:                       # leaves the log as it is: stale trials only stay out of the table
         stale = stale_records(log.trials, args.tasks, hashes)
-        for t in stale:
-            left_out[(t["task"], t["method"])] = left_out.get((t["task"], t["method"]), 0) + 1
+        left_out.update((t["task"], t["method"]) for t in stale)
         ids = {id(t) for t in stale}
         log.trials = [t for t in log.trials if id(t) not in ids]
         if stale:
