@@ -43,17 +43,12 @@ def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
         if s.robot is not robot:
             raise PlanInputError("every scene of one batch must use the same Robot object; load the robot once and "
                                  "pass it to make_scene(..., robot=robot)")
-    if not options.time_limit > 0:
-        raise PlanInputError(f"time_limit must be positive, got {options.time_limit}")
-    if not (np.isfinite(options.guide_margin) and options.guide_margin >= 0):
-        raise PlanInputError(f"guide_margin must be a finite distance >= 0 [m], got {options.guide_margin}")
-    if options.representation not in ("vmp", "joint"):
-        raise PlanInputError(f"representation must be 'vmp' or 'joint', got {options.representation!r}")
-    if options.optimization not in ("coarse_to_fine", "fine_only"):
-        raise PlanInputError(f"optimization must be 'coarse_to_fine' or 'fine_only', got {options.optimization!r}")
     for s in scenes:
         for label, q in (("start", s.q_start), ("goal", s.q_goal)):
             q = check_q(robot, q, f"{s.task} seed {s.seed} {label}")
+            if q.ndim != 1:
+                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} has shape {q.shape}; expected one "
+                                     f"configuration, shape ({robot.n},)")
             bad = np.flatnonzero((q < robot.lower) | (q > robot.upper))
             if len(bad):
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is outside the joint limits at "

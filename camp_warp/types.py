@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import mujoco
 import numpy as np
+
+from camp_warp import checks
+from camp_warp.errors import InputError
 
 GEOM_CAPSULE_SOURCES = ("capsule", "sphere", "cylinder", "box", "mesh")
 
@@ -157,6 +161,15 @@ class ValidationOptions:
     goal_tolerance: float = 1e-3   # [rad or m] start and end must equal the scene's within this
     max_configurations: int = 2_000_000  # densification refuses to produce more than this per call
 
+    def __post_init__(self):
+        checks.fields(self, {
+            "max_step": partial(checks.real, strict=True), "clearance": checks.real,
+            "margin": partial(checks.real, strict=True), "duration": partial(checks.real, strict=True, none_ok=True),
+            "goal_tolerance": checks.real, "max_configurations": partial(checks.integer, low=1)})
+        if self.margin <= self.clearance:
+            raise InputError(f"ValidationOptions: margin ({self.margin}) must exceed the required clearance "
+                                    f"({self.clearance})")
+
 
 @dataclass(frozen=True)
 class ValidationReport:
@@ -242,6 +255,29 @@ class PlanOptions:
     #                                    stages and hand-search rounds: once it has passed, every scene of the
     #                                    call fails with a "time limit" failure
     seed: int = 0
+
+    def __post_init__(self):
+        count, positive = partial(checks.integer, low=1), partial(checks.real, strict=True)
+        checks.fields(self, {
+            **dict.fromkeys(("n_guides", "n_layers", "hand_samples", "hand_rounds", "relaxation_samples",
+                             "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
+            "n_waypoints": partial(checks.integer, low=2),
+            **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
+            **dict.fromkeys(("guide_iterations", "guide_processes"), partial(checks.integer, low=1, none_ok=True)),
+            **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",
+                             "duration"), positive),
+            "time_limit": partial(checks.real, strict=True, infinite_ok=True),
+            **dict.fromkeys(("guide_margin", "arm_offset_bound", "encode_weight_reg", "encode_smooth_reg",
+                             "collision_margin", "collision_weight", "quality_weight_coarse", "quality_weight_fine",
+                             "arm_anchor_coarse", "arm_anchor_fine", "hand_anchor", "limit_weight", "clearance"),
+                            checks.real),
+            **dict.fromkeys(("hand_shortcut", "arm_relaxation"), checks.flag),
+            "representation": partial(checks.choice, choices=("vmp", "joint")),
+            "optimization": partial(checks.choice, choices=("coarse_to_fine", "fine_only"))})
+        # The exact check that ends a plan measures distances up to ValidationOptions' margin.
+        if self.clearance >= ValidationOptions.margin:
+            raise InputError(f"PlanOptions.clearance must be below the exact check's margin "
+                                    f"({ValidationOptions.margin} m), got {self.clearance}")
 
 
 @dataclass

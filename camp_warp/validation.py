@@ -277,8 +277,6 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
     """
     options = options or ValidationOptions()
-    if options.margin <= options.clearance:
-        raise InputError(f"margin ({options.margin}) must exceed the required clearance ({options.clearance})")
     device = resolve_device(device)
     prepared = []
     for scene, trajectory in items:

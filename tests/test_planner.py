@@ -282,6 +282,46 @@ def test_bad_plan_inputs(robot):
         cw.plan_batch([sc, other], SMALL, device="cpu")
     with pytest.raises(cw.CampError, match="unknown method"):
         cw.plan(sc, SMALL, method="magic", device="cpu")
+    with pytest.raises(cw.CampError, match=r"start has shape \(1, 22\); expected one configuration"):
+        cw.plan(dataclasses.replace(sc, q_start=sc.q_start[None]), SMALL, device="cpu")
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"n_guides": 0}, r"PlanOptions.n_guides must be an integer >= 1, got 0"),
+    ({"n_guides": 2.5}, r"n_guides must be an integer >= 1, got 2.5"),
+    ({"n_guides": "2"}, r"n_guides must be an integer"),
+    ({"n_guides": True}, r"n_guides must be an integer"),
+    ({"max_candidates": 0}, r"max_candidates must be an integer >= 1"),
+    ({"n_layers": 0}, r"n_layers"),
+    ({"n_waypoints": 1}, r"n_waypoints must be an integer >= 2"),
+    ({"arm_basis": -3}, r"arm_basis"),
+    ({"coarse_iterations": -5}, r"coarse_iterations must be an integer >= 0"),
+    ({"guide_processes": 0}, r"guide_processes must be an integer >= 1 or None"),
+    ({"learning_rate": float("nan")}, r"learning_rate must be a finite number > 0, got nan"),
+    ({"duration": -1.0}, r"duration must be a finite number > 0"),
+    ({"time_limit": 0.0}, r"time_limit must be a number > 0"),
+    ({"collision_margin": -1.0}, r"collision_margin must be a finite number >= 0"),
+    ({"collision_weight": float("inf")}, r"collision_weight must be a finite number"),
+    ({"seed": -1}, r"seed must be an integer >= 0"),
+    ({"seed": 1.5}, r"seed must be an integer"),
+    ({"arm_relaxation": "no"}, r"arm_relaxation must be True or False"),
+    ({"representation": "spline"}, r"representation must be one of \('vmp', 'joint'\)"),
+    ({"optimization": "fine"}, r"optimization must be one of"),
+    ({"clearance": 0.05}, r"clearance must be below the exact check's margin"),
+])
+def test_plan_options_reject_values_they_cannot_plan_with(change, message):
+    with pytest.raises(cw.InputError, match=message):
+        cw.PlanOptions(**change)
+    with pytest.raises(cw.InputError, match=message):       # replace() checks too (the CLI's --set uses it)
+        dataclasses.replace(SMALL, **change)
+
+
+def test_plan_options_accept_numpy_scalars_and_store_builtins():
+    o = cw.PlanOptions(n_guides=np.int64(4), learning_rate=np.float32(0.02), arm_relaxation=np.bool_(False),
+                       time_limit=float("inf"), duration=5)
+    assert (o.n_guides, o.arm_relaxation, o.time_limit, o.duration) == (4, False, float("inf"), 5.0)
+    assert type(o.n_guides) is int and type(o.learning_rate) is float and type(o.arm_relaxation) is bool
+    assert abs(o.learning_rate - 0.02) < 1e-8 and type(o.duration) is float
 
 
 def test_launches_per_stage_do_not_grow_with_the_batch():

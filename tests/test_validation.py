@@ -168,6 +168,31 @@ def test_bad_input(robot):
         cw.validate(sc, np.stack([sc.q_start] * 2), cw.ValidationOptions(clearance=0.05), device="cpu")
 
 
+@pytest.mark.parametrize("change, message", [
+    ({"max_step": 0.0}, r"max_step must be a finite number > 0"),     # would check the waypoints alone
+    ({"max_step": -1.0}, r"max_step"),
+    ({"max_step": float("nan")}, r"max_step"),
+    ({"clearance": -0.5}, r"clearance must be a finite number >= 0"),  # would pass penetrating paths
+    ({"duration": -1.0}, r"duration must be a finite number > 0 or None"),
+    ({"duration": 0.0}, r"duration"),
+    ({"goal_tolerance": float("nan")}, r"goal_tolerance"),
+    ({"margin": 0.0}, r"margin must be a finite number > 0"),
+    ({"max_configurations": 0}, r"max_configurations must be an integer >= 1"),
+])
+def test_validation_options_reject_values_that_would_pass_collisions(change, message):
+    with pytest.raises(cw.InputError, match=message):
+        cw.ValidationOptions(**change)
+
+
+def test_a_colliding_line_stays_invalid_under_the_accepted_options():
+    """The straight start-goal line of the wall scene goes through the wall; every accepted option still says so."""
+    sc = cw.make_scene("wall_traversal", 0)
+    line = np.linspace(sc.q_start, sc.q_goal, 2)
+    for opts in (cw.ValidationOptions(), cw.ValidationOptions(max_step=0.05), cw.ValidationOptions(duration=100.0)):
+        rep = cw.validate(sc, line, opts, device="cpu")
+        assert not rep.collision_free and not rep.success and rep.min_env_distance < 0
+
+
 def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
     """The MuJoCo-Warp path (contact pool, broadphase pool, overflow regrowth) on Warp's CPU device against
     plain MuJoCo, on paths that pass through obstacles: many broadphase pairs per configuration."""

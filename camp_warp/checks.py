@@ -1,0 +1,64 @@
+"""Checks of scalar settings (options, seeds): a value of the wrong type or range is rejected with an
+``InputError`` that names the setting, what it got and what it accepts. Each returns the value as a built-in
+``int`` or ``float``, so that NumPy scalars are accepted and records stay JSON-clean."""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral, Real
+
+import numpy as np
+
+from camp_warp.errors import InputError
+
+
+def integer(name: str, value, low: int = 0, none_ok: bool = False) -> int | None:
+    """An integer >= ``low`` (``None`` too where ``none_ok``); bools and 2.0 are not integers."""
+    if value is None and none_ok:
+        return None
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < low:
+        also = " or None" if none_ok else ""
+        raise InputError(f"{name} must be an integer >= {low}{also}, got {value!r}")
+    return int(value)
+
+
+def real(name: str, value, low: float = 0.0, strict: bool = False, infinite_ok: bool = False,
+         none_ok: bool = False) -> float | None:
+    """A number >= ``low`` (> ``low`` where ``strict``), finite unless ``infinite_ok``; never NaN."""
+    if value is None and none_ok:
+        return None
+    ok = isinstance(value, Real) and not isinstance(value, bool) and not math.isnan(value)
+    if ok:
+        value = float(value)
+        ok = (value > low if strict else value >= low) and (infinite_ok or math.isfinite(value))
+    if not ok:
+        bound = f"{'>' if strict else '>='} {low:g}"
+        kind = "a number" if infinite_ok else "a finite number"
+        also = " or None" if none_ok else ""
+        raise InputError(f"{name} must be {kind} {bound}{also}, got {value!r}")
+    return value
+
+
+def flag(name: str, value) -> bool:
+    """``True`` or ``False`` (NumPy bools too), not a truthy stand-in such as 1 or "no"."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
+def choice(name: str, value, choices: tuple[str, ...]) -> str:
+    if value not in choices:
+        raise InputError(f"{name} must be one of {choices}, got {value!r}")
+    return value
+
+
+def seed(value, name: str = "seed") -> int:
+    """A random seed: an integer >= 0 (NumPy's generators take no negative seeds)."""
+    return integer(name, value, 0)
+
+
+def fields(obj, rules: dict) -> None:
+    """Applies ``rules`` (field name -> check taking (qualified name, value)) to a frozen dataclass in place."""
+    cls = type(obj).__name__
+    for key, check in rules.items():
+        object.__setattr__(obj, key, check(f"{cls}.{key}", getattr(obj, key)))
