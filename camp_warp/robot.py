@@ -9,6 +9,7 @@ import mujoco
 import numpy as np
 
 from camp_warp import capsules as cap
+from camp_warp import checks
 from camp_warp.errors import JointNameError, RobotModelError
 from camp_warp.geometry import quat_to_mat, segment_segment
 from camp_warp.types import Robot
@@ -54,6 +55,13 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
         except Exception as e:  # MuJoCo raises ValueError with its compiler's message
             raise RobotModelError(f"MuJoCo rejected the MjSpec: {e}") from e
         return model, f"MjSpec {path_or_spec.modelname!r}", path_or_spec.to_xml()
+    if isinstance(path_or_spec, str) and path_or_spec.lstrip().startswith("<"):
+        try:
+            spec = mujoco.MjSpec.from_string(path_or_spec)
+            _name_geoms(spec)
+            return spec.compile(), "MJCF string", spec.to_xml()
+        except Exception as e:
+            raise RobotModelError(f"MuJoCo rejected the MJCF string: {e}") from e
     if isinstance(path_or_spec, (str, Path)):
         path = Path(path_or_spec)
         if not path.is_file():
@@ -273,8 +281,8 @@ def load_robot(
     """Loads an arm + hand robot.
 
     Args:
-        path_or_spec: an MJCF path, an ``mujoco.MjSpec`` or an ``mujoco.MjModel``; ``None`` for the default
-            UR5e-class arm with a 16-joint five-finger hand (22 joints).
+        path_or_spec: an MJCF path, MJCF text, an ``mujoco.MjSpec`` or an ``mujoco.MjModel``; ``None`` for the
+            default UR5e-class arm with a 16-joint five-finger hand (22 joints).
         arm_joints: names of the arm joints, in q order. Required for models other than the default (one of the
             two groups may be left out; it then takes the remaining hinge and slide joints).
         hand_joints: names of the hand joints, in q order.
@@ -286,6 +294,7 @@ def load_robot(
         RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom.
         JointNameError: an unknown joint, a joint in both groups, a joint that is not a hinge or slide.
     """
+    seed = checks.seed(seed)
     default = path_or_spec is None
     if default:
         from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
@@ -310,7 +319,11 @@ def load_robot(
         except KeyError:
             velocity = np.full(len(names), DEFAULT_VELOCITY_LIMIT)
     else:
-        velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()
+        try:
+            velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()
+        except (TypeError, ValueError) as e:
+            raise RobotModelError(f"velocity_limit must be one number or {len(names)} numbers (one per joint, in "
+                                  f"q order), got {velocity_limit!r}") from e
     if np.any(~np.isfinite(velocity)) or np.any(velocity <= 0):
         raise RobotModelError(f"velocity limits must be finite and positive, got {velocity}")
 

@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.errors import InputError, JointNameError
 from camp_warp.io import check_obstacle
 from camp_warp.types import Obstacle, Robot, Scene
@@ -78,8 +79,10 @@ def _numbers(where: str, value, n: int | None = None) -> np.ndarray:
 def _robot(spec: dict | None, base: Path) -> Robot:
     from camp_warp.robot import load_robot
 
-    if not spec:
+    if spec is None:
         return load_robot()
+    if not isinstance(spec, dict):
+        raise InputError(f"robot must be a table ([robot] with mjcf = \"path/to/model.xml\"), got {spec!r}")
     unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit"}
     if unknown:
         raise InputError(f"[robot]: unknown keys {sorted(unknown)}")
@@ -89,9 +92,20 @@ def _robot(spec: dict | None, base: Path) -> Robot:
                       spec.get("velocity_limit"))
 
 
+# What a primitive's size lists in a file (its trailing zeros may be left out, as save_scene writes three).
+SIZES = {"box": "hx, hy, hz half-extents", "sphere": "the radius", "capsule": "radius, half-length",
+         "cylinder": "radius, half-height", "plane": "nothing"}
+
+
 def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
+    if not isinstance(spec, dict):
+        raise InputError(f"obstacle {i} must be a table ([[obstacles]] with type = ...), got {spec!r}")
     where = f"obstacle {i} ({spec.get('name', spec.get('type', '?'))})"
     kind = spec.get("type")
+    allowed = {"type", "name", "pos", "quat"} | ({"file", "scale"} if kind == "mesh" else {"size"})
+    unknown = set(spec) - allowed
+    if unknown:
+        raise InputError(f"{where}: unknown keys {sorted(unknown)}; a {kind} takes {sorted(allowed)}")
     name = str(spec.get("name", f"{kind}_{i}"))
     pos = _numbers(f"{where} pos", spec.get("pos", [0, 0, 0]), 3)
     quat = _numbers(f"{where} quat", spec.get("quat", [1, 0, 0, 0]), 4)
@@ -107,13 +121,19 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
             mesh = trimesh.load(file, force="mesh")
         except Exception as e:   # trimesh raises many types for unreadable files
             raise InputError(f"{where}: trimesh could not read {file}: {e}") from e
-        v = np.asarray(mesh.vertices, float) * float(spec.get("scale", 1.0))
+        scale = checks.real(f"{where} scale", spec.get("scale", 1.0), strict=True)
+        v = np.asarray(mesh.vertices, float) * scale
         o = Obstacle("mesh", pos, quat, np.zeros(3), name, vertices=v, faces=np.asarray(mesh.faces, int))
-    else:
+    elif kind in SIZES:
+        n = {"box": 3, "sphere": 1, "plane": 0}.get(kind, 2)
+        given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
+        if len(given) not in (n, 3) or np.any(given[n:] != 0):
+            raise InputError(f"{where}: a {kind}'s size gives {SIZES[kind]} ({n} numbers), got {spec['size']!r}")
         size = np.zeros(3)
-        given = _numbers(f"{where} size", spec.get("size", [0, 0, 0] if kind == "plane" else None))
-        size[: len(given)] = given[:3]
+        size[: len(given)] = given
         o = Obstacle(str(kind), pos, quat, size, name)
+    else:
+        raise InputError(f"{where}: type {kind!r} is not supported; supported: {list(SIZES) + ['mesh']}")
     check_obstacle(o)
     return o
 
@@ -134,8 +154,10 @@ def _posture(robot: Robot, where: str, spec: dict, key: str, n: int, default) ->
 def _configuration(robot: Robot, name: str, spec: dict, obstacles, task: str, seed: int) -> np.ndarray:
     from camp_warp.scenes.tasks import HOME_ARM
 
-    if not isinstance(spec, dict):
+    if spec is None:
         raise InputError(f"[{name}] is missing")
+    if not isinstance(spec, dict):
+        raise InputError(f"{name} must be a table ([{name}] with q = [...] or arm = [...]), got {spec!r}")
     unknown = set(spec) - {"q", "arm", "hand", "targets"}
     if unknown:
         raise InputError(f"[{name}]: unknown keys {sorted(unknown)}")
@@ -147,6 +169,8 @@ def _configuration(robot: Robot, name: str, spec: dict, obstacles, task: str, se
         q = np.r_[_numbers(f"[{name}] arm", spec.get("arm", arm_default), robot.n_arm),
                   _posture(robot, f"[{name}]", spec, "hand", robot.n_hand, hand_default)]
     targets = spec.get("targets")
+    if targets is not None and not isinstance(targets, dict):
+        raise InputError(f"[{name}] targets must be a table of site = [x, y, z], got {targets!r}")
     if targets:
         q = _solve_targets(robot, name, q, targets, obstacles, task, seed)
     return q
@@ -195,8 +219,12 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     base = path.parent
     robot = robot or _robot(data.get("robot"), base)
     task = str(data.get("name", path.stem))
-    seed = int(data.get("seed", 0))
-    obstacles = tuple(_obstacle(i, o, base) for i, o in enumerate(data.get("obstacles", [])))
+    seed = checks.seed(data.get("seed", 0), f"scene file {path}: seed")
+    listed = data.get("obstacles", [])
+    if not isinstance(listed, list):
+        raise InputError(f"scene file {path}: obstacles must be a list of tables ([[obstacles]] in TOML), got "
+                         f"{type(listed).__name__}")
+    obstacles = tuple(_obstacle(i, o, base) for i, o in enumerate(listed))
     q_start = _configuration(robot, "start", data.get("start"), obstacles, task, seed)
     q_goal = _configuration(robot, "goal", data.get("goal"), obstacles, task, seed)
     return Scene(task, seed, robot, obstacles, q_start, q_goal, q_start.copy(), {"file": str(path)})

@@ -18,6 +18,7 @@ from typing import Callable
 
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.errors import TaskError
 from camp_warp.ik import AxisTarget, PointTarget, solve_ik
@@ -404,6 +405,7 @@ def make_scene(task: str, seed: int = 0, robot: Robot | None = None) -> Scene:
     """
     if task not in _BUILDERS:
         raise TaskError(f"unknown task {task!r}; the tasks are {TASKS}")
+    seed = checks.seed(seed)
     if robot is None:
         robot = _default_robot()
     from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
@@ -411,12 +413,12 @@ def make_scene(task: str, seed: int = 0, robot: Robot | None = None) -> Scene:
     if robot.joint_names != ARM_JOINTS + hand_joint_names():
         raise TaskError("the task generators pose the default robot's hand; pass a robot with its 22 joints "
                         f"{ARM_JOINTS + hand_joint_names()}")
-    rng = np.random.default_rng([int(seed), TASKS.index(task)])
+    rng = np.random.default_rng([seed, TASKS.index(task)])
     q_start = start_configuration(robot)
     rejected: dict[str, int] = {}
     for draw_index in range(MAX_DRAWS):
         draw = _BUILDERS[task](rng, robot)
-        scene = Scene(task, int(seed), robot, tuple(draw.obstacles), q_start, q_start, q_start, dict(draw.info))
+        scene = Scene(task, seed, robot, tuple(draw.obstacles), q_start, q_start, q_start, dict(draw.info))
         reason = _screen(scene, draw, rng, q_start)
         if isinstance(reason, str):
             rejected[reason] = rejected.get(reason, 0) + 1

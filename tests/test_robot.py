@@ -200,6 +200,28 @@ def test_bad_inputs(tmp_path):
     with pytest.raises(cw.RobotModelError, match="hinge and slide"):
         cw.load_robot(ball, arm_joints=["h1"], hand_joints=["h2"])
     assert issubclass(cw.JointNameError, cw.CampError) and issubclass(cw.RobotModelError, cw.CampError)
+    with pytest.raises(cw.RobotModelError, match="velocity_limit must be one number or 22 numbers"):
+        cw.load_robot(velocity_limit=[1, 2, 3])
+    with pytest.raises(cw.RobotModelError, match="velocity_limit"):
+        cw.load_robot(velocity_limit="fast")
+    with pytest.raises(cw.InputError, match="seed must be an integer >= 0"):
+        cw.load_robot(seed=-1)
+    with pytest.raises(cw.RobotModelError, match="MuJoCo rejected the MJCF string"):
+        cw.load_robot("<mujoco><worldbody><body></worldbody></mujoco>", arm_joints=["a"])
+
+
+def test_mjcf_text_loads_as_its_file_does(robot):
+    from camp_warp.robot import default_robot_path
+
+    path = default_robot_path()
+    names = list(robot.joint_names)
+    text = cw.load_robot(path.read_text(), arm_joints=names[:6], hand_joints=names[6:])
+    assert text.joint_names == robot.joint_names and text.source == "MJCF string"
+    np.testing.assert_array_equal(text.lower, robot.lower)
+    np.testing.assert_array_equal(text.self_pairs, robot.self_pairs)
+    q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (5, robot.n))
+    np.testing.assert_allclose(cw.site_positions(text, q, ["index_tip"], device="cpu"),
+                               cw.site_positions(robot, q, ["index_tip"], device="cpu"), atol=1e-9)
 
 
 def test_qpos_mapping(menagerie_robot):

@@ -61,8 +61,22 @@ pos = [0.0, -0.6, 0.05]
     ('[start]\n[goal]\ntargets = { index_tip = [5, 5, 5] }\n', "no collision-free configuration"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "none.stl"\n', "does not exist"),
     ('[start\n', "s.toml"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nposit = [0.6, 0, 0.2]\nsize = [0.1, 0.1, 0.1]\n',
+     "unknown keys ['posit']"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, 0.1, 0.1, 9, 9]\n', "a box's size gives"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "sphere"\nsize = [0.1, 0.2]\n', "a sphere's size gives the radius"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, 0.1, 0.1]\nfile = "a.stl"\n', "unknown keys"),
+    ('seed = "abc"\n[start]\n[goal]\n', "seed must be an integer >= 0, got 'abc'"),
+    ('seed = -1\n[start]\n[goal]\n', "seed must be an integer >= 0"),
+    ('[start]\n[goal]\n[obstacles]\ntype = "box"\n', "obstacles must be a list of tables"),
+    ('[start]\n[goal]\ntargets = [[0.5, 0, 0.3]]\n', "targets must be a table"),
+    ('robot = "x.xml"\n[start]\n[goal]\n', "robot must be a table"),
+    ('start = 3\n[goal]\n', "start must be a table"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "block.stl"\nscale = 0\n', "scale must be a finite"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "block.stl"\nscale = "big"\n', "scale must be"),
 ])
 def test_bad_files_say_what_is_wrong(tmp_path, body, message):
+    trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "block.stl")
     (tmp_path / "s.toml").write_text(body)
     with pytest.raises(cw.CampError, match=message.replace("[", r"\[").replace("]", r"\]")):
         load_scene(tmp_path / "s.toml")

@@ -48,6 +48,9 @@ def test_task_names():
                         "ball_in_box_pregrasp", "display_button_press", "cabinet_cylinder_pregrasp")
     with pytest.raises(cw.TaskError, match="wall_traversal"):
         cw.make_scene("wall", 0)
+    for seed in (-1, 1.7, "3", None):
+        with pytest.raises(cw.InputError, match=f"seed must be an integer >= 0, got {seed!r}"):
+            cw.make_scene("wall_traversal", seed)
 
 
 @pytest.mark.parametrize("task", cw.TASKS)
