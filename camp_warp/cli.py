@@ -31,6 +31,8 @@ def _scene(args, robot=None):
     if args.scene:
         from camp_warp.scene_file import load_scene
 
+        if args.task is not None:
+            raise InputError(f"name one scene: --task {args.task} or --scene {args.scene}, not both")
         return load_scene(args.scene, robot=robot)
     if args.task is None:
         raise InputError("name a scene: --task TASK [--seed N] (tasks: " + ", ".join(cw.TASKS) + ") or --scene FILE")
@@ -43,6 +45,14 @@ def _options(args):
     from camp_warp.settings import replace_from_strings
 
     return replace_from_strings(cw.PlanOptions(seed=args.seed), args.set or [])
+
+
+def _check_out(args) -> None:
+    """Rejects an --out of an unknown format before anything is planned."""
+    from camp_warp.export import _suffix
+
+    if Path(args.out).suffix.lower() != ".npy":
+        _suffix(Path(args.out))
 
 
 def _save(args, result, scene) -> None:
@@ -82,6 +92,10 @@ def _device(args) -> str:
 def _demo(args) -> int:
     import camp_warp as cw
 
+    if args.task not in cw.TASKS:
+        raise cw.TaskError(f"unknown task {args.task!r}; the tasks are {cw.TASKS}")
+    _check_out(args)
+    options = _options(args)
     device = _device(args)
     t0 = time.perf_counter()
     robot = cw.load_robot()
@@ -96,7 +110,7 @@ def _demo(args) -> int:
     scene = cw.make_scene(args.task, args.seed, robot=robot)
     print(f"\nPlanning {args.task} seed {args.seed} with CAMP (paper settings) on {device} ...", flush=True)
     t0 = time.perf_counter()
-    result = cw.plan(scene, _options(args), device=device)
+    result = cw.plan(scene, options, device=device)
     _print_result(result, time.perf_counter() - t0)
     if result.success:
         _save(args, result, scene)
@@ -106,11 +120,13 @@ def _demo(args) -> int:
 def _plan(args) -> int:
     import camp_warp as cw
 
+    _check_out(args)
+    options = _options(args)
     device = _device(args)
     scene = _scene(args)
     _say(args, f"planning {scene} with {args.method} on {device}")
     t0 = time.perf_counter()
-    result = cw.plan(scene, _options(args), method=args.method, device=device)
+    result = cw.plan(scene, options, method=args.method, device=device)
     _print_result(result, time.perf_counter() - t0)
     if not result.success:
         print(f"camp-warp: planning failed: {result.failure}", file=sys.stderr)
@@ -133,9 +149,9 @@ def _load_any(path: str, robot):
 def _validate(args) -> int:
     import camp_warp as cw
 
+    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration)
     scene = _scene(args)
     q = _load_any(args.trajectory, scene.robot)
-    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration)
     rep = cw.validate(scene, q, opts, device=args.device)
     print(f"{'VALID' if rep.success else 'INVALID'}: {args.trajectory} in {scene} ({rep.backend}, "
           f"{rep.n_checked} configurations checked)")

@@ -69,6 +69,24 @@ def test_quiet_and_bad_input():
     assert out.returncode == 2 and "missing.json" in out.stderr
     out = run("plan")
     assert out.returncode == 2 and "--task" in out.stderr
+    out = run("plan", "--task", "wall_traversal", "--seed", "-1")
+    assert out.returncode == 2 and "seed must be an integer >= 0" in out.stderr and "Traceback" not in out.stderr
+    out = run("plan", "--task", "wall_traversal", "--set", "n_guides=0")
+    assert out.returncode == 2 and "n_guides must be an integer >= 1" in out.stderr
+    out = run("validate", "missing.npy", "--task", "wall_traversal", "--clearance", "-0.5")
+    assert out.returncode == 2 and "clearance must be a finite number >= 0" in out.stderr
+
+
+def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):
+    """An output format, a task or a scene given twice is checked first: no search runs, no table is printed."""
+    out = run("plan", "--task", "wall_traversal", "--device", "cpu", "--out", "t.txt")
+    assert out.returncode == 2 and "unknown trajectory format '.txt'" in out.stderr
+    assert "arm guides" not in out.stderr and "success" not in out.stdout
+    out = run("demo", "--task", "bogus", "--device", "cpu")
+    assert out.returncode == 2 and "unknown task 'bogus'" in out.stderr and "| task |" not in out.stdout
+    cw.save_scene(cw.make_scene("wall_traversal", 0), tmp_path / "wall.json")
+    out = run("validate", "line.npy", "--scene", str(tmp_path / "wall.json"), "--task", "multi_sphere_avoidance")
+    assert out.returncode == 2 and "not both" in out.stderr
 
 
 def test_bench_runs_a_script():
