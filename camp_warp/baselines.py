@@ -25,10 +25,12 @@ import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
 
 import numpy as np
 import warp as wp
 
+from camp_warp import checks
 from camp_warp.collision import (
     forward_kinematics_device,
     kinematics_numpy,
@@ -107,35 +109,27 @@ class BaselineOptions:
     ik_orientation_weight: float = 0.3  # weight of the two palm frame points against the palm position
     ik_damping: float = 0.05           # Levenberg damping: keeps each anchor near the previous one's joints
 
+    def __post_init__(self):
+        positive = partial(checks.real, strict=True)
+        checks.fields(self, {
+            **dict.fromkeys(("rrt_time_limit", "rrt_range", "edge_step", "chomp_step", "chomp_max_step",
+                             "chomp_epsilon", "chomp_self_epsilon", "astar_cell", "ik_tolerance", "ik_damping"),
+                            positive),
+            **dict.fromkeys(("arm_time_limit", "arm_range"), partial(checks.real, strict=True, none_ok=True)),
+            **dict.fromkeys(("chomp_candidates", "chomp_check_every"), partial(checks.integer, low=1)),
+            **dict.fromkeys(("chomp_iterations", "astar_anchors", "ik_iterations"), checks.integer),
+            **dict.fromkeys(("check_margin", "chomp_clear_margin", "chomp_perturbation", "chomp_self_weight",
+                             "astar_radius", "astar_padding", "ik_orientation_weight", "chomp_smoothness"),
+                            checks.real),
+            "simplify": checks.flag})
+        if not self.chomp_smoothness < 1:
+            raise InputError(f"BaselineOptions.chomp_smoothness must be in [0, 1), got {self.chomp_smoothness!r}")
+        unknown = sorted(({p for _, p in self.preshapes} | {self.default_preshape}) - set(POSTURES))
+        if unknown:
+            raise InputError(f"unknown preshape postures {unknown}; the postures are {sorted(POSTURES)}")
+
     def preshape(self, task: str) -> str:
         return dict(self.preshapes).get(task, self.default_preshape)
-
-
-def _check_baseline_options(b: BaselineOptions) -> None:
-    positive = ("rrt_time_limit", "rrt_range", "edge_step", "chomp_step", "chomp_max_step", "chomp_epsilon",
-                "chomp_self_epsilon", "astar_cell", "ik_tolerance", "ik_damping")
-    for name in positive:
-        if not getattr(b, name) > 0:
-            raise InputError(f"BaselineOptions.{name} must be positive, got {getattr(b, name)!r}")
-    for name in ("arm_time_limit", "arm_range"):
-        v = getattr(b, name)
-        if v is not None and not v > 0:
-            raise InputError(f"BaselineOptions.{name} must be positive or None, got {v!r}")
-    for name in ("chomp_candidates", "chomp_check_every"):
-        if int(getattr(b, name)) < 1:
-            raise InputError(f"BaselineOptions.{name} must be at least 1, got {getattr(b, name)!r}")
-    for name in ("chomp_iterations", "astar_anchors", "ik_iterations"):
-        if int(getattr(b, name)) < 0:
-            raise InputError(f"BaselineOptions.{name} must be >= 0, got {getattr(b, name)!r}")
-    if not 0 <= b.chomp_smoothness < 1:
-        raise InputError(f"BaselineOptions.chomp_smoothness must be in [0, 1), got {b.chomp_smoothness!r}")
-    for name in ("check_margin", "chomp_clear_margin", "chomp_perturbation", "chomp_self_weight", "astar_radius",
-                 "astar_padding", "ik_orientation_weight"):
-        if getattr(b, name) < 0:
-            raise InputError(f"BaselineOptions.{name} must be >= 0, got {getattr(b, name)!r}")
-    unknown = sorted(({p for _, p in b.preshapes} | {b.default_preshape}) - set(POSTURES))
-    if unknown:
-        raise InputError(f"unknown preshape postures {unknown}; the postures are {sorted(POSTURES)}")
 
 
 def _prepare(scenes: Sequence[Scene], options: PlanOptions | None, baseline: BaselineOptions | None):
@@ -145,11 +139,6 @@ def _prepare(scenes: Sequence[Scene], options: PlanOptions | None, baseline: Bas
     baseline = baseline or BaselineOptions()
     scenes = list(scenes)
     _check_inputs(scenes, options)
-    _check_baseline_options(baseline)
-    if options.n_waypoints < 2:
-        raise InputError(f"n_waypoints must be at least 2, got {options.n_waypoints}")
-    if options.n_guides < 1:
-        raise InputError(f"n_guides must be at least 1, got {options.n_guides}")
     return scenes, options, baseline
 
 

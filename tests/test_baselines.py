@@ -199,6 +199,10 @@ def test_bad_baseline_inputs_raise(robot, controls):
         plan_batch_p_then_a_then_h([sc], SMALL, "cpu", BaselineOptions(default_preshape="fist"))
     with pytest.raises(cw.CampError, match="rrt_time_limit"):
         plan_batch_rrt_connect([sc], SMALL, "cpu", BaselineOptions(rrt_time_limit=0.0))
+    with pytest.raises(cw.InputError, match="check_margin must be a finite number >= 0, got nan"):
+        BaselineOptions(check_margin=float("nan"))
+    with pytest.raises(cw.InputError, match="chomp_iterations must be an integer >= 0, got 2.5"):
+        BaselineOptions(chomp_iterations=2.5)
     assert set(BASELINES) == {"rrt_connect", "a_then_h", "p_then_a_then_h", "chomp", "astar_chomp"}
 
 
