@@ -49,10 +49,13 @@ def _options(args):
 
 def _check_out(args) -> None:
     """Rejects an --out of an unknown format before anything is planned."""
-    from camp_warp.export import _suffix
+    from camp_warp.errors import InputError
+    from camp_warp.export import FORMATS
 
-    if Path(args.out).suffix.lower() != ".npy":
-        _suffix(Path(args.out))
+    out = Path(args.out)
+    if out.suffix.lower() not in (*FORMATS, ".npy"):
+        raise InputError(f"--out {out}: unknown trajectory format {out.suffix or '(no suffix)'!r}; use one of "
+                         f"{', '.join((*FORMATS, '.npy'))}")
 
 
 def _save(args, result, scene) -> None:

@@ -79,7 +79,7 @@ def _numbers(where: str, value, n: int | None = None) -> np.ndarray:
 def _robot(spec: dict | None, base: Path) -> Robot:
     from camp_warp.robot import load_robot
 
-    if spec is None:
+    if spec is None or spec == {}:
         return load_robot()
     if not isinstance(spec, dict):
         raise InputError(f"robot must be a table ([robot] with mjcf = \"path/to/model.xml\"), got {spec!r}")
@@ -92,7 +92,8 @@ def _robot(spec: dict | None, base: Path) -> Robot:
                       spec.get("velocity_limit"))
 
 
-# What a primitive's size lists in a file (its trailing zeros may be left out, as save_scene writes three).
+# What a primitive's size lists in a file: these numbers alone, or three as save_scene writes them (the entries a
+# type does not use are then ignored, as Obstacle ignores them; a plane's size may be MuJoCo's drawing size).
 SIZES = {"box": "hx, hy, hz half-extents", "sphere": "the radius", "capsule": "radius, half-length",
          "cylinder": "radius, half-height", "plane": "nothing"}
 
@@ -127,7 +128,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
     elif kind in SIZES:
         n = {"box": 3, "sphere": 1, "plane": 0}.get(kind, 2)
         given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
-        if len(given) not in (n, 3) or np.any(given[n:] != 0):
+        if len(given) not in (n, 3):
             raise InputError(f"{where}: a {kind}'s size gives {SIZES[kind]} ({n} numbers), got {spec['size']!r}")
         size = np.zeros(3)
         size[: len(given)] = given

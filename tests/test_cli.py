@@ -80,7 +80,7 @@ def test_quiet_and_bad_input():
 def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):
     """An output format, a task or a scene given twice is checked first: no search runs, no table is printed."""
     out = run("plan", "--task", "wall_traversal", "--device", "cpu", "--out", "t.txt")
-    assert out.returncode == 2 and "unknown trajectory format '.txt'" in out.stderr
+    assert out.returncode == 2 and "unknown trajectory format '.txt'; use one of .npz, .csv, .json, .npy" in out.stderr
     assert "arm guides" not in out.stderr and "success" not in out.stdout
     out = run("demo", "--task", "bogus", "--device", "cpu")
     assert out.returncode == 2 and "unknown task 'bogus'" in out.stderr and "| task |" not in out.stdout

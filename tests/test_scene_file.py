@@ -1,5 +1,7 @@
 """Scenes from TOML and JSON files: obstacles, joint values, fingertip targets, and the errors on bad files."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import trimesh
@@ -64,7 +66,7 @@ pos = [0.0, -0.6, 0.05]
     ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nposit = [0.6, 0, 0.2]\nsize = [0.1, 0.1, 0.1]\n',
      "unknown keys ['posit']"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, 0.1, 0.1, 9, 9]\n', "a box's size gives"),
-    ('[start]\n[goal]\n[[obstacles]]\ntype = "sphere"\nsize = [0.1, 0.2]\n', "a sphere's size gives the radius"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "sphere"\nsize = [0.1, 0.2, 0.3, 0.4]\n', "a sphere's size gives the radius"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, 0.1, 0.1]\nfile = "a.stl"\n', "unknown keys"),
     ('seed = "abc"\n[start]\n[goal]\n', "seed must be an integer >= 0, got 'abc'"),
     ('seed = -1\n[start]\n[goal]\n', "seed must be an integer >= 0"),
@@ -90,3 +92,20 @@ def test_non_convex_mesh_is_rejected(tmp_path):
     (tmp_path / "s.toml").write_text('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "cross.stl"\n')
     with pytest.raises(cw.InputError, match="not convex"):
         load_scene(tmp_path / "s.toml")
+
+
+def test_sizes_as_save_scene_writes_them_load_back(tmp_path):
+    """Three size numbers load for every primitive (unused entries ignored, as Obstacle ignores them), and an empty
+    [robot] table means the default robot."""
+    base = cw.make_scene("wall_traversal", 0)
+    far = [("plane", [0, 0, -3.0], [1.0, 1.0, 0.1]), ("sphere", [0, 3.0, 0], [0.1, 0.1, 0.1]),
+           ("capsule", [0, -3.0, 0], [0.05, 0.2, 0.7]), ("cylinder", [3.0, 0, 0], [0.05, 0.2, 0.7])]
+    obstacles = tuple(cw.Obstacle(t, np.array(p), np.array([1.0, 0, 0, 0]), np.array(z), t) for t, p, z in far)
+    save_scene(dataclasses.replace(base, obstacles=obstacles), tmp_path / "s.json")
+    back = load_scene(tmp_path / "s.json")
+    assert [o.type for o in back.obstacles] == [t for t, _, _ in far]
+    for o, (_, p, z) in zip(back.obstacles, far):
+        np.testing.assert_array_equal(o.size, z)
+        np.testing.assert_array_equal(o.pos, p)
+    (tmp_path / "r.toml").write_text("[robot]\n[start]\n[goal]\n")
+    assert load_scene(tmp_path / "r.toml").robot.n == 22
