@@ -1,6 +1,6 @@
 """Checks of scalar settings (options, seeds): a value of the wrong type or range is rejected with an
 ``InputError`` that names the setting, what it got and what it accepts. Each returns the value as a built-in
-``int`` or ``float``, so that NumPy scalars are accepted and records stay JSON-clean."""
+``int``, ``float`` or ``bool``, so that NumPy scalars are accepted and stored as built-ins."""
 
 from __future__ import annotations
 

@@ -44,7 +44,7 @@ import numpy as np
 from camp_warp import checks
 from camp_warp.errors import InputError, JointNameError
 from camp_warp.io import check_obstacle
-from camp_warp.types import Obstacle, Robot, Scene
+from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
 
 IK_SEEDS = 32              # IK restarts per target set
 IK_TOLERANCE = 0.005       # [m] largest accepted target error
@@ -94,8 +94,8 @@ def _robot(spec: dict | None, base: Path) -> Robot:
 
 # What a primitive's size lists in a file: these numbers alone, or three as save_scene writes them (the entries a
 # type does not use are then ignored, as Obstacle ignores them; a plane's size may be MuJoCo's drawing size).
-SIZES = {"box": "hx, hy, hz half-extents", "sphere": "the radius", "capsule": "radius, half-length",
-         "cylinder": "radius, half-height", "plane": "nothing"}
+SIZES = {"box": (3, "hx, hy, hz half-extents"), "sphere": (1, "the radius"), "capsule": (2, "radius, half-length"),
+         "cylinder": (2, "radius, half-height"), "plane": (0, "nothing")}
 
 
 def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
@@ -126,15 +126,15 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
         v = np.asarray(mesh.vertices, float) * scale
         o = Obstacle("mesh", pos, quat, np.zeros(3), name, vertices=v, faces=np.asarray(mesh.faces, int))
     elif kind in SIZES:
-        n = {"box": 3, "sphere": 1, "plane": 0}.get(kind, 2)
+        n, what = SIZES[kind]
         given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
         if len(given) not in (n, 3):
-            raise InputError(f"{where}: a {kind}'s size gives {SIZES[kind]} ({n} numbers), got {spec['size']!r}")
+            raise InputError(f"{where}: a {kind}'s size gives {what} ({n} numbers), got {spec['size']!r}")
         size = np.zeros(3)
         size[: len(given)] = given
         o = Obstacle(str(kind), pos, quat, size, name)
     else:
-        raise InputError(f"{where}: type {kind!r} is not supported; supported: {list(SIZES) + ['mesh']}")
+        raise InputError(f"{where}: type {kind!r} is not supported; supported: {OBSTACLE_TYPES}")
     check_obstacle(o)
     return o
 

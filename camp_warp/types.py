@@ -168,7 +168,7 @@ class ValidationOptions:
             "goal_tolerance": checks.real, "max_configurations": partial(checks.integer, low=1)})
         if self.margin <= self.clearance:
             raise InputError(f"ValidationOptions: margin ({self.margin}) must exceed the required clearance "
-                                    f"({self.clearance})")
+                             f"({self.clearance})")
 
 
 @dataclass(frozen=True)
@@ -277,7 +277,7 @@ class PlanOptions:
         # The exact check that ends a plan measures distances up to ValidationOptions' margin.
         if self.clearance >= ValidationOptions.margin:
             raise InputError(f"PlanOptions.clearance must be below the exact check's margin "
-                                    f"({ValidationOptions.margin} m), got {self.clearance}")
+                             f"({ValidationOptions.margin} m), got {self.clearance}")
 
 
 @dataclass
