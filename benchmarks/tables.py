@@ -332,7 +332,10 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
 
 @dataclass
 class Cell:
-    """A task-method cell's summary: S.R. [%] and P.T. [s] as mean and std over groups (std None for one group)."""
+    """A task-method cell's summary: S.R. [%] and P.T. [s] as mean and std over groups (std None for one group).
+
+    The trials of one ``plan_batch`` call share its P.T., so where a cell holds fewer batches than groups, P.T.'s std
+    is taken over the batches instead (None for one batch): a std over groups cut from one batch would read 0."""
 
     n: int
     sr: float
@@ -351,6 +354,9 @@ def summarise(trials: list[dict], group: int) -> Cell | None:
     groups = [trials[i: i + group] for i in range(0, len(trials), group)]
     sr = [100.0 * np.mean([t["success"] for t in g]) for g in groups]
     pt = [float(np.mean([t["planning_time"] for t in g])) for g in groups]
+    batch_pt = list({(t["batch_time"], t["planning_time"]): t["planning_time"] for t in trials}.values())
+    if len(batch_pt) < len(groups):
+        pt = batch_pt
     ok = [t["ntl"] for t in trials if t["success"]]
     stages: dict[str, int] = {}
     for t in trials:
@@ -361,7 +367,7 @@ def summarise(trials: list[dict], group: int) -> Cell | None:
         sr=100.0 * float(np.mean([t["success"] for t in trials])),
         sr_std=float(np.std(sr)) if len(groups) > 1 else None,
         pt=float(np.mean([t["planning_time"] for t in trials])),
-        pt_std=float(np.std(pt)) if len(groups) > 1 else None,
+        pt_std=float(np.std(pt)) if len(pt) > 1 else None,
         per_scene=float(np.mean([t["batch_time"] / t["batch_size"] for t in trials])),
         ntl=float(np.mean(ok)) if ok else None,
         low_initial=sum(t["counts"].get("n_valid_initial", 0) <= 2 for t in trials),
@@ -391,7 +397,8 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
     lines = [f"### {title}", "",
              f"Ours: {args.trials} trials per cell (scene seeds {seeds[0]}-{seeds[-1]}), device {card}, "
              f"plan_batch of {args.batch_size} scene(s) per call{sizes}, "
-             f"mean ± std over groups of {args.group} trials. "
+             f"mean ± std over groups of {args.group} trials (P.T.: over batches where a cell has fewer batches "
+             f"than groups; no std for one batch). "
              f"PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
              f"{', '.join(args.baseline_set) or 'none'}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]

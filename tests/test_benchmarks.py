@@ -289,6 +289,17 @@ def test_summary_groups_trials_for_mean_and_std():
     assert tables.summarise([], group=10) is None
 
 
+def test_summary_takes_the_pt_spread_over_batches_when_groups_share_one():
+    one_batch = [dict(_trial(s, True, 5.0, 1.1), batch_time=12.0, batch_size=4) for s in range(4)]
+    c = tables.summarise(one_batch, group=2)
+    assert c.sr_std == pytest.approx(0.0) and c.pt == 5.0 and c.pt_std is None   # one batch: no spread to show
+    two = one_batch[:2] + [dict(t, planning_time=7.0, batch_time=15.0) for t in one_batch[2:]]
+    c = tables.summarise(two, group=4)
+    assert c.pt == 6.0 and c.pt_std is None                                      # one group
+    c = tables.summarise(two, group=2)
+    assert c.pt_std == pytest.approx(1.0)                                        # a batch per group: 5, 7
+
+
 def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
     out = tmp_path / "devices"
     run = script("throughput", "--sizes", "2", "--devices", "1", "2", "--device-pool", "cpu", "cpu", "--tasks",
