@@ -75,6 +75,7 @@ def encode(q: np.ndarray, basis: Basis, weight_reg: float, smooth_reg: float) ->
     """
     h = linear_reference(q[:, 0], q[:, -1], basis.phase)
     d = second_difference(len(basis.phase))
+    dh = np.einsum("st,ctj->csj", d, h)   # contracted pairwise: one three-operand einsum loops over s, k, c, t, j
     w = np.zeros((q.shape[0], basis.width, q.shape[2]))
     for r in (0, 1):
         cols = np.flatnonzero(basis.joint_basis == r)
@@ -83,7 +84,7 @@ def encode(q: np.ndarray, basis: Basis, weight_reg: float, smooth_reg: float) ->
         db = d @ b
         a = b.T @ b + weight_reg * np.eye(k) + smooth_reg * db.T @ db
         rhs = np.einsum("tk,ctj->ckj", b, q[:, :, cols] - h[:, :, cols]) \
-            - smooth_reg * np.einsum("sk,ctj,st->ckj", db, h[:, :, cols], d)
+            - smooth_reg * np.einsum("sk,csj->ckj", db, dh[:, :, cols])
         w[:, :k, cols] = np.linalg.solve(a[None], rhs)
     return w
 

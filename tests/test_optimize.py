@@ -66,6 +66,36 @@ def test_vmp_endpoints_are_exact_and_encoding_fits(robot):
     assert 30 * 6 + 20 * 16 == 500
 
 
+@pytest.mark.parametrize("representation", ["vmp", "joint"])
+def test_encoding_is_the_least_squares_minimiser_of_eq_9(representation):
+    from camp_warp.vmp import Basis, gaussian_basis, linear_reference, second_difference
+
+    rng = np.random.default_rng(4)
+    t, lw, lc = 40, 1e-3, 0.5
+    phase = np.r_[0.0, np.sort(rng.uniform(0, 1, t - 2)), 1.0]   # uneven: the smoothness term sees D h != 0
+    made = make_basis(2, 3, t, 7, 5, representation)
+    if representation == "vmp":
+        mats = np.zeros_like(made.matrices)
+        mats[0, :, :7], mats[1, :, :5] = gaussian_basis(phase, 7), gaussian_basis(phase, 5)
+        made = Basis(phase, mats, made.n_basis, made.joint_basis)
+    else:
+        made = Basis(phase, made.matrices, made.n_basis, made.joint_basis)
+    q = rng.normal(size=(3, t, 5)).cumsum(axis=1)
+    w = encode(q, made, lw, lc)
+    h, d = linear_reference(q[:, 0], q[:, -1], phase), second_difference(t)
+    for c in range(3):
+        for j in range(5):
+            r = made.joint_basis[j]
+            k = made.n_basis[r]
+            b = made.matrices[r, :, :k]
+            # min ||h + B w - q||^2 + lw ||w||^2 + lc ||D (h + B w)||^2 as one stacked float64 least-squares problem
+            lhs = np.vstack([b, np.sqrt(lw) * np.eye(k), np.sqrt(lc) * d @ b])
+            rhs = np.r_[q[c, :, j] - h[c, :, j], np.zeros(k), -np.sqrt(lc) * d @ h[c, :, j]]
+            ref = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
+            np.testing.assert_allclose(w[c, :k, j], ref, rtol=1e-7, atol=1e-7)
+            assert not w[c, k:, j].any()
+
+
 @pytest.mark.parametrize("device", devices())
 def test_decode_kernel_matches_numpy(device, robot):
     sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
