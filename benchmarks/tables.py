@@ -139,16 +139,12 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
-def compile_kernels(device: str | None) -> float:
-    """Compiles (or loads from Warp's kernel cache) every imported Warp module on ``device`` and the CPU, the
-    planner's guide workers' device; returns the seconds it took. Called before the first timed batch, so that no
-    trial's P.T. includes kernel compilation, which a fresh machine otherwise does at the first launch."""
-    import warp as wp
-
-    devices = sorted({resolve_device(device), "cpu"})
-    t0 = time.perf_counter()
-    wp.force_load(device=devices)
-    return time.perf_counter() - t0
+def compile_kernels(device: str | None, options: cw.PlanOptions | None = None, n_scenes: int = 1,
+                    baselines: bool = False) -> float:
+    """``cw.warm_up``: Warp modules compiled or loaded on ``device`` and the CPU, and the planner's worker processes
+    started, before the first timed batch, so that no trial's P.T. includes that setup (on a fresh machine, the
+    first launch would compile the kernels and the first batch would start the workers). Returns the seconds."""
+    return cw.warm_up(device, options, n_scenes, baselines)
 
 
 def setup_hash(scene) -> str:
@@ -309,9 +305,12 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
     todo = [(t, m, s) for t in args.tasks for m in args.methods for s in seeds if not log.done(t, m, s)]
     total = len(args.tasks) * len(args.methods) * args.trials
     if todo:
-        took = compile_kernels(args.device)
+        names = {m for _, m, _ in todo}
+        took = compile_kernels(args.device, options, max(batch_size(log.config, m) for m in names),
+                               baselines=any(METHODS[m].method != "camp" for m in names))
         if not args.quiet:
-            print(f"Warp kernels compiled or loaded in {took:.1f} s (before timing)", file=sys.stderr)
+            print(f"Warp kernels compiled or loaded and worker processes started in {took:.1f} s (before timing)",
+                  file=sys.stderr)
     with tqdm(total=total, initial=total - len(todo), unit="trial", file=sys.stderr, disable=args.quiet,
               dynamic_ncols=True) as bar:
         for (task, name), cell in itertools.groupby(todo, key=lambda x: x[:2]):

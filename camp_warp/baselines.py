@@ -20,7 +20,6 @@ searches repeat exactly when ``PlanOptions.guide_iterations`` replaces their tim
 
 from __future__ import annotations
 
-import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -40,7 +39,7 @@ from camp_warp.collision import (
 from camp_warp.device import resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.geometry import quat_to_mat
-from camp_warp.guides import MAIN_GUARD_HINT, RRTConnectSetup, scene_key
+from camp_warp.guides import MAIN_GUARD_HINT, RRTConnectSetup, scene_key, start_pool, worker_count
 from camp_warp.io import mesh_planes, put_obstacles, put_robot
 from camp_warp.scenes.tasks import POSTURES
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Scene, ValidationOptions
@@ -313,6 +312,13 @@ def _pool(nproc: int, slots: int):
     return _POOLS[nproc]
 
 
+def start_workers(nproc: int) -> None:
+    """Starts the RRT-Connect worker pool of ``nproc`` processes (``guides.start_pool``); 1 or less: nothing."""
+    if nproc > 1:
+        pool, _, _ = _pool(nproc, 1)
+        start_pool(pool, nproc)
+
+
 def _run_searches(groups: list[list[_SearchJob]], processes: int | None) -> list[tuple[_SearchOutcome | None, int]]:
     """Runs every group's instances; per group the winning outcome (or None) and the number of instances that
     found a path. Deterministic (iteration-limited) runs: the lowest-numbered instance with a path wins and
@@ -320,7 +326,7 @@ def _run_searches(groups: list[list[_SearchJob]], processes: int | None) -> list
     jobs = [j for g in groups for j in g]
     if not jobs:
         return [(None, 0) for _ in groups]
-    nproc = processes or min(len(jobs), os.cpu_count() or 1)
+    nproc = worker_count(len(jobs), processes)
     outcomes: dict[int, _SearchOutcome] = {}
     if nproc <= 1:
         for g in groups:

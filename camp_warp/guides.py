@@ -299,18 +299,63 @@ def _line_worker(args):
     return retreat_line(*args)
 
 
-def _map(nproc: int, fn, jobs: list) -> list:
-    """``fn`` over ``jobs`` in a reused pool of ``nproc`` spawned worker processes."""
+def worker_count(n_jobs: int, processes: int | None) -> int:
+    """Worker processes for ``n_jobs`` searches: ``processes`` when set, else one per job up to the CPU count."""
+    return processes or min(n_jobs, os.cpu_count() or 1)
+
+
+def _ready(until: float) -> int:
+    """A warm-up job: loads what a worker's first search needs (OMPL, Warp and its CPU kernels), then waits until
+    ``until`` (``time.time()``) so that every worker of the pool takes one such job. Returns the worker's pid."""
+    import time
+
+    import warp as wp
+    from ompl import base, geometric  # noqa: F401
+
+    import camp_warp.collision  # noqa: F401  (the kernels of the state and edge checks)
+
+    wp.init()
+    wp.force_load(device="cpu")
+    time.sleep(max(0.0, until - time.time()))
+    return os.getpid()
+
+
+def start_pool(pool: ProcessPoolExecutor, nproc: int) -> set[int]:
+    """Starts all ``nproc`` workers of ``pool`` and loads their modules, so that no timed search pays for it.
+    Returns the pids of the workers that ran a warm-up job."""
+    import time
+
+    pids, hold = set(), 1.0
+    while len(pids) < nproc and hold <= 8.0:   # a worker slower to start than ``hold`` leaves its job to another
+        pids.update(pool.map(_ready, [time.time() + hold] * nproc))
+        hold *= 2
+    return pids
+
+
+def _pool(nproc: int) -> ProcessPoolExecutor:
     import multiprocessing as mp
-    from concurrent.futures.process import BrokenProcessPool
 
     if getattr(mp.current_process(), "_inheriting", False):
         # A spawned worker is importing the user's script, and the script plans at import time.
         raise CampError(MAIN_GUARD_HINT)
     if nproc not in _POOLS:
         _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
+    return _POOLS[nproc]
+
+
+def start_workers(nproc: int) -> None:
+    """Starts the guide worker pool of ``nproc`` processes (see ``start_pool``); 1 or less: nothing to start."""
+    if nproc > 1:
+        start_pool(_pool(nproc), nproc)
+
+
+def _map(nproc: int, fn, jobs: list) -> list:
+    """``fn`` over ``jobs`` in a reused pool of ``nproc`` spawned worker processes."""
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = _pool(nproc)
     try:
-        return list(_POOLS[nproc].map(fn, jobs))
+        return list(pool.map(fn, jobs))
     except BrokenProcessPool as e:
         _POOLS.pop(nproc).shutdown(wait=False)
         raise CampError(f"an arm-guide worker process died. {MAIN_GUARD_HINT}") from e
@@ -331,7 +376,7 @@ def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideRes
     """
     margins = guide_margins(options)
     ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
-    nproc = options.guide_processes or min(len(scenes) * options.n_guides, os.cpu_count() or 1)
+    nproc = worker_count(len(scenes) * options.n_guides, options.guide_processes)
     if nproc <= 1:
         lines = [_line_worker(e) for e in ends]
     else:

@@ -16,6 +16,7 @@ from typing import Sequence
 
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
@@ -86,6 +87,32 @@ def _violation(robot, ra, obs, scene_of, q) -> np.ndarray:
         worst = np.maximum(worst, np.maximum(-ds.numpy().reshape(c, -1).min(axis=1), 0.0))
     lim = np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
     return worst + lim
+
+
+def warm_up(device: str | None = None, options: PlanOptions | None = None, n_scenes: int = 1,
+            baselines: bool = False) -> float:
+    """Does the one-time setup of the first plan ahead of it; returns the seconds it took.
+
+    Compiles (or loads from Warp's kernel cache) every imported Warp module on ``device`` and on the CPU, the
+    device of the guide workers, and starts the arm-guide worker processes that ``plan_batch`` of ``n_scenes`` scenes
+    with ``options`` uses, each with OMPL and its kernels loaded; with ``baselines``, also the baselines' RRT-Connect
+    workers. Without it the first plan pays for these (on a fresh machine, seconds to minutes); benchmarks call it
+    before their first timed batch. MuJoCo-Warp's validation kernels compile at the first validation.
+    """
+    import warp as wp
+
+    from camp_warp import baselines as bl
+    from camp_warp.guides import start_workers, worker_count
+
+    options = options or PlanOptions()
+    n = checks.integer("n_scenes", n_scenes, low=1)
+    t0 = time.perf_counter()
+    wp.force_load(device=sorted({resolve_device(device), "cpu"}))
+    nproc = worker_count(n * options.n_guides, options.guide_processes)
+    start_workers(nproc)
+    if baselines:
+        bl.start_workers(nproc)
+    return time.perf_counter() - t0
 
 
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",

@@ -47,6 +47,21 @@ def test_guides_are_valid_and_reproducible():
         assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
 
 
+def test_warm_up_starts_every_worker_that_the_plan_then_uses():
+    from camp_warp import baselines, guides
+
+    opts = dataclasses.replace(SMALL, guide_processes=2)
+    assert cw.warm_up("cpu", opts, n_scenes=1, baselines=True) > 0
+    pools = [guides._POOLS[2], baselines._POOLS[2][0]]
+    started = [set(p._processes) for p in pools]
+    assert [len(s) for s in started] == [2, 2]
+    assert guides.start_pool(pools[0], 2) == started[0]   # each worker takes one warm-up job
+    plan_guides([cw.make_scene("multi_sphere_avoidance", 0)], opts)
+    assert set(pools[0]._processes) == started[0]          # the plan ran on the warmed workers, none new
+    with pytest.raises(cw.InputError, match="n_scenes"):
+        cw.warm_up("cpu", opts, n_scenes=0)
+
+
 @pytest.mark.parametrize("device", devices())
 def test_checker_reductions_match_float64_numpy(device):
     """The device-side reductions of the hand search's checker against float64 NumPy on the per-capsule and
