@@ -147,6 +147,20 @@ def compile_kernels(device: str | None, options: cw.PlanOptions | None = None, n
     return cw.warm_up(device, options, n_scenes, baselines)
 
 
+def code_hash(root: Path | None = None) -> str:
+    """The first 12 hex digits of a sha256 over the planner's source files (every ``*.py`` under ``root``, by
+    default the imported ``camp_warp`` package, with their paths): which code planned a trial, on machines that have
+    the package but no git history."""
+    import hashlib
+
+    root = Path(root or Path(cw.__file__).parent)
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*.py")):
+        if "__pycache__" not in f.parts:
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:12]
+
+
 def setup_hash(scene) -> str:
     """sha256 (hex) of a scene's start, goal and witness, rounded to 1e-9 rad: what ``obstacle_hash`` leaves out. The
     goal comes from IK, which a change far below a millimetre in its targets can move by milliradians."""
@@ -281,7 +295,7 @@ class TrialLog:
                       key=lambda t: t["seed"])
 
 
-def _record(task, method, scene, result, batch_time, batch_size, card) -> dict:
+def _record(task, method, scene, result, batch_time, batch_size, card, code) -> dict:
     failure = result.failure
     return {
         "task": task, "method": method, "seed": scene.seed, "scene": scene.obstacle_hash(),
@@ -292,7 +306,7 @@ def _record(task, method, scene, result, batch_time, batch_size, card) -> dict:
         "stage_times": {k: float(v) for k, v in result.stage_times.items()},
         "counts": {k: int(v) for k, v in result.counts.items()},
         "ntl": cw.normalized_trajectory_length(result.trajectory) if result.success else None,
-        "card": card,
+        "card": card, "code": code,
     }
 
 
@@ -304,6 +318,7 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
     seeds = range(args.first_seed, args.first_seed + args.trials)
     todo = [(t, m, s) for t in args.tasks for m in args.methods for s in seeds if not log.done(t, m, s)]
     total = len(args.tasks) * len(args.methods) * args.trials
+    code = code_hash()
     if todo:
         names = {m for _, m, _ in todo}
         took = compile_kernels(args.device, options, max(batch_size(log.config, m) for m in names),
@@ -325,7 +340,7 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
                 t0 = time.perf_counter()
                 results = cw.plan_batch(scenes, opts, method=m.method, device=args.device, baseline=baseline)
                 wall = time.perf_counter() - t0
-                log.add([_record(task, name, s, r, wall, len(chunk), card) for s, r in zip(scenes, results)])
+                log.add([_record(task, name, s, r, wall, len(chunk), card, code) for s, r in zip(scenes, results)])
                 bar.update(len(chunk))
 
 

@@ -324,10 +324,14 @@ def start_pool(pool: ProcessPoolExecutor, nproc: int) -> set[int]:
     """Starts all ``nproc`` workers of ``pool`` and loads their modules, so that no timed search pays for it.
     Returns the pids of the workers that ran a warm-up job."""
     import time
+    from concurrent.futures.process import BrokenProcessPool
 
     pids, hold = set(), 1.0
     while len(pids) < nproc and hold <= 8.0:   # a worker slower to start than ``hold`` leaves its job to another
-        pids.update(pool.map(_ready, [time.time() + hold] * nproc))
+        try:
+            pids.update(pool.map(_ready, [time.time() + hold] * nproc))
+        except BrokenProcessPool as e:
+            raise CampError(f"a worker process died while starting. {MAIN_GUARD_HINT}") from e
         hold *= 2
     return pids
 

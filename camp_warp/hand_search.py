@@ -62,6 +62,23 @@ class BatchChecker:
         within = np.all((q >= r.lower) & (q <= r.upper), axis=1)
         return within & (ok.numpy() != 0)
 
+    def nearest(self, targets: list[np.ndarray], nodes: list[np.ndarray]) -> list[np.ndarray]:
+        """Per block k: for each row of ``targets[k]`` (S_k, h), the index of the nearest row of ``nodes[k]``
+        (N_k >= 1, h) in the max norm, the first on ties; all blocks in one launch."""
+        dev = self.ra.device
+        sizes, counts = [len(t) for t in targets], [len(n) for n in nodes]
+        owner = np.repeat(np.arange(len(targets), dtype=np.int32), sizes)
+        best = wp.empty(int(sum(sizes)), dtype=int, device=dev)
+        launch(ks.nearest_node_kernel, dim=len(best),
+               inputs=[wp.array(np.concatenate(targets), dtype=wp.float64, device=dev),
+                       wp.array(owner, dtype=int, device=dev),
+                       wp.array(np.concatenate(nodes), dtype=wp.float64, device=dev),
+                       wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=int, device=dev),
+                       wp.array(np.asarray(counts, np.int32), dtype=int, device=dev)],
+               outputs=[best], device=dev)
+        self.launches += 1
+        return np.split(best.numpy().astype(int), np.cumsum(sizes)[:-1])
+
     def clearance(self, q: np.ndarray, scene_index: np.ndarray, capsules: np.ndarray) -> np.ndarray:
         """(B,) smallest environment distance of the selected capsules (a bool mask) for configurations q."""
         qd, item = self._put(q, scene_index)
@@ -141,13 +158,14 @@ OFFSET_SHARE = 0.5     # share of the samples that also move the arm offset (whe
 
 def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, layers, scene_of, lo, hi, step,
            bound, samples, checker):
-    """One growth sweep over all layers (away from the root) for the active guides; one check per layer.
+    """One growth sweep over all layers (away from the root) for the active guides; per layer, one launch finds
+    the nearest nodes of every guide's samples and one batched check tests them.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
-    tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node of the current
-    layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation, half the samples
-    also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the fingers (a fiber that
-    is empty at the guide itself), the search can still pass.
+    tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node
+    of the current layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation,
+    half the samples also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the
+    fingers (a fiber that is empty at the guide itself), the search can still pass.
     """
     n_layers = layers.shape[1]
     nh = lo.shape[0]
@@ -155,7 +173,10 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
     for layer in order:
         nxt = layer + 1 if tree.forward else layer - 1
-        batch_g, batch_parent, batch_x = [], [], []
+        interior = bound > 0 and nxt not in (0, n_layers - 1)
+        # Each guide's random draws first, in its own generator's order; then the nearest nodes of all guides in
+        # one launch; then each guide's samples.
+        draws = []
         for g in np.flatnonzero(active):
             cur = tree.nodes[g][layer]
             if not len(cur) or len(tree.nodes[g][nxt]) >= MAX_NODES_PER_LAYER:
@@ -169,12 +190,20 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
                 target[towards] = goal_nodes[rng.integers(0, len(goal_nodes), len(towards)), na:]
             else:
                 target[towards] = other.nodes[g][n_layers - 1 if tree.forward else 0][0, na:]
-            gap = np.abs(target[:, None, :] - cur[None, :, na:]).max(axis=2)
-            pidx = gap.argmin(axis=1)                           # nearest node of the layer
             stay = kind > 0.8                                   # small moves around a random node
-            pidx[stay] = rng.integers(0, len(cur), int(stay.sum()))
+            picked = rng.integers(0, len(cur), int(stay.sum()))
+            noise = rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
+            u = rng.random(samples) if interior else None
+            offset = rng.uniform(-0.5 * bound, 0.5 * bound, (int((u < OFFSET_SHARE).sum()), na)) if interior else None
+            draws.append((g, cur, target, kind, stay, picked, noise, u, offset))
+        if not draws:
+            continue
+        nearest = checker.nearest([d[2] for d in draws], [d[1][:, na:] for d in draws])
+        batch_g, batch_parent, batch_x, batch_px = [], [], [], []
+        for (g, cur, target, kind, stay, picked, noise, u, offset), pidx in zip(draws, nearest):
+            pidx[stay] = picked
             parent = cur[pidx]
-            target[stay] = parent[stay, na:] + rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
+            target[stay] = parent[stay, na:] + noise
             # A few hold the parent's hand: where the arm slides along a slot or tube, the posture that fits one
             # layer fits the next, while almost every random move in 16-D collides.
             hold = (kind > 0.75) & (kind <= 0.8)
@@ -187,11 +216,9 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             target[straight] = np.clip(0.0, lo, hi)
             x = parent.copy()
             x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
-            if bound > 0 and nxt not in (0, n_layers - 1):
-                u = rng.random(samples)
+            if interior:
                 move = u < OFFSET_SHARE
-                x[move, :na] = np.clip(x[move, :na] + rng.uniform(-0.5 * bound, 0.5 * bound, (int(move.sum()), na)),
-                                       -bound, bound)
+                x[move, :na] = np.clip(x[move, :na] + offset, -bound, bound)
                 # Some return to the guide itself: in a slot the guide's own arm is often the only one that fits,
                 # and an offset inherited from a roomier layer would keep the whole subtree off it.
                 x[u > 1.0 - OFFSET_SHARE / 2, :na] = 0.0
@@ -200,18 +227,16 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             batch_g.append(np.full(samples, g))
             batch_parent.append(pidx)
             batch_x.append(x)
-        if not batch_g:
-            continue
+            batch_px.append(parent)
         bg, bp, bx = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_x)
         ref = layers[bg, nxt]
         q = np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1)
         # Push the samples into the layer's fiber (hand joints, and the arm within its offset bound), then keep
         # the step bound.
-        free_arm = bound > 0 and nxt not in (0, n_layers - 1)
         raw = bx
-        q = checker.repel(q, scene_of[bg], np.arange(0 if free_arm else na, q.shape[1]))
-        parent_x = np.concatenate([tree.nodes[g][layer][p][None] for g, p in zip(bg, bp)])
-        bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if free_arm else bx[:, :na],
+        q = checker.repel(q, scene_of[bg], np.arange(0 if interior else na, q.shape[1]))
+        parent_x = np.concatenate(batch_px)
+        bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if interior else bx[:, :na],
                              np.clip(q[:, na:], parent_x[:, na:] - step, parent_x[:, na:] + step)], axis=1)
         ok = checker.free(np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1), scene_of[bg])
         # The push can overshoot between two close walls: a sample that was free before it stays as drawn.

@@ -74,3 +74,31 @@ def apply_move_kernel(
         scale = wp.min(1.0, max_step / norm)
     for j in range(n):
         q[b, j] = wp.clamp(q[b, j] + scale * move[b, j], lower[j], upper[j])
+
+
+@wp.kernel
+def nearest_node_kernel(
+    targets: wp.array2d(dtype=wp.float64),   # (S, h) sample targets of every guide
+    owner: wp.array(dtype=int),              # (S,) the guide (block) of each sample
+    nodes: wp.array2d(dtype=wp.float64),     # (N, h) the blocks' nodes, one block per guide
+    start: wp.array(dtype=int),              # (G,) first row of each block
+    count: wp.array(dtype=int),              # (G,) rows of each block (at least 1)
+    best: wp.array(dtype=int),               # (S,) out: index in its block of the node nearest each target
+):
+    # Nearest in the max norm over the h coordinates, the first one on ties: in float64, the same index NumPy's
+    # argmin of max(|target - node|) gives (subtraction is rounded alike, abs and max are exact).
+    s = wp.tid()
+    g = owner[s]
+    first = start[g]
+    pick = int(0)
+    low = wp.float64(0.0)
+    for i in range(count[g]):
+        gap = wp.float64(0.0)
+        for j in range(targets.shape[1]):
+            d = wp.abs(targets[s, j] - nodes[first + i, j])
+            if d > gap:
+                gap = d
+        if i == 0 or gap < low:
+            low = gap
+            pick = i
+    best[s] = pick

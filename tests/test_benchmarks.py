@@ -49,6 +49,7 @@ def test_table1_runs_and_prints_the_paper_beside_ours(table1):
         assert t["scene"] == scenes[t["seed"]].obstacle_hash()
         assert t["setup"] == tables.setup_hash(scenes[t["seed"]])
         assert t["task"] == "narrow_passage_traversal" and t["batch_size"] == 2 and t["card"].startswith("cpu")
+        assert t["code"] == tables.code_hash()
         assert t["planning_time"] >= 0 and isinstance(t["success"], bool)
         assert (t["failure"] is None) == t["success"] and (t["ntl"] is None) != t["success"]
     md = out.with_suffix(".md").read_text()
@@ -287,6 +288,22 @@ def test_summary_groups_trials_for_mean_and_std():
     one = tables.summarise(trials, group=10)
     assert one.sr_std is None and one.pt_std is None
     assert tables.summarise([], group=10) is None
+
+
+def test_code_hash_names_the_source_files_and_their_text(tmp_path):
+    (tmp_path / "pkg" / "sub").mkdir(parents=True)
+    (tmp_path / "pkg" / "a.py").write_text("x = 1\n")
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 2\n")
+    (tmp_path / "pkg" / "notes.txt").write_text("not code")
+    first = tables.code_hash(tmp_path / "pkg")
+    assert len(first) == 12 and int(first, 16) >= 0
+    (tmp_path / "pkg" / "notes.txt").write_text("changed, still not code")
+    assert tables.code_hash(tmp_path / "pkg") == first
+    (tmp_path / "pkg" / "sub" / "b.py").write_text("y = 3\n")
+    second = tables.code_hash(tmp_path / "pkg")
+    assert second != first
+    (tmp_path / "pkg" / "sub" / "b.py").rename(tmp_path / "pkg" / "b.py")   # the same text under another path
+    assert tables.code_hash(tmp_path / "pkg") not in (first, second)
 
 
 def test_summary_takes_the_pt_spread_over_batches_when_groups_share_one():

@@ -97,6 +97,32 @@ def test_checker_reductions_match_float64_numpy(device):
     np.testing.assert_array_equal(got[:, :robot.n_arm], q0[:, :robot.n_arm].astype(np.float32))
 
 
+@pytest.mark.parametrize("device", devices())
+def test_nearest_node_matches_numpy_argmin_with_ties(device):
+    """The hand search's nearest-node launch against NumPy's argmin of the max-norm gap, block by block: random
+    blocks of 1 to 40 nodes, with duplicated nodes and targets on a node, so that equal gaps occur."""
+    robot = cw.load_robot()
+    sc = cw.make_scene("wall_traversal", 0, robot=robot)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    rng = np.random.default_rng(3)
+    targets, nodes = [], []
+    for _ in range(25):
+        n = int(rng.integers(1, 41))
+        block = np.round(rng.uniform(-1, 1, (n, 16)), 1)          # coarse values: many equal gaps
+        block[rng.integers(0, n, n // 3)] = block[0]                # duplicated nodes
+        t = np.round(rng.uniform(-1, 1, (int(rng.integers(1, 65)), 16)), 1)
+        t[: len(t) // 4] = block[rng.integers(0, n, len(t) // 4)]   # targets on a node
+        targets.append(t)
+        nodes.append(block)
+    got = check.nearest(targets, nodes)
+    ties = 0
+    for t, b, k in zip(targets, nodes, got):
+        gap = np.abs(t[:, None, :] - b[None, :, :]).max(axis=2)
+        np.testing.assert_array_equal(k, gap.argmin(axis=1))
+        ties += int(((gap == gap.min(axis=1, keepdims=True)).sum(axis=1) > 1).sum())
+    assert ties > 20                                                # the first-on-ties rule was exercised
+
+
 def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
     start = np.r_[HOME_ARM, POSTURES["relaxed"]]
     goal = np.r_[HOME_ARM, POSTURES["flat"]]
