@@ -301,20 +301,26 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
                     attempts.append((g, layer, ia[i], l2, ib[j], a[i] + s * (b[j] - a[i])))
     if not attempts:
         return
-    ok_attempt = np.ones(len(attempts), bool)
-    # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included).
+    # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included), assembled for
+    # all bridges of one span at once.
+    spans = np.array([a[3] - a[1] for a in attempts])
     tests, owner, scen = [], [], []
-    for k, (g, layer, i, l2, j, mid) in enumerate(attempts):
-        chain = np.vstack([fw.nodes[g][layer][i][None], mid, bw.nodes[g][l2][j][None]])
-        q = np.concatenate([layers[g, layer: l2 + 1] + chain[:, :na], chain[:, na:]], axis=1)
-        pts = np.vstack([q[1:-1], 0.5 * (q[1:] + q[:-1])])
-        tests.append(pts)
-        owner.append(np.full(len(pts), k))
-        scen.append(np.full(len(pts), scene_of[g]))
+    for span in np.unique(spans):
+        picked = np.flatnonzero(spans == span)
+        chosen = [attempts[k] for k in picked]
+        g, first = np.array([a[0] for a in chosen]), np.array([a[1] for a in chosen])
+        start = np.stack([fw.nodes[a[0]][a[1]][a[2]] for a in chosen])
+        end = np.stack([bw.nodes[a[0]][a[3]][a[4]] for a in chosen])
+        chain = np.concatenate([start[:, None], np.stack([a[5] for a in chosen]), end[:, None]], axis=1)
+        arm = layers[g[:, None], first[:, None] + np.arange(span + 1)]       # (m, span + 1, n_arm)
+        q = np.concatenate([arm + chain[..., :na], chain[..., na:]], axis=2)
+        pts = np.concatenate([q[:, 1:-1], 0.5 * (q[:, 1:] + q[:, :-1])], axis=1)
+        tests.append(pts.reshape(-1, q.shape[2]))
+        owner.append(np.repeat(picked, pts.shape[1]))
+        scen.append(np.repeat(scene_of[g], pts.shape[1]))
     free = checker.free(np.concatenate(tests), np.concatenate(scen))
-    owner = np.concatenate(owner)
-    for k in np.unique(owner[~free]):
-        ok_attempt[k] = False
+    ok_attempt = np.ones(len(attempts), bool)
+    ok_attempt[np.concatenate(owner)[~free]] = False
     for k, (g, layer, i, l2, j, mid) in enumerate(attempts):
         if ok_attempt[k] and active[g]:
             found[g] = np.array(fw.trace(g, layer, i) + list(mid) + bw.trace(g, l2, j))
