@@ -134,8 +134,8 @@ class BaselineOptions:
 def _prepare(scenes: Sequence[Scene], options: PlanOptions | None, baseline: BaselineOptions | None):
     from camp_warp.planner import _check_inputs
 
-    options = options or PlanOptions()
-    baseline = baseline or BaselineOptions()
+    options = checks.settings("options", options, PlanOptions)
+    baseline = checks.settings("baseline", baseline, BaselineOptions)
     scenes = list(scenes)
     _check_inputs(scenes, options)
     return scenes, options, baseline

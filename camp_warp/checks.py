@@ -57,6 +57,17 @@ def seed(value, name: str = "seed") -> int:
     return integer(name, value, 0)
 
 
+def settings(name: str, value, cls):
+    """``value`` where it is a ``cls``, the defaults ``cls()`` for None; anything else is rejected (a dict or a
+    string would otherwise stand for the defaults, or fail later on a missing attribute)."""
+    if value is None:
+        return cls()
+    if not isinstance(value, cls):
+        raise InputError(f"{name} must be a {cls.__name__} (or None for the defaults), got {type(value).__name__} "
+                         f"{value!r}")
+    return value
+
+
 def fields(obj, rules: dict) -> None:
     """Applies ``rules`` (field name -> check taking (qualified name, value)) to a frozen dataclass in place."""
     cls = type(obj).__name__

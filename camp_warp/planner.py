@@ -104,7 +104,7 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     from camp_warp import baselines as bl
     from camp_warp.guides import start_workers, worker_count
 
-    options = options or PlanOptions()
+    options = checks.settings("options", options, PlanOptions)
     n = checks.integer("n_scenes", n_scenes, low=1)
     t0 = time.perf_counter()
     wp.force_load(device=sorted({resolve_device(device), "cpu"}))
@@ -134,7 +134,11 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
         passes it.
     """
-    options = options or PlanOptions()
+    from camp_warp.baselines import BaselineOptions
+
+    options = checks.settings("options", options, PlanOptions)
+    if baseline is not None:
+        checks.settings("baseline", baseline, BaselineOptions)
     if method not in METHODS:
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
     if devices is not None:

@@ -18,6 +18,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
 from camp_warp.io import check_q
@@ -258,7 +259,7 @@ def _per_configuration(vm: _ValidationModel, qpos: np.ndarray, device: str, marg
 
 def measure(scene: Scene, q, options: ValidationOptions | None = None, device: str | None = None):
     """Exact distances for configurations q (N, n): (environment (N,), self (N,)), each capped at the margin."""
-    options = options or ValidationOptions()
+    options = checks.settings("options", options, ValidationOptions)
     q = check_q(scene.robot, q).reshape(-1, scene.robot.n)
     vm = validation_model(scene, options.margin)
     qpos = qpos_from_q(scene.robot, q)
@@ -276,7 +277,7 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         options: densification, clearance, margin, duration and goal tolerance.
         device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
     """
-    options = options or ValidationOptions()
+    options = checks.settings("options", options, ValidationOptions)
     device = resolve_device(device)
     prepared = []
     for scene, trajectory in items:

@@ -357,6 +357,19 @@ def test_plan_options_reject_values_they_cannot_plan_with(change, message):
         dataclasses.replace(SMALL, **change)
 
 
+@pytest.mark.parametrize("call, message", [
+    (lambda s: cw.plan_batch([s], {"n_guides": 2}, device="cpu"), "options must be a PlanOptions"),
+    (lambda s: cw.plan(s, "fast", device="cpu"), "options must be a PlanOptions"),
+    (lambda s: cw.plan(s, SMALL, method="chomp", baseline={}, device="cpu"), "baseline must be a BaselineOptions"),
+    (lambda s: cw.plan(s, SMALL, baseline=SMALL, device="cpu"), "baseline must be a BaselineOptions"),
+    (lambda s: cw.warm_up("cpu", cw.ValidationOptions()), "options must be a PlanOptions"),
+])
+def test_settings_of_the_wrong_type_are_named_not_read_as_defaults(call, message):
+    # An empty dict used to stand for the defaults (``options or PlanOptions()``), a string failed on an attribute.
+    with pytest.raises(cw.InputError, match=message):
+        call(cw.make_scene("wall_traversal", 0))
+
+
 def test_plan_options_accept_numpy_scalars_and_store_builtins():
     o = cw.PlanOptions(n_guides=np.int64(4), learning_rate=np.float32(0.02), arm_relaxation=np.bool_(False),
                        time_limit=float("inf"), duration=5)

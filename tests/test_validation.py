@@ -166,6 +166,9 @@ def test_bad_input(robot):
         cw.validate(sc, bad, device="cpu")
     with pytest.raises(cw.InputError, match="margin"):
         cw.validate(sc, np.stack([sc.q_start] * 2), cw.ValidationOptions(clearance=0.05), device="cpu")
+    for wrong in ({}, {"clearance": 0.01}, cw.PlanOptions()):   # {} used to stand for the defaults
+        with pytest.raises(cw.InputError, match="options must be a ValidationOptions"):
+            cw.validate(sc, np.stack([sc.q_start] * 2), wrong, device="cpu")
 
 
 @pytest.mark.parametrize("change, message", [
