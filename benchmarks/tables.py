@@ -139,14 +139,6 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
-def compile_kernels(device: str | None, options: cw.PlanOptions | None = None, n_scenes: int = 1,
-                    baselines: bool = False) -> float:
-    """``cw.warm_up``: Warp modules compiled or loaded on ``device`` and the CPU, and the planner's worker processes
-    started, before the first timed batch, so that no trial's P.T. includes that setup (on a fresh machine, the
-    first launch would compile the kernels and the first batch would start the workers). Returns the seconds."""
-    return cw.warm_up(device, options, n_scenes, baselines)
-
-
 def code_hash(root: Path | None = None) -> str:
     """The first 12 hex digits of a sha256 over the planner's source files (every ``*.py`` under ``root``, by
     default the imported ``camp_warp`` package, with their paths): which code planned a trial, on machines that have
@@ -321,8 +313,9 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
     code = code_hash()
     if todo:
         names = {m for _, m, _ in todo}
-        took = compile_kernels(args.device, options, max(batch_size(log.config, m) for m in names),
-                               baselines=any(METHODS[m].method != "camp" for m in names))
+        # Kernels loaded and worker processes started before the first timed batch, so that no P.T. includes them.
+        took = cw.warm_up(args.device, options, max(batch_size(log.config, m) for m in names),
+                          baselines=any(METHODS[m].method != "camp" for m in names))
         if not args.quiet:
             print(f"Warp kernels compiled or loaded and worker processes started in {took:.1f} s (before timing)",
                   file=sys.stderr)

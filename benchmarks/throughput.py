@@ -64,7 +64,7 @@ def main(argv=None) -> str:
     total = len(a.tasks) * len(a.sizes) * len(counts)
     if todo:
         for device in pool[:max(counts)] if a.devices else [a.device]:
-            tables.compile_kernels(device, options, max(a.sizes))
+            cw.warm_up(device, options, max(a.sizes))
     with tqdm(total=total, initial=total - len(todo), unit="batch", file=sys.stderr, disable=a.quiet,
               dynamic_ncols=True) as bar:
         for task, n, k in todo:
