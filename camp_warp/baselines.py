@@ -31,6 +31,7 @@ import warp as wp
 
 from camp_warp import checks
 from camp_warp.collision import (
+    DistanceProbe,
     forward_kinematics_device,
     kinematics_numpy,
     self_distance_device,
@@ -159,21 +160,27 @@ class CapsuleChecker:
         self.margin, self.step, self.device = float(margin), float(step), device
         self.lever = lever_bounds(self.robot)
         self.calls = 0
+        # The searches' one-state and one-motion checks run on the CPU; there a probe keeps the arrays.
+        self._probe = DistanceProbe(self.ra, self.obs, self.robot.ncapsule, self.robot.npair) if device == "cpu" else None
 
     def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None):
         """Smallest obstacle distance (B,) and smallest self-pair distance (B,) of configurations q (B, n)."""
         r = self.robot
-        qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=self.device)
-        if scene_index is None:
-            item = wp.zeros(len(q), dtype=int, device=self.device)
-        else:
-            item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=self.device)
-        kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
-        ds, _ = self_distance_device(self.ra, kin, r.npair, False)
         self.calls += 1
-        own = ds.numpy().min(axis=1) if r.npair else np.full(len(q), np.inf)
-        return d.numpy().min(axis=1), own
+        if self._probe is not None:
+            d, ds = self._probe(q, scene_index)
+        else:
+            qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=self.device)
+            if scene_index is None:
+                item = wp.zeros(len(q), dtype=int, device=self.device)
+            else:
+                item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=self.device)
+            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
+            d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
+            ds, _ = self_distance_device(self.ra, kin, r.npair, False)
+            d, ds = d.numpy(), ds.numpy()
+        own = ds.min(axis=1) if r.npair else np.full(len(q), np.inf)
+        return d.min(axis=1), own
 
     def free(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> np.ndarray:
         q = np.atleast_2d(q)

@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
-from camp_warp.device import launch, resolve_device
+from camp_warp.device import LAUNCHES, launch, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.io import ObstacleArrays, RobotArrays, check_q, put_obstacles, put_robot
 from camp_warp.kernels import distance as kd
@@ -34,24 +34,29 @@ class Kinematics:
 
 def forward_kinematics_device(ra: RobotArrays, q: wp.array, ncapsule: int) -> Kinematics:
     """FK on device arrays: q (B, n) float32 -> ``Kinematics``."""
+    return _forward_kinematics(ra, q, ncapsule, False)[0]
+
+
+def _forward_kinematics(ra: RobotArrays, q: wp.array, ncapsule: int, record: bool) -> tuple[Kinematics, list]:
+    """The arrays of ``forward_kinematics_device`` and its two launches (recorded, not run, with ``record``)."""
     nb = q.shape[0]
     dev = ra.device
     xpos = wp.empty((nb, ra.nbody), dtype=wp.vec3, device=dev)
     xquat = wp.empty((nb, ra.nbody), dtype=wp.quat, device=dev)
     janchor = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
     jaxis = wp.zeros((nb, ra.n), dtype=wp.vec3, device=dev)
-    launch(kfk.fk_bodies_kernel,
+    bodies = launch(kfk.fk_bodies_kernel,
         dim=nb,
         inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
                 ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, q],
         outputs=[xpos, xquat, janchor, jaxis],
-        device=dev,
+        device=dev, record=record,
     )
     p0 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
     p1 = wp.empty((nb, ncapsule), dtype=wp.vec3, device=dev)
-    launch(kfk.capsules_kernel, dim=(nb, ncapsule), inputs=[ra.capsule_body, ra.capsule_p0, ra.capsule_p1,
-                                                                xpos, xquat], outputs=[p0, p1], device=dev)
-    return Kinematics(xpos, xquat, janchor, jaxis, p0, p1)
+    capsules = launch(kfk.capsules_kernel, dim=(nb, ncapsule), inputs=[ra.capsule_body, ra.capsule_p0, ra.capsule_p1,
+                      xpos, xquat], outputs=[p0, p1], device=dev, record=record)
+    return Kinematics(xpos, xquat, janchor, jaxis, p0, p1), [bodies, capsules]
 
 
 def _q_device(robot: Robot, q, device) -> tuple[wp.array, tuple[int, ...]]:
@@ -128,37 +133,89 @@ def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: 
 
 
 def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.array, kin: Kinematics,
-                          ncapsule: int, grad: bool):
-    """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n)."""
+                          ncapsule: int, grad: bool, record: bool = False):
+    """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n).
+    With ``record`` the launch is recorded, not run, and returned after the three arrays."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
     nearest = wp.empty((nb, ncapsule), dtype=int, device=dev)
     g = wp.empty((nb, ncapsule, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
-    launch(kd.world_distance_kernel,
+    cmd = launch(kd.world_distance_kernel,
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
                 obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
         outputs=[dist, nearest, g],
-        device=dev,
+        device=dev, record=record,
     )
-    return dist, nearest, g
+    return (dist, nearest, g, cmd) if record else (dist, nearest, g)
 
 
-def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool):
+def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool, record: bool = False):
+    """Launch over (B, npair): distances (B, npair), gradient (B, npair, n); with ``record`` as above (the launch is
+    None where the robot has no self pairs)."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, npair), dtype=float, device=dev)
     g = wp.empty((nb, npair, ra.n) if grad else (1, 1, 1), dtype=float, device=dev)
+    cmd = None
     if npair:
-        launch(kd.self_distance_kernel,
+        cmd = launch(kd.self_distance_kernel,
             dim=(nb, npair),
             inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs, kin.p0, kin.p1,
                     kin.janchor, kin.jaxis, int(grad)],
             outputs=[dist, g],
-            device=dev,
+            device=dev, record=record,
         )
-    return dist, g
+    return (dist, g, cmd) if record else (dist, g)
+
+
+class DistanceProbe:
+    """Smallest-distance queries of many small batches on the CPU, for the searches' state and motion checks.
+
+    OMPL asks for one state or one short motion at a time, and allocating the arrays and packing the arguments of
+    four launches cost several times the kernels themselves. A probe keeps its arrays between calls (grown when a
+    batch needs more rows) and replays the recorded launches over the first B rows. Same kernels, same inputs:
+    the distances are those of ``forward_kinematics_device``, ``world_distance_device`` and
+    ``self_distance_device`` bit for bit.
+    """
+
+    def __init__(self, ra: RobotArrays, obs: ObstacleArrays, ncapsule: int, npair: int, capacity: int = 64):
+        if ra.device != "cpu":
+            raise InputError(f"DistanceProbe works on Warp's cpu device, not {ra.device!r}")
+        self.ra, self.obs, self.ncapsule, self.npair = ra, obs, ncapsule, npair
+        self._allocate(capacity)
+
+    def _allocate(self, capacity: int) -> None:
+        ra = self.ra
+        self.capacity, self._rows = capacity, None
+        self._q = wp.zeros((capacity, ra.n), dtype=float, device="cpu")
+        self._item = wp.zeros(capacity, dtype=int, device="cpu")
+        kin, cmds = _forward_kinematics(ra, self._q, self.ncapsule, True)
+        world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.ncapsule, False, True)
+        own, _, scmd = self_distance_device(ra, kin, self.npair, False, True)
+        self._cmds = [(c, tail) for c, tail in zip(cmds + [wcmd, scmd], [(), (self.ncapsule,), (self.ncapsule,),
+                                                                         (self.npair,)]) if c is not None]
+        # On the CPU, .numpy() views the arrays' own memory: writes reach the kernels, results need no copy.
+        self._q_np, self._item_np = self._q.numpy(), self._item.numpy()
+        self._world_np, self._own_np = world.numpy(), own.numpy()
+
+    def __call__(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Obstacle distances (B, ncapsule) and self-pair distances (B, npair) of q (B, n), per scene index (default
+        0). The arrays are views that the next call overwrites."""
+        nb = len(q)
+        if nb > self.capacity:
+            self._allocate(max(nb, 2 * self.capacity))
+        self._q_np[:nb] = q
+        self._item_np[:nb] = 0 if scene_index is None else scene_index
+        if nb != self._rows:
+            for cmd, tail in self._cmds:
+                cmd.set_dim((nb,) + tail)
+            self._rows = nb
+        for cmd, _ in self._cmds:
+            cmd.launch()
+        LAUNCHES.add(len(self._cmds))
+        return self._world_np[:nb], self._own_np[:nb]
 
 
 def _scene_obstacles(scene: Scene, device: str) -> ObstacleArrays:

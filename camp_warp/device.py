@@ -53,7 +53,11 @@ class LaunchCounter:
 LAUNCHES = LaunchCounter()
 
 
-def launch(kernel, **kwargs) -> None:
-    """``wp.launch`` that is counted in ``LAUNCHES``."""
+def launch(kernel, record: bool = False, **kwargs):
+    """``wp.launch`` that is counted in ``LAUNCHES``; with ``record``, returns the recorded ``wp.Launch`` instead
+    of launching (its replays are counted by whoever replays it)."""
+    if record:
+        return wp.launch(kernel, record_cmd=True, **kwargs)
     LAUNCHES.add()
     wp.launch(kernel, **kwargs)
+    return None

@@ -124,58 +124,44 @@ def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolu
 
 
 class ArmChecker:
-    """Batched validity of arm configurations for one scene (hand at a fixed posture, fingers ignored)."""
+    """Batched validity of arm configurations for one scene (hand at a fixed posture, fingers ignored), on the CPU,
+    where the guide searches run."""
 
-    def __init__(self, scene: Scene, hand: np.ndarray, margin: float = 0.0, device: str = "cpu"):
+    def __init__(self, scene: Scene, hand: np.ndarray, margin: float = 0.0):
+        from camp_warp.collision import DistanceProbe
         from camp_warp.io import put_obstacles, put_robot
 
         self.scene = scene
         self.robot = scene.robot
         self.hand = np.asarray(hand, float)
         self.margin = margin
-        self.device = device
         mask = arm_capsule_mask(self.robot)
         self.caps = np.flatnonzero(mask)
         pairs = self.robot.self_pairs
         self.pairs = np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]])
-        self.ra = put_robot(self.robot, device)
-        self.obs = put_obstacles([scene.obstacles], device)
+        self.probe = DistanceProbe(put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"),
+                                   self.robot.ncapsule, self.robot.npair)
         self.calls = 0
+
+    def _distances(self, arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = np.empty((len(arm), self.robot.n), np.float32)
+        q[:, : self.robot.n_arm] = arm
+        q[:, self.robot.n_arm:] = self.hand
+        return self.probe(q)
 
     def clearance(self, arm: np.ndarray) -> np.ndarray:
         """(B,) smallest distance of the arm and palm capsules to the obstacles."""
-        import warp as wp
-
-        from camp_warp.collision import forward_kinematics_device, world_distance_device
-
-        q = np.empty((len(arm), self.robot.n), np.float32)
-        q[:, : self.robot.n_arm] = arm
-        q[:, self.robot.n_arm:] = self.hand
-        kin = forward_kinematics_device(self.ra, wp.array(q, dtype=float, device=self.device), self.robot.ncapsule)
-        item = wp.zeros(len(q), dtype=int, device=self.device)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
-        return d.numpy()[:, self.caps].min(axis=1)
+        return self._distances(arm)[0][:, self.caps].min(axis=1)
 
     def valid(self, arm: np.ndarray) -> np.ndarray:
         """(B,) bool for arm configurations (B, n_arm)."""
-        import warp as wp
-
-        from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
-
         arm = np.atleast_2d(arm)
-        q = np.empty((len(arm), self.robot.n), np.float32)
-        q[:, : self.robot.n_arm] = arm
-        q[:, self.robot.n_arm:] = self.hand
         within = np.all((arm >= self.robot.lower[: self.robot.n_arm]) & (arm <= self.robot.upper[: self.robot.n_arm]),
                         axis=1)
-        qd = wp.array(q, dtype=float, device=self.device)
-        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
-        item = wp.zeros(len(q), dtype=int, device=self.device)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
-        ds, _ = self_distance_device(self.ra, kin, self.robot.npair, False)
+        d, ds = self._distances(arm)
         self.calls += 1
-        env_ok = d.numpy()[:, self.caps].min(axis=1) > self.margin
-        own_ok = ds.numpy()[:, self.pairs].min(axis=1) > 0.0 if len(self.pairs) else np.ones(len(q), bool)
+        env_ok = d[:, self.caps].min(axis=1) > self.margin
+        own_ok = ds[:, self.pairs].min(axis=1) > 0.0 if len(self.pairs) else np.ones(len(arm), bool)
         return within & env_ok & own_ok
 
 

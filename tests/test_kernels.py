@@ -4,7 +4,8 @@ import pytest
 from conftest import devices, random_q
 
 import camp_warp as cw
-from camp_warp.collision import world_distance_batch
+from camp_warp.collision import DistanceProbe, world_distance_batch
+from camp_warp.io import put_obstacles, put_robot
 from camp_warp.geometry import segment_segment
 from camp_warp.robot import qpos_from_q, world_capsules_mujoco
 from camp_warp.types import Obstacle, Scene
@@ -157,6 +158,29 @@ def test_world_distance_batch_over_scenes(device, robot):
         np.testing.assert_allclose(d[s], ds, atol=1e-6)
         np.testing.assert_allclose(g[s], gs, atol=1e-6)
     assert not np.allclose(d[0], d[1])
+
+
+def test_distance_probe_equals_one_shot_launches(robot):
+    """The searches' probe (kept arrays, replayed launches) gives the one-shot functions' distances bit for bit,
+    over batches that shrink, grow past its capacity and mix scenes."""
+    rng = np.random.default_rng(10)
+    scenes = [Scene("test", s, robot, _random_obstacles(rng, n), np.zeros(22), np.zeros(22), np.zeros(22))
+              for s, n in enumerate((3, 6))]
+    probe = DistanceProbe(put_robot(robot, "cpu"), put_obstacles([s.obstacles for s in scenes], "cpu"),
+                          robot.ncapsule, robot.npair, capacity=4)
+    for k, nb in enumerate((1, 4, 3, 11, 2, 30, 1)):
+        q = random_q(robot, nb, seed=20 + k)
+        index = rng.integers(0, 2, nb)
+        world, own = probe(q, index)
+        assert world.shape == (nb, robot.ncapsule) and own.shape == (nb, robot.npair)
+        for s, scene in enumerate(scenes):
+            mine = index == s
+            if mine.any():
+                np.testing.assert_array_equal(world[mine], cw.world_distance(scene, q[mine], device="cpu"))
+        np.testing.assert_array_equal(own, cw.self_distance(robot, q, device="cpu"))
+    assert probe.capacity >= 30
+    world, _ = probe(q)      # no scene index: the first scene
+    np.testing.assert_array_equal(world, cw.world_distance(scenes[0], q, device="cpu"))
 
 
 def test_bad_configurations(robot):
