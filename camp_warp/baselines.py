@@ -161,7 +161,7 @@ class CapsuleChecker:
         self.lever = lever_bounds(self.robot)
         self.calls = 0
         # The searches' one-state and one-motion checks run on the CPU; there a probe keeps the arrays.
-        self._probe = DistanceProbe(self.ra, self.obs, self.robot.ncapsule, self.robot.npair) if device == "cpu" else None
+        self._probe = DistanceProbe(self.robot, self.ra, self.obs) if device == "cpu" else None
 
     def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None):
         """Smallest obstacle distance (B,) and smallest self-pair distance (B,) of configurations q (B, n)."""

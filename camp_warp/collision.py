@@ -151,9 +151,10 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
     return (dist, nearest, g, cmd) if record else (dist, nearest, g)
 
 
-def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool, record: bool = False):
+def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool, record: bool = False,
+                         pairs: wp.array | None = None):
     """Launch over (B, npair): distances (B, npair), gradient (B, npair, n); with ``record`` as above (the launch is
-    None where the robot has no self pairs)."""
+    None where there are no pairs). ``pairs``: the capsule pairs to measure (default: the robot's self pairs)."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, npair), dtype=float, device=dev)
@@ -162,7 +163,8 @@ def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: boo
     if npair:
         cmd = launch(kd.self_distance_kernel,
             dim=(nb, npair),
-            inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs, kin.p0, kin.p1,
+            inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs if pairs is None else pairs,
+                    kin.p0, kin.p1,
                     kin.janchor, kin.jaxis, int(grad)],
             outputs=[dist, g],
             device=dev, record=record,
@@ -178,12 +180,23 @@ class DistanceProbe:
     batch needs more rows) and replays the recorded launches over the first B rows. Same kernels, same inputs:
     the distances are those of ``forward_kinematics_device``, ``world_distance_device`` and
     ``self_distance_device`` bit for bit.
+
+    Args:
+        robot: the robot; ``ra`` and ``obs`` its arrays and the scenes' obstacles, on the CPU.
+        capsules: measure the first this many capsules against the obstacles (default: all).
+        pairs: indices of the robot's self pairs to measure (default: all).
     """
 
-    def __init__(self, ra: RobotArrays, obs: ObstacleArrays, ncapsule: int, npair: int, capacity: int = 64):
+    def __init__(self, robot: Robot, ra: RobotArrays, obs: ObstacleArrays, capsules: int | None = None,
+                 pairs: np.ndarray | None = None, capacity: int = 64):
         if ra.device != "cpu":
             raise InputError(f"DistanceProbe works on Warp's cpu device, not {ra.device!r}")
-        self.ra, self.obs, self.ncapsule, self.npair = ra, obs, ncapsule, npair
+        self.ra, self.obs, self.ncapsule = ra, obs, robot.ncapsule
+        self.nworld = robot.ncapsule if capsules is None else int(capsules)
+        chosen = robot.self_pairs if pairs is None else robot.self_pairs[np.asarray(pairs, int)]
+        self.npair = len(chosen)
+        self._pairs = wp.array(np.ascontiguousarray(chosen, np.int32), dtype=wp.vec2i, device="cpu") \
+            if self.npair else None
         self._allocate(capacity)
 
     def _allocate(self, capacity: int) -> None:
@@ -192,17 +205,17 @@ class DistanceProbe:
         self._q = wp.zeros((capacity, ra.n), dtype=float, device="cpu")
         self._item = wp.zeros(capacity, dtype=int, device="cpu")
         kin, cmds = _forward_kinematics(ra, self._q, self.ncapsule, True)
-        world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.ncapsule, False, True)
-        own, _, scmd = self_distance_device(ra, kin, self.npair, False, True)
-        self._cmds = [(c, tail) for c, tail in zip(cmds + [wcmd, scmd], [(), (self.ncapsule,), (self.ncapsule,),
+        world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.nworld, False, True)
+        own, _, scmd = self_distance_device(ra, kin, self.npair, False, True, self._pairs)
+        self._cmds = [(c, tail) for c, tail in zip(cmds + [wcmd, scmd], [(), (self.ncapsule,), (self.nworld,),
                                                                          (self.npair,)]) if c is not None]
         # On the CPU, .numpy() views the arrays' own memory: writes reach the kernels, results need no copy.
         self._q_np, self._item_np = self._q.numpy(), self._item.numpy()
         self._world_np, self._own_np = world.numpy(), own.numpy()
 
     def __call__(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Obstacle distances (B, ncapsule) and self-pair distances (B, npair) of q (B, n), per scene index (default
-        0). The arrays are views that the next call overwrites."""
+        """Obstacle distances (B, capsules) and self-pair distances (B, pairs) of q (B, n), per scene index
+        (default 0). The arrays are views that the next call overwrites."""
         nb = len(q)
         if nb > self.capacity:
             self._allocate(max(nb, 2 * self.capacity))

@@ -138,9 +138,10 @@ class ArmChecker:
         mask = arm_capsule_mask(self.robot)
         self.caps = np.flatnonzero(mask)
         pairs = self.robot.self_pairs
-        self.pairs = np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]])
-        self.probe = DistanceProbe(put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"),
-                                   self.robot.ncapsule, self.robot.npair)
+        # Only the arm and palm are measured: obstacle distances up to the last of their capsules, and their pairs.
+        self.probe = DistanceProbe(self.robot, put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"),
+                                   capsules=int(self.caps[-1]) + 1 if len(self.caps) else 0,
+                                   pairs=np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]]))
         self.calls = 0
 
     def _distances(self, arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -161,7 +162,7 @@ class ArmChecker:
         d, ds = self._distances(arm)
         self.calls += 1
         env_ok = d[:, self.caps].min(axis=1) > self.margin
-        own_ok = ds[:, self.pairs].min(axis=1) > 0.0 if len(self.pairs) else np.ones(len(arm), bool)
+        own_ok = ds.min(axis=1) > 0.0 if ds.shape[1] else np.ones(len(arm), bool)
         return within & env_ok & own_ok
 
 

@@ -166,8 +166,9 @@ def test_distance_probe_equals_one_shot_launches(robot):
     rng = np.random.default_rng(10)
     scenes = [Scene("test", s, robot, _random_obstacles(rng, n), np.zeros(22), np.zeros(22), np.zeros(22))
               for s, n in enumerate((3, 6))]
-    probe = DistanceProbe(put_robot(robot, "cpu"), put_obstacles([s.obstacles for s in scenes], "cpu"),
-                          robot.ncapsule, robot.npair, capacity=4)
+    ra, obs = put_robot(robot, "cpu"), put_obstacles([s.obstacles for s in scenes], "cpu")
+    probe = DistanceProbe(robot, ra, obs, capacity=4)
+    part = DistanceProbe(robot, ra, obs, capsules=5, pairs=np.arange(3, robot.npair, 4), capacity=4)
     for k, nb in enumerate((1, 4, 3, 11, 2, 30, 1)):
         q = random_q(robot, nb, seed=20 + k)
         index = rng.integers(0, 2, nb)
@@ -177,7 +178,11 @@ def test_distance_probe_equals_one_shot_launches(robot):
             mine = index == s
             if mine.any():
                 np.testing.assert_array_equal(world[mine], cw.world_distance(scene, q[mine], device="cpu"))
-        np.testing.assert_array_equal(own, cw.self_distance(robot, q, device="cpu"))
+        own_ref = cw.self_distance(robot, q, device="cpu")
+        np.testing.assert_array_equal(own, own_ref)
+        world_part, own_part = part(q, index)           # a subset: the same numbers for the chosen columns
+        np.testing.assert_array_equal(world_part, world[:, :5])
+        np.testing.assert_array_equal(own_part, own_ref[:, 3::4])
     assert probe.capacity >= 30
     world, _ = probe(q)      # no scene index: the first scene
     np.testing.assert_array_equal(world, cw.world_distance(scenes[0], q, device="cpu"))
