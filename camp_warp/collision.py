@@ -164,8 +164,7 @@ def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: boo
         cmd = launch(kd.self_distance_kernel,
             dim=(nb, npair),
             inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs if pairs is None else pairs,
-                    kin.p0, kin.p1,
-                    kin.janchor, kin.jaxis, int(grad)],
+                    kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
             outputs=[dist, g],
             device=dev, record=record,
         )
@@ -204,11 +203,13 @@ class DistanceProbe:
         self.capacity, self._rows = capacity, None
         self._q = wp.zeros((capacity, ra.n), dtype=float, device="cpu")
         self._item = wp.zeros(capacity, dtype=int, device="cpu")
-        kin, cmds = _forward_kinematics(ra, self._q, self.ncapsule, True)
+        kin, (bodies, capsules) = _forward_kinematics(ra, self._q, self.ncapsule, True)
         world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.nworld, False, True)
         own, _, scmd = self_distance_device(ra, kin, self.npair, False, True, self._pairs)
-        self._cmds = [(c, tail) for c, tail in zip(cmds + [wcmd, scmd], [(), (self.ncapsule,), (self.nworld,),
-                                                                         (self.npair,)]) if c is not None]
+        # Each launch with the trailing dimensions of its grid; the leading one is the batch.
+        self._cmds = [(bodies, ()), (capsules, (self.ncapsule,)), (wcmd, (self.nworld,))]
+        if scmd is not None:
+            self._cmds.append((scmd, (self.npair,)))
         # On the CPU, .numpy() views the arrays' own memory: writes reach the kernels, results need no copy.
         self._q_np, self._item_np = self._q.numpy(), self._item.numpy()
         self._world_np, self._own_np = world.numpy(), own.numpy()
