@@ -133,9 +133,10 @@ def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: 
 
 
 def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.array, kin: Kinematics,
-                          ncapsule: int, grad: bool, record: bool = False):
+                          ncapsule: int, grad: bool, record: bool = False, grad_below: float = np.inf):
     """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n).
-    With ``record`` the launch is recorded, not run, and returned after the three arrays."""
+    With ``record`` the launch is recorded, not run, and returned after the three arrays. The gradient rows of
+    capsules at least ``grad_below`` away are left unwritten, for a caller that reads only those below it."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
@@ -144,7 +145,8 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
     cmd = launch(kd.world_distance_kernel,
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
-                obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
+                obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad),
+                float(grad_below)],
         outputs=[dist, nearest, g],
         device=dev, record=record,
     )
@@ -152,9 +154,10 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
 
 
 def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: bool, record: bool = False,
-                         pairs: wp.array | None = None):
+                         pairs: wp.array | None = None, grad_below: float = np.inf):
     """Launch over (B, npair): distances (B, npair), gradient (B, npair, n); with ``record`` as above (the launch is
-    None where there are no pairs). ``pairs``: the capsule pairs to measure (default: the robot's self pairs)."""
+    None where there are no pairs). ``pairs``: the capsule pairs to measure (default: the robot's self pairs). The
+    gradient rows of pairs at least ``grad_below`` apart are left unwritten, as above."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, npair), dtype=float, device=dev)
@@ -164,7 +167,7 @@ def self_distance_device(ra: RobotArrays, kin: Kinematics, npair: int, grad: boo
         cmd = launch(kd.self_distance_kernel,
             dim=(nb, npair),
             inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, ra.pairs if pairs is None else pairs,
-                    kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad)],
+                    kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad), float(grad_below)],
             outputs=[dist, g],
             device=dev, record=record,
         )

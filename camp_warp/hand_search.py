@@ -102,12 +102,14 @@ class BatchChecker:
         mask[joints] = 1
         movable = wp.array(mask, dtype=int, device=dev)
         move = wp.empty((len(q), r.n), dtype=float, device=dev)
+        self_margin = 0.002
         for _ in range(iterations):
+            # The penalty reads the gradient only of the distances below its margins: the rest are not computed.
             kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True)
-            ds, gs = self_distance_device(self.ra, kin, r.npair, True)
+            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin)
+            ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
             launch(ks.penalty_move_kernel, dim=(len(q), r.n),
-                   inputs=[d, g, margin, ds, gs, r.npair, 0.002, movable], outputs=[move], device=dev)
+                   inputs=[d, g, margin, ds, gs, r.npair, self_margin, movable], outputs=[move], device=dev)
             launch(ks.apply_move_kernel, dim=len(q), inputs=[qd, move, max_step, self._lower, self._upper],
                    device=dev)
             self.launches += 6

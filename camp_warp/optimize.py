@@ -115,7 +115,7 @@ class TrajectoryOptimizer:
         kin = self._kin = self._penalty()
         launch(kt.waypoint_grad_kernel, dim=(c, t, n),
                   inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
-                          self.vmax_step, self.cand_weights, self.q, self.q_raw, *self.wrench, kin.janchor,
+                          self.vmax_step, self.cand_weights, self.q, self.q_raw, self.penalty, *self.wrench, kin.janchor,
                           kin.jaxis],
                   outputs=[self.qgrad], device=self.device)
         launch(kt.weight_grad_kernel, dim=self.w.shape,

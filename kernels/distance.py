@@ -5,6 +5,10 @@ obstacle's signed distance function, minus the radius. For spheres, capsules and
 form; for boxes and cylinders the SDF along the segment is convex, and a golden-section search finds it. The
 gradient with respect to joint k follows from the envelope theorem: n . dp/dq_k at the closest point p, with n the
 SDF gradient there, and dp/dq_k = axis_k x (p - anchor_k) for a hinge, axis_k for a slide.
+
+The search costs 44 SDF values per box, cylinder or mesh; one value at the segment's midpoint bounds the result
+(``obstacle_bound``), so the nearest-obstacle search and the optimiser's penalty skip the obstacles that cannot
+matter, with a slack that keeps every result the same bit for bit.
 """
 
 import warp as wp
@@ -20,6 +24,9 @@ OBS_MESH = wp.constant(5)
 JOINT_HINGE = wp.constant(3)
 GOLDEN_ITERATIONS = wp.constant(40)
 FAR = wp.constant(1.0e10)
+# [m] An obstacle is skipped only where its distance bound clears the one it must beat by this much, far more
+# than float32 rounding and the golden-section search's bracket, so that skipping never changes a result.
+BOUND_SLACK = wp.constant(1.0e-3)
 
 
 @wp.struct
@@ -170,6 +177,33 @@ def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3, planes: wp.array(dtype=wp.
     return sdf_cylinder(p, size[0], size[1])
 
 
+@wp.struct
+class ObstacleBound:
+    low: float       # the segment's signed distance to the obstacle is at least this
+    high: float      # ... and at most this
+    bounded: int     # 0 for spheres, capsules and planes (closed form anyway): low and high are -FAR and FAR
+
+
+@wp.func
+def obstacle_bound(a: wp.vec3, b: wp.vec3, otype: int, opos: wp.vec3, oquat: wp.quat, size: wp.vec3,
+                   planes: wp.array(dtype=wp.vec4), pstart: int, pend: int) -> ObstacleBound:
+    """Bounds on segment a-b's signed distance to a box, cylinder or convex mesh from one SDF value, where the
+    golden-section search takes 44: the SDF is 1-Lipschitz, so its minimum over the segment lies within half the
+    segment's length below its value f at the midpoint, and at most f."""
+    out = ObstacleBound()
+    out.low = -FAR
+    out.high = FAR
+    out.bounded = 0
+    if otype == OBS_BOX or otype == OBS_CYLINDER or otype == OBS_MESH:
+        la = wp.quat_rotate_inv(oquat, a - opos)
+        lb = wp.quat_rotate_inv(oquat, b - opos)
+        f = _local_sdf(0.5 * (la + lb), otype, size, planes, pstart, pend)
+        out.low = f - 0.5 * wp.length(lb - la)
+        out.high = f
+        out.bounded = 1
+    return out
+
+
 @wp.func
 def segment_obstacle(
     a: wp.vec3,
@@ -282,20 +316,33 @@ def world_distance_kernel(
     janchor_in: wp.array2d(dtype=wp.vec3),
     jaxis_in: wp.array2d(dtype=wp.vec3),
     compute_grad: int,
+    grad_below: float,
     # Data out:
     dist_out: wp.array2d(dtype=float),
     obstacle_out: wp.array2d(dtype=int),
     grad_out: wp.array3d(dtype=float),
 ):
-    """Per (item, capsule): signed distance to the nearest obstacle of the item's scene, and d dist / d q."""
+    """Per (item, capsule): signed distance to the nearest obstacle of the item's scene, and d dist / d q. The
+    gradient rows of capsules at least ``grad_below`` away are not written: a penalty that ends at that distance
+    reads no more, and on the CPU writing them cost more than the distances."""
     i, c = wp.tid()
     s = item_scene[i]
     a = p0_in[i, c]
     b = p1_in[i, c]
+    # The nearest obstacle is at most ``high`` away; one whose lower bound is beyond it, or beyond the nearest
+    # found so far, cannot be the first nearest and is not measured.
+    high = float(FAR)
+    for o in range(obs_start[s], obs_start[s + 1]):
+        high = wp.min(high, obstacle_bound(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                                           obs_plane_start[o], obs_plane_start[o + 1]).high)
     best = SegmentHit()
     best.dist = FAR
     best_o = int(-1)
     for o in range(obs_start[s], obs_start[s + 1]):
+        bound = obstacle_bound(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                               obs_plane_start[o], obs_plane_start[o + 1])
+        if bound.bounded != 0 and bound.low - BOUND_SLACK > wp.min(high, best.dist):
+            continue
         hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
                                obs_plane_start[o], obs_plane_start[o + 1])
         if hit.dist < best.dist:
@@ -304,7 +351,7 @@ def world_distance_kernel(
     r = capsule_radius[c]
     dist_out[i, c] = best.dist - r
     obstacle_out[i, c] = best_o
-    if compute_grad != 0:
+    if compute_grad != 0 and best.dist - r < grad_below:
         body = capsule_body[c]
         for k in range(q_type.shape[0]):
             g = float(0.0)
@@ -327,11 +374,13 @@ def self_distance_kernel(
     janchor_in: wp.array2d(dtype=wp.vec3),
     jaxis_in: wp.array2d(dtype=wp.vec3),
     compute_grad: int,
+    grad_below: float,
     # Data out:
     dist_out: wp.array2d(dtype=float),
     grad_out: wp.array3d(dtype=float),
 ):
-    """Per (item, self pair): signed distance between the two capsules, and its gradient."""
+    """Per (item, self pair): signed distance between the two capsules, and its gradient; the gradient rows of pairs
+    at least ``grad_below`` apart are not written."""
     i, k = wp.tid()
     ca = pairs[k][0]
     cb = pairs[k][1]
@@ -340,7 +389,7 @@ def self_distance_kernel(
     pb = hit.point_b
     n = hit.normal
     dist_out[i, k] = hit.dist
-    if compute_grad != 0:
+    if compute_grad != 0 and hit.dist < grad_below:
         body_a = capsule_body[ca]
         body_b = capsule_body[cb]
         for j in range(q_type.shape[0]):

@@ -7,7 +7,7 @@ No atomics: every output element is written by exactly one thread, so results ar
 
 import warp as wp
 
-from camp_warp.kernels.distance import JOINT_HINGE, capsule_pair, segment_obstacle
+from camp_warp.kernels.distance import BOUND_SLACK, JOINT_HINGE, capsule_pair, obstacle_bound, segment_obstacle
 
 wp.set_module_options({"enable_backward": False})
 
@@ -83,6 +83,11 @@ def wrench_kernel(
         a = p0_in[i, k]
         b = p1_in[i, k]
         for o in range(obs_start[s], obs_start[s + 1]):
+            # An obstacle surely beyond the margin adds nothing.
+            bound = obstacle_bound(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                                   obs_plane_start[o], obs_plane_start[o + 1])
+            if bound.bounded != 0 and bound.low - BOUND_SLACK > margin + capsule_radius[k]:
+                continue
             hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
                                    obs_plane_start[o], obs_plane_start[o + 1])
             d = hit.dist - capsule_radius[k]
@@ -144,6 +149,7 @@ def waypoint_grad_kernel(
     # Data in:
     q_in: wp.array3d(dtype=float),
     q_raw_in: wp.array3d(dtype=float),
+    penalty_in: wp.array2d(dtype=float),
     force_a_in: wp.array2d(dtype=wp.vec3),
     moment_a_in: wp.array2d(dtype=wp.vec3),
     force_b_in: wp.array2d(dtype=wp.vec3),
@@ -186,6 +192,11 @@ def waypoint_grad_kernel(
     axis = jaxis_in[item, j]
     col = float(0.0)
     for k in range(force_a_in.shape[1]):
+        # A slot without penalty has no distance below the margin ((margin - d)^2 is at least a float32 spacing
+        # squared, far from underflow for any margin above 1e-15 m), so its wrench is zero, and adding its zero
+        # rate would leave the sum as it is: skipping it changes no bit.
+        if penalty_in[item, k] <= 0.0:
+            continue
         if k < ncap:
             if body_dofs[capsule_body[k], j] != wp.uint8(0):
                 col += _wrench_rate(force_a_in[item, k], moment_a_in[item, k], jt, anchor, axis)

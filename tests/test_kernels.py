@@ -1,6 +1,7 @@
 import mujoco
 import numpy as np
 import pytest
+import warp as wp
 from conftest import devices, random_q
 
 import camp_warp as cw
@@ -186,6 +187,66 @@ def test_distance_probe_equals_one_shot_launches(robot):
     assert probe.capacity >= 30
     world, _ = probe(q)      # no scene index: the first scene
     np.testing.assert_array_equal(world, cw.world_distance(scenes[0], q, device="cpu"))
+
+
+def _spread_obstacles(rng, n):
+    """Boxes, cylinders, convex meshes and spheres around the arm's reach: most far from a given capsule, some
+    near, some overlapping it."""
+    import trimesh
+
+    obs = []
+    for k in range(n):
+        t = ("box", "cylinder", "mesh", "sphere")[k % 4]
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        pos = rng.uniform([-0.8, -0.8, -0.1], [0.8, 0.8, 1.0])
+        if t == "mesh":
+            hull = trimesh.convex.convex_hull(rng.uniform(-0.12, 0.12, (12, 3)))
+            obs.append(Obstacle(t, pos, quat, np.zeros(3), f"o{k}", vertices=hull.vertices, faces=hull.faces))
+            continue
+        size = {"box": rng.uniform(0.02, 0.3, 3), "cylinder": [rng.uniform(0.02, 0.15), rng.uniform(0.02, 0.3), 0],
+                "sphere": [rng.uniform(0.03, 0.12), 0, 0]}[t]
+        obs.append(Obstacle(t, pos, quat, np.asarray(size, float), f"o{k}"))
+    return tuple(obs)
+
+
+def test_skipped_obstacles_change_no_distance(robot):
+    """The nearest-obstacle search skips obstacles whose cheap bound is beyond the nearest: with many obstacles,
+    each capsule's distance and gradient are those of its nearest obstacle alone, bit for bit (the first on ties)."""
+    rng = np.random.default_rng(11)
+    obstacles = _spread_obstacles(rng, 16)
+    q = random_q(robot, 48, seed=12)
+    zero = np.zeros(22)
+    d, g = cw.world_distance(Scene("test", 0, robot, obstacles, zero, zero, zero), q, device="cpu", grad=True)
+    alone = [cw.world_distance(Scene("test", 0, robot, (o,), zero, zero, zero), q, device="cpu", grad=True)
+             for o in obstacles]
+    d_alone = np.stack([a[0] for a in alone])                 # (obstacles, B, ncapsule)
+    nearest = np.argmin(d_alone, axis=0)
+    np.testing.assert_array_equal(d, d_alone.min(axis=0))
+    g_alone = np.stack([a[1] for a in alone])
+    np.testing.assert_array_equal(g, np.take_along_axis(g_alone, nearest[None, ..., None], axis=0)[0])
+    assert len(np.unique(nearest)) > 8 and (d < 0).any()     # many obstacles are someone's nearest; some overlap
+
+
+def test_gradient_rows_below_a_distance(robot):
+    """With ``grad_below``, the gradient rows of the distances below it are the full gradient's, bit for bit (the
+    hand search's push reads no others)."""
+    from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
+
+    rng = np.random.default_rng(13)
+    scene = Scene("test", 0, robot, _spread_obstacles(rng, 8), np.zeros(22), np.zeros(22), np.zeros(22))
+    ra, obs = put_robot(robot, "cpu"), put_obstacles([scene.obstacles], "cpu")
+    q = random_q(robot, 64, seed=14)
+    kin = forward_kinematics_device(ra, wp.array(q.astype(np.float32), dtype=float, device="cpu"), robot.ncapsule)
+    item = wp.zeros(len(q), dtype=int, device="cpu")
+    d, _, g = world_distance_device(ra, obs, item, kin, robot.ncapsule, True)
+    _, _, g_part = world_distance_device(ra, obs, item, kin, robot.ncapsule, True, grad_below=0.05)
+    ds, gs = self_distance_device(ra, kin, robot.npair, True)
+    _, gs_part = self_distance_device(ra, kin, robot.npair, True, grad_below=0.002)
+    near, near_self = d.numpy() < 0.05, ds.numpy() < 0.002
+    assert 0 < near.sum() < near.size and 0 < near_self.sum() < near_self.size
+    np.testing.assert_array_equal(g_part.numpy()[near], g.numpy()[near])
+    np.testing.assert_array_equal(gs_part.numpy()[near_self], gs.numpy()[near_self])
 
 
 def test_bad_configurations(robot):
