@@ -133,10 +133,13 @@ def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: 
 
 
 def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.array, kin: Kinematics,
-                          ncapsule: int, grad: bool, record: bool = False, grad_below: float = np.inf):
+                          ncapsule: int, grad: bool, record: bool = False, grad_below: float = np.inf,
+                          exact_below: float = np.inf):
     """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n).
-    With ``record`` the launch is recorded, not run, and returned after the three arrays. The gradient rows of
-    capsules at least ``grad_below`` away are left unwritten, for a caller that reads only those below it."""
+    With ``record`` the launch is recorded, not run, and returned after the three arrays. For a caller that reads
+    only what lies below a margin: a distance above ``exact_below`` is only known to be above it (its nearest
+    obstacle and gradient row may be another's), and the gradient rows of capsules at least ``grad_below`` away
+    are left unwritten."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
@@ -146,7 +149,7 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
                 obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad),
-                float(grad_below)],
+                float(grad_below), float(exact_below)],
         outputs=[dist, nearest, g],
         device=dev, record=record,
     )
@@ -187,14 +190,17 @@ class DistanceProbe:
         robot: the robot; ``ra`` and ``obs`` its arrays and the scenes' obstacles, on the CPU.
         capsules: measure the first this many capsules against the obstacles (default: all).
         pairs: indices of the robot's self pairs to measure (default: all).
+        exact_below: obstacle distances above it are only known to be above it (``world_distance_device``), for
+            a check against that margin.
     """
 
     def __init__(self, robot: Robot, ra: RobotArrays, obs: ObstacleArrays, capsules: int | None = None,
-                 pairs: np.ndarray | None = None, capacity: int = 64):
+                 pairs: np.ndarray | None = None, capacity: int = 64, exact_below: float = np.inf):
         if ra.device != "cpu":
             raise InputError(f"DistanceProbe works on Warp's cpu device, not {ra.device!r}")
         self.ra, self.obs, self.ncapsule = ra, obs, robot.ncapsule
         self.nworld = robot.ncapsule if capsules is None else int(capsules)
+        self.exact_below = float(exact_below)
         chosen = robot.self_pairs if pairs is None else robot.self_pairs[np.asarray(pairs, int)]
         self.npair = len(chosen)
         self._pairs = wp.array(np.ascontiguousarray(chosen, np.int32), dtype=wp.vec2i, device="cpu") \
@@ -207,7 +213,8 @@ class DistanceProbe:
         self._q = wp.zeros((capacity, ra.n), dtype=float, device="cpu")
         self._item = wp.zeros(capacity, dtype=int, device="cpu")
         kin, (bodies, capsules) = _forward_kinematics(ra, self._q, self.ncapsule, True)
-        world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.nworld, False, True)
+        world, _, _, wcmd = world_distance_device(ra, self.obs, self._item, kin, self.nworld, False, True,
+                                                  exact_below=self.exact_below)
         own, _, scmd = self_distance_device(ra, kin, self.npair, False, True, self._pairs)
         # Each launch with the trailing dimensions of its grid; the leading one is the batch.
         self._cmds = [(bodies, ()), (capsules, (self.ncapsule,)), (wcmd, (self.nworld,))]

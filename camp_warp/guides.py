@@ -139,20 +139,27 @@ class ArmChecker:
         self.caps = np.flatnonzero(mask)
         pairs = self.robot.self_pairs
         # Only the arm and palm are measured: obstacle distances up to the last of their capsules, and their pairs.
-        self.probe = DistanceProbe(self.robot, put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"),
-                                   capsules=int(self.caps[-1]) + 1 if len(self.caps) else 0,
-                                   pairs=np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]]))
+        # The checks read only whether a distance clears the margin; ``clearance`` has its own exact probe.
+        self._probe_args = (self.robot, put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"))
+        self._probe_kw = dict(capsules=int(self.caps[-1]) + 1 if len(self.caps) else 0,
+                              pairs=np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]]))
+        self.probe = DistanceProbe(*self._probe_args, **self._probe_kw, exact_below=margin)
+        self._exact: DistanceProbe | None = None
         self.calls = 0
 
-    def _distances(self, arm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _distances(self, arm: np.ndarray, probe: DistanceProbe | None = None) -> tuple[np.ndarray, np.ndarray]:
         q = np.empty((len(arm), self.robot.n), np.float32)
         q[:, : self.robot.n_arm] = arm
         q[:, self.robot.n_arm:] = self.hand
-        return self.probe(q)
+        return (probe or self.probe)(q)
 
     def clearance(self, arm: np.ndarray) -> np.ndarray:
         """(B,) smallest distance of the arm and palm capsules to the obstacles."""
-        return self._distances(arm)[0][:, self.caps].min(axis=1)
+        from camp_warp.collision import DistanceProbe
+
+        if self._exact is None:
+            self._exact = DistanceProbe(*self._probe_args, **self._probe_kw)
+        return self._distances(arm, self._exact)[0][:, self.caps].min(axis=1)
 
     def valid(self, arm: np.ndarray) -> np.ndarray:
         """(B,) bool for arm configurations (B, n_arm)."""

@@ -54,7 +54,7 @@ class BatchChecker:
         r, dev = self.robot, self.ra.device
         qd, item = self._put(q, scene_index)
         kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False, exact_below=self.margin)
         ds, _ = self_distance_device(self.ra, kin, r.npair, False)
         ok = wp.empty(len(q), dtype=int, device=dev)
         launch(ks.clear_kernel, dim=len(q), inputs=[d, self.margin, ds, r.npair], outputs=[ok], device=dev)
@@ -104,9 +104,10 @@ class BatchChecker:
         move = wp.empty((len(q), r.n), dtype=float, device=dev)
         self_margin = 0.002
         for _ in range(iterations):
-            # The penalty reads the gradient only of the distances below its margins: the rest are not computed.
+            # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
             kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin)
+            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin,
+                                            exact_below=margin)
             ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
             launch(ks.penalty_move_kernel, dim=(len(q), r.n),
                    inputs=[d, g, margin, ds, gs, r.npair, self_margin, movable], outputs=[move], device=dev)

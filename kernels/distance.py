@@ -317,21 +317,26 @@ def world_distance_kernel(
     jaxis_in: wp.array2d(dtype=wp.vec3),
     compute_grad: int,
     grad_below: float,
+    exact_below: float,
     # Data out:
     dist_out: wp.array2d(dtype=float),
     obstacle_out: wp.array2d(dtype=int),
     grad_out: wp.array3d(dtype=float),
 ):
-    """Per (item, capsule): signed distance to the nearest obstacle of the item's scene, and d dist / d q. The
-    gradient rows of capsules at least ``grad_below`` away are not written: a penalty that ends at that distance
-    reads no more, and on the CPU writing them cost more than the distances."""
+    """Per (item, capsule): signed distance to the nearest obstacle of the item's scene, and d dist / d q.
+
+    A distance up to ``exact_below`` is exact; a larger one is only known to be larger (an obstacle surely beyond
+    it is not measured), which is all a check against that margin reads. The gradient rows of capsules at least
+    ``grad_below`` away are not written: a penalty that ends at that distance reads no more, and on the CPU
+    writing them cost more than the distances."""
     i, c = wp.tid()
     s = item_scene[i]
     a = p0_in[i, c]
     b = p1_in[i, c]
-    # The nearest obstacle is at most ``high`` away; one whose lower bound is beyond it, or beyond the nearest
-    # found so far, cannot be the first nearest and is not measured.
-    high = float(FAR)
+    # The nearest obstacle is at most ``high`` away (or, if not, beyond the exact range); one whose lower bound is
+    # beyond that, or beyond the nearest found so far, cannot be the first nearest within it and is not measured.
+    r = capsule_radius[c]
+    high = exact_below + r
     for o in range(obs_start[s], obs_start[s + 1]):
         high = wp.min(high, obstacle_bound(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
                                            obs_plane_start[o], obs_plane_start[o + 1]).high)
@@ -348,7 +353,6 @@ def world_distance_kernel(
         if hit.dist < best.dist:
             best = hit
             best_o = o - obs_start[s]
-    r = capsule_radius[c]
     dist_out[i, c] = best.dist - r
     obstacle_out[i, c] = best_o
     if compute_grad != 0 and best.dist - r < grad_below:
