@@ -228,9 +228,10 @@ def test_skipped_obstacles_change_no_distance(robot):
     assert len(np.unique(nearest)) > 8 and (d < 0).any()     # many obstacles are someone's nearest; some overlap
 
 
-def test_gradient_rows_below_a_distance(robot):
+def test_distances_and_gradients_below_a_margin(robot):
     """With ``grad_below``, the gradient rows of the distances below it are the full gradient's, bit for bit (the
-    hand search's push reads no others)."""
+    hand search's push reads no others); with ``exact_below``, the distances up to it are exact and the rest are
+    above it (all that a check against that margin reads)."""
     from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
 
     rng = np.random.default_rng(13)
@@ -247,6 +248,13 @@ def test_gradient_rows_below_a_distance(robot):
     assert 0 < near.sum() < near.size and 0 < near_self.sum() < near_self.size
     np.testing.assert_array_equal(g_part.numpy()[near], g.numpy()[near])
     np.testing.assert_array_equal(gs_part.numpy()[near_self], gs.numpy()[near_self])
+    # exact_below: the distances up to it are exact, the others only known to be above it.
+    for limit in (-0.01, 0.0, 0.03, 0.1):
+        d_part = world_distance_device(ra, obs, item, kin, robot.ncapsule, False, exact_below=limit)[0].numpy()
+        exact = d.numpy() <= limit
+        assert 0 < exact.sum() < exact.size
+        np.testing.assert_array_equal(d_part[exact], d.numpy()[exact])
+        assert (d_part[~exact] > limit).all()
 
 
 def test_bad_configurations(robot):
