@@ -102,6 +102,8 @@ class BatchChecker:
         mask[joints] = 1
         movable = wp.array(mask, dtype=int, device=dev)
         move = wp.empty((len(q), r.n), dtype=float, device=dev)
+        rows = wp.empty((len(q), r.ncapsule + r.npair), dtype=int, device=dev)
+        nrows = wp.empty(len(q), dtype=int, device=dev)
         self_margin = 0.002
         for _ in range(iterations):
             # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
@@ -109,11 +111,13 @@ class BatchChecker:
             d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin,
                                             exact_below=margin)
             ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
+            launch(ks.penetrating_rows_kernel, dim=len(q), inputs=[d, margin, ds, r.npair, self_margin],
+                   outputs=[rows, nrows], device=dev)
             launch(ks.penalty_move_kernel, dim=(len(q), r.n),
-                   inputs=[d, g, margin, ds, gs, r.npair, self_margin, movable], outputs=[move], device=dev)
+                   inputs=[d, g, margin, ds, gs, self_margin, rows, nrows, movable], outputs=[move], device=dev)
             launch(ks.apply_move_kernel, dim=len(q), inputs=[qd, move, max_step, self._lower, self._upper],
                    device=dev)
-            self.launches += 6
+            self.launches += 7
         return qd.numpy().astype(float)
 
 

@@ -4,8 +4,8 @@ Adam was chosen by measurement (``benchmarks/optimizer_choice.py``, numbers in `
 coarse-stage problems it matches L-BFGS with a line search at equal gradient counts and needs no host read, so an
 iteration can be one CUDA graph; steepest descent falls behind.
 
-One iteration is a fixed sequence of launches (decode, FK, witness distances, waypoint gradient, weight gradient,
-Adam, step counter) with no host read, so on CUDA it is captured once as a graph and replayed.
+One iteration is a fixed sequence of launches (decode, FK, witness distances, the penalised slots, waypoint
+gradient, weight gradient, Adam, step counter) with no host read, so on CUDA it is captured once as a graph and replayed.
 
 Objective per candidate (weights per candidate, so coarse and fine candidates can share a launch):
     J = lambda_qual J_qual + lambda_col J_col + lambda_limit J_limit + sum_r anchor_r ||w_r - w_r0||^2
@@ -84,6 +84,8 @@ class TrajectoryOptimizer:
         nslot = robot.ncapsule + robot.npair
         self.penalty = wp.zeros((c * t, nslot), dtype=float, device=dev)
         self.wrench = [wp.zeros((c * t, nslot), dtype=wp.vec3, device=dev) for _ in range(4)]
+        self.active = wp.zeros((c * t, nslot), dtype=int, device=dev)
+        self.nactive = wp.zeros(c * t, dtype=int, device=dev)
         self.cand_weights = arr([[s.quality, s.collision, s.limit] for s in weights])
         self.anchor = arr([[s.arm_anchor, s.hand_anchor] for s in weights])
         self.vmax_step = arr(robot.velocity_limit * duration / (t - 1))
@@ -108,15 +110,20 @@ class TrajectoryOptimizer:
                outputs=[self.penalty, *self.wrench], device=self.device)
         return kin
 
+    def _active_slots(self):
+        launch(kt.active_slots_kernel, dim=self.penalty.shape[0], inputs=[self.penalty],
+               outputs=[self.active, self.nactive], device=self.device)
+
     def _iteration(self):
         c, t, n = self.shape
         ra = self.ra
         self._decode()
         kin = self._kin = self._penalty()
+        self._active_slots()
         launch(kt.waypoint_grad_kernel, dim=(c, t, n),
                   inputs=[ra.capsule_body, ra.pairs, ra.body_dofs, ra.q_type, self.lower, self.upper,
-                          self.vmax_step, self.cand_weights, self.q, self.q_raw, self.penalty, *self.wrench, kin.janchor,
-                          kin.jaxis],
+                          self.vmax_step, self.cand_weights, self.q, self.q_raw, self.active, self.nactive,
+                          *self.wrench, kin.janchor, kin.jaxis],
                   outputs=[self.qgrad], device=self.device)
         launch(kt.weight_grad_kernel, dim=self.w.shape,
                   inputs=[self.basis_d, self.joint_basis, self.n_basis, self.anchor, self.w, self.w0, self.qgrad],
@@ -125,7 +132,8 @@ class TrajectoryOptimizer:
         launch(kt.adam_kernel, dim=self.w.shape,
                   inputs=[self.lr, 0.9, 0.999, self.step, self.wgrad, self.m, self.v, self.w], device=self.device)
 
-    LAUNCHES_PER_ITERATION = 8   # decode, FK bodies, FK capsules, wrench, waypoint grad, weight grad, step, Adam
+    # decode, FK bodies, FK capsules, wrench, active slots, waypoint grad, weight grad, step, Adam
+    LAUNCHES_PER_ITERATION = 9
 
     def run(self, iterations: int) -> None:
         """``iterations`` optimiser steps: a captured graph on CUDA, plain launches on the CPU."""

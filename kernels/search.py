@@ -30,28 +30,54 @@ def clear_kernel(
 
 
 @wp.kernel
+def penetrating_rows_kernel(
+    dist: wp.array2d(dtype=float),      # (B, ncapsule)
+    margin: float,
+    dself: wp.array2d(dtype=float),     # (B, npair)
+    nself: int,
+    self_margin: float,
+    rows: wp.array2d(dtype=int),        # (B, ncapsule + nself) out: the rows below their margin, capsules first
+    nrows: wp.array(dtype=int),         # (B,) out: how many
+):
+    """Per configuration, the distance rows below their margin, in order: capsule c as c, self pair p as
+    ncapsule + p. The push's per-joint sums then run over these few rows instead of all of them."""
+    b = wp.tid()
+    m = int(0)
+    ncap = dist.shape[1]
+    for c in range(ncap):
+        if margin - dist[b, c] > 0.0:
+            rows[b, m] = c
+            m += 1
+    for p in range(nself):
+        if self_margin - dself[b, p] > 0.0:
+            rows[b, m] = ncap + p
+            m += 1
+    nrows[b] = m
+
+
+@wp.kernel
 def penalty_move_kernel(
     dist: wp.array2d(dtype=float),      # (B, ncapsule)
     grad: wp.array3d(dtype=float),      # (B, ncapsule, n) d dist / d q
     margin: float,
     dself: wp.array2d(dtype=float),     # (B, npair)
-    gself: wp.array3d(dtype=float),     # (B, npair, n), unread when nself is 0
-    nself: int,
+    gself: wp.array3d(dtype=float),     # (B, npair, n), unread when no row is a self pair
     self_margin: float,
+    rows: wp.array2d(dtype=int),        # (B, ...) from penetrating_rows_kernel
+    nrows: wp.array(dtype=int),
     movable: wp.array(dtype=int),       # (n,) 1 for the joints the step may move
     move: wp.array2d(dtype=float),      # (B, n) out: minus the gradient of sum (margin - d)^2 over penetrating rows
 ):
     b, j = wp.tid()
     s = float(0.0)
+    ncap = dist.shape[1]
     if movable[j] != 0:
-        for c in range(dist.shape[1]):
-            pen = margin - dist[b, c]
-            if pen > 0.0:
-                s += pen * grad[b, c, j]
-        for p in range(nself):
-            pen = self_margin - dself[b, p]
-            if pen > 0.0:
-                s += pen * gself[b, p, j]
+        for m in range(nrows[b]):
+            k = rows[b, m]
+            if k < ncap:
+                s += (margin - dist[b, k]) * grad[b, k, j]
+            else:
+                s += (self_margin - dself[b, k - ncap]) * gself[b, k - ncap, j]
     move[b, j] = 2.0 * s
 
 

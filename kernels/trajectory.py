@@ -116,6 +116,24 @@ def wrench_kernel(
     moment_b_out[i, k] = mb
 
 
+@wp.kernel
+def active_slots_kernel(
+    penalty: wp.array2d(dtype=float),     # (items, slots) from wrench_kernel
+    active_out: wp.array2d(dtype=int),    # (items, slots): the penalised slots first, in increasing order
+    nactive_out: wp.array(dtype=int),     # (items,) how many
+):
+    """Per item, the slots with a penalty. A slot without one has no distance below the margin ((margin - d)^2 is
+    at least a float32 spacing squared, far from underflow for any margin above 1e-15 m), so its wrench is zero:
+    the gradient can skip it without changing a bit, and loops over a few slots instead of all of them."""
+    i = wp.tid()
+    m = int(0)
+    for k in range(penalty.shape[1]):
+        if penalty[i, k] > 0.0:
+            active_out[i, m] = k
+            m += 1
+    nactive_out[i] = m
+
+
 @wp.func
 def _wrench_rate(force: wp.vec3, moment: wp.vec3, jtype: int, anchor: wp.vec3, axis: wp.vec3) -> float:
     """Rate of the penalty for a unit speed of one joint carrying a body that feels (force, moment)."""
@@ -149,7 +167,8 @@ def waypoint_grad_kernel(
     # Data in:
     q_in: wp.array3d(dtype=float),
     q_raw_in: wp.array3d(dtype=float),
-    penalty_in: wp.array2d(dtype=float),
+    active_in: wp.array2d(dtype=int),
+    nactive_in: wp.array(dtype=int),
     force_a_in: wp.array2d(dtype=wp.vec3),
     moment_a_in: wp.array2d(dtype=wp.vec3),
     force_b_in: wp.array2d(dtype=wp.vec3),
@@ -191,12 +210,10 @@ def waypoint_grad_kernel(
     anchor = janchor_in[item, j]
     axis = jaxis_in[item, j]
     col = float(0.0)
-    for k in range(force_a_in.shape[1]):
-        # A slot without penalty has no distance below the margin ((margin - d)^2 is at least a float32 spacing
-        # squared, far from underflow for any margin above 1e-15 m), so its wrench is zero, and adding its zero
-        # rate would leave the sum as it is: skipping it changes no bit.
-        if penalty_in[item, k] <= 0.0:
-            continue
+    # Only the penalised slots, in slot order (``active_slots_kernel``): the others have zero wrenches, whose zero
+    # rates would leave the sum as it is.
+    for m in range(nactive_in[item]):
+        k = active_in[item, m]
         if k < ncap:
             if body_dofs[capsule_body[k], j] != wp.uint8(0):
                 col += _wrench_rate(force_a_in[item, k], moment_a_in[item, k], jt, anchor, axis)
