@@ -148,8 +148,8 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
     cmd = launch(kd.world_distance_kernel,
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
-                obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis, int(grad),
-                float(grad_below), float(exact_below)],
+                obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis,
+                int(grad), float(grad_below), float(exact_below)],
         outputs=[dist, nearest, g],
         device=dev, record=record,
     )

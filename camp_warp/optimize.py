@@ -5,7 +5,8 @@ coarse-stage problems it matches L-BFGS with a line search at equal gradient cou
 iteration can be one CUDA graph; steepest descent falls behind.
 
 One iteration is a fixed sequence of launches (decode, FK, witness distances, the penalised slots, waypoint
-gradient, weight gradient, Adam, step counter) with no host read, so on CUDA it is captured once as a graph and replayed.
+gradient, weight gradient, Adam, step counter) with no host read, so on CUDA it is captured once as a graph and
+replayed.
 
 Objective per candidate (weights per candidate, so coarse and fine candidates can share a launch):
     J = lambda_qual J_qual + lambda_col J_col + lambda_limit J_limit + sum_r anchor_r ||w_r - w_r0||^2
