@@ -1,6 +1,7 @@
 """The benchmark scripts, end to end on tiny settings (2 trials, one task), as subprocesses; and their summaries."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -345,3 +346,19 @@ def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
     md = out.with_suffix(".md").read_text()
     assert f"| {cpu['configurations']} |" in md and md.strip() in run.stdout
     assert "plain MuJoCo:" in run.stderr and "2 trajectories through 2 scenes" in run.stderr
+
+
+def test_run_gpu_cells_start_only_what_fits_the_window(tmp_path):
+    """``run_gpu.sh cells`` plans the cells whose estimate fits BUDGET, skips the rest and names unknown cells."""
+    env = {**os.environ, "DEVICE": "cpu", "TRIALS": "1", "BATCH": "1", "BUDGET": "300",
+           "RESULTS_DIR": str(tmp_path)}
+    run = subprocess.run(["bash", str(BENCH / "run_gpu.sh"), "cells", "table2:wall_traversal:rrt_connect",
+                          "table1:narrow_passage_traversal:a_then_h", "bogus:cell"],
+                         capture_output=True, text=True, timeout=600, env=env)
+    assert run.returncode == 1                                     # the unknown cell
+    assert "unknown cell bogus:cell" in run.stderr
+    assert "== table2:wall_traversal:rrt_connect: not started" in run.stdout
+    assert "== table1:narrow_passage_traversal:a_then_h: exit 0" in run.stdout
+    assert not (tmp_path / "table2.json").exists()
+    trials = records(tmp_path / "table1.json")
+    assert [(t["task"], t["method"], t["seed"]) for t in trials] == [("narrow_passage_traversal", "a_then_h", 0)]
