@@ -72,12 +72,11 @@ if [[ $what == cells ]]; then
       table2) est=$([[ $a2 == rrt_connect ]] && echo 1100 || echo 150)
               cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods "$a2" --method-batch-size
                    rrt_connect=1 "${reuse[@]}" --out "$results/table2") ;;
-      camp) est=120; cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods camp --out "$results/table2_camp") ;;
-      retimed) est=120
-               cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods camp --out "$results/table2_camp_retimed") ;;
+      camp|retimed) est=120; log=table2_camp$([[ $kind == retimed ]] && echo _retimed)
+                    cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods camp --out "$results/$log") ;;
       table3) est=150; cmd=($b/table3_ablation.py "${common[@]}" --methods "$a1" "${reuse[@]}"
                             --out "$results/table3") ;;
-      throughput) est=$(( ${#a1} > 4 ? 300 : 90 ))
+      throughput) est=$([[ ,$a1, == *,100,* ]] && echo 300 || echo 90)
                   cmd=($b/throughput.py --device "${DEVICE:-cuda:0}" --set time_limit=1200 --sizes ${a1//,/ } --tasks "$a2"
                        --out "$results/throughput") ;;
       *) echo "run_gpu.sh cells: unknown cell $cell" >&2; status=1; continue ;;
