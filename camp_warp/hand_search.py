@@ -79,6 +79,25 @@ class BatchChecker:
         self.launches += 1
         return np.split(best.numpy().astype(int), np.cumsum(sizes)[:-1])
 
+    def closest_pairs(self, a: np.ndarray, b: np.ndarray, a_start: np.ndarray, a_count: np.ndarray,
+                      b_start: np.ndarray, b_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Per block pair p (rows a_start[p]:+a_count[p] of ``a`` against b_start[p]:+b_count[p] of ``b``, each at
+        least one row), the ``ks.CLOSEST_KEPT`` closest row pairs in the max norm, nearest first, equal distances
+        by flat index: (P, K) flat indices i * b_count[p] + j (-1 where fewer) and (P, K) float64 distances (inf
+        where fewer); all pairs in one launch."""
+        dev = self.ra.device
+        n = len(a_start)
+        flat = wp.empty((n, ks.CLOSEST_KEPT), dtype=int, device=dev)
+        gap = wp.empty((n, ks.CLOSEST_KEPT), dtype=wp.float64, device=dev)
+        launch(ks.closest_pairs_kernel, dim=n,
+               inputs=[wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=dev),
+                       wp.array(np.ascontiguousarray(b), dtype=wp.float64, device=dev),
+                       *(wp.array(np.asarray(x, np.int32), dtype=int, device=dev)
+                         for x in (a_start, a_count, b_start, b_count))],
+               outputs=[flat, gap], device=dev)
+        self.launches += 1
+        return flat.numpy().astype(int), gap.numpy()
+
     def clearance(self, q: np.ndarray, scene_index: np.ndarray, capsules: np.ndarray) -> np.ndarray:
         """(B,) smallest environment distance of the selected capsules (a bool mask) for configurations q."""
         qd, item = self._put(q, scene_index)
@@ -182,7 +201,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
         nxt = layer + 1 if tree.forward else layer - 1
         interior = bound > 0 and nxt not in (0, n_layers - 1)
         # Each guide's random draws first, in its own generator's order; then the nearest nodes of all guides in
-        # one launch; then each guide's samples.
+        # one launch; then all guides' samples together.
         draws = []
         for g in np.flatnonzero(active):
             cur = tree.nodes[g][layer]
@@ -206,43 +225,44 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
         if not draws:
             continue
         nearest = checker.nearest([d[2] for d in draws], [d[1][:, na:] for d in draws])
-        batch_g, batch_parent, batch_x, batch_px = [], [], [], []
-        for (g, cur, target, kind, stay, picked, noise, u, offset), pidx in zip(draws, nearest):
-            pidx[stay] = picked
-            parent = cur[pidx]
-            target[stay] = parent[stay, na:] + noise
-            # A few hold the parent's hand: where the arm slides along a slot or tube, the posture that fits one
-            # layer fits the next, while almost every random move in 16-D collides.
-            hold = (kind > 0.75) & (kind <= 0.8)
-            target[hold] = parent[hold, na:]
-            # And some head for the straight hand (the zero posture): the hand that passes slots and tubes along
-            # its fingers, as the guides' straight retreats assume. From a hooked goal behind a slot's wall, the
-            # backward tree must unhook within the few layers the retreat leaves; random targets in 16-D
-            # almost never do.
-            straight = (kind > 0.65) & (kind <= 0.75)
-            target[straight] = np.clip(0.0, lo, hi)
-            x = parent.copy()
-            x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
-            if interior:
-                move = u < OFFSET_SHARE
-                x[move, :na] = np.clip(x[move, :na] + offset, -bound, bound)
-                # Some return to the guide itself: in a slot the guide's own arm is often the only one that fits,
-                # and an offset inherited from a roomier layer would keep the whole subtree off it.
-                x[u > 1.0 - OFFSET_SHARE / 2, :na] = 0.0
-            if nxt in (0, n_layers - 1):
-                x[:, :na] = 0.0
-            batch_g.append(np.full(samples, g))
-            batch_parent.append(pidx)
-            batch_x.append(x)
-            batch_px.append(parent)
-        bg, bp, bx = np.concatenate(batch_g), np.concatenate(batch_parent), np.concatenate(batch_x)
+        # The rest is elementwise, so it runs on all guides' samples at once: the same operations on the same
+        # values as guide by guide. Guide k's samples are rows k * samples ... (k + 1) * samples - 1.
+        drawn = np.array([d[0] for d in draws])
+        cur_n = np.array([len(d[1]) for d in draws])
+        cur_all = np.concatenate([d[1] for d in draws])
+        target, kind, stay = (np.concatenate([d[k] for d in draws]) for k in (2, 3, 4))
+        pidx = np.concatenate(nearest)
+        pidx[stay] = np.concatenate([d[5] for d in draws])
+        parent = cur_all[np.repeat(np.r_[0, np.cumsum(cur_n)[:-1]], samples) + pidx]
+        target[stay] = parent[stay, na:] + np.concatenate([d[6] for d in draws])
+        # A few hold the parent's hand: where the arm slides along a slot or tube, the posture that fits one
+        # layer fits the next, while almost every random move in 16-D collides.
+        hold = (kind > 0.75) & (kind <= 0.8)
+        target[hold] = parent[hold, na:]
+        # And some head for the straight hand (the zero posture): the hand that passes slots and tubes along
+        # its fingers, as the guides' straight retreats assume. From a hooked goal behind a slot's wall, the
+        # backward tree must unhook within the few layers the retreat leaves; random targets in 16-D
+        # almost never do.
+        straight = (kind > 0.65) & (kind <= 0.75)
+        target[straight] = np.clip(0.0, lo, hi)
+        x = parent.copy()
+        x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
+        if interior:
+            u = np.concatenate([d[7] for d in draws])
+            move = u < OFFSET_SHARE
+            x[move, :na] = np.clip(x[move, :na] + np.concatenate([d[8] for d in draws]), -bound, bound)
+            # Some return to the guide itself: in a slot the guide's own arm is often the only one that fits,
+            # and an offset inherited from a roomier layer would keep the whole subtree off it.
+            x[u > 1.0 - OFFSET_SHARE / 2, :na] = 0.0
+        if nxt in (0, n_layers - 1):
+            x[:, :na] = 0.0
+        bg, bp, bx, parent_x = np.repeat(drawn, samples), pidx, x, parent
         ref = layers[bg, nxt]
         q = np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1)
         # Push the samples into the layer's fiber (hand joints, and the arm within its offset bound), then keep
         # the step bound.
         raw = bx
         q = checker.repel(q, scene_of[bg], np.arange(0 if interior else na, q.shape[1]))
-        parent_x = np.concatenate(batch_px)
         bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if interior else bx[:, :na],
                              np.clip(q[:, na:], parent_x[:, na:] - step, parent_x[:, na:] + step)], axis=1)
         ok = checker.free(np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1), scene_of[bg])
@@ -256,82 +276,106 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
         mid = 0.5 * (parent_x + bx)
         mid_ok = ok & checker.free(np.concatenate([0.5 * (layers[bg, layer] + ref) + mid[:, :na], mid[:, na:]],
                                                   axis=1), scene_of[bg])
-        for g in np.unique(bg[ok]):
-            mine = ok & (bg == g)
-            if (mine & mid_ok).any():
-                mine &= mid_ok
-            room = MAX_NODES_PER_LAYER - len(tree.nodes[g][nxt])
-            idx = np.flatnonzero(mine)[:room]
+        # Per guide, the free samples, up to the layer's room, in order.
+        mine = np.where(np.repeat((ok & mid_ok).reshape(len(drawn), samples).any(axis=1), samples), ok & mid_ok, ok)
+        room = MAX_NODES_PER_LAYER - np.array([len(tree.nodes[g][nxt]) for g in drawn])
+        mine = mine.reshape(len(drawn), samples)
+        mine &= np.cumsum(mine, axis=1) <= room[:, None]
+        for k in np.flatnonzero(mine.any(axis=1)):
+            g, idx = drawn[k], k * samples + np.flatnonzero(mine[k])
             tree.nodes[g][nxt] = np.vstack([tree.nodes[g][nxt], bx[idx]])
             tree.parents[g][nxt] = np.concatenate([tree.parents[g][nxt], bp[idx]])
 
 
 CONNECT_SPAN = 4          # a connection may bridge this many layers by linear interpolation
 CONNECT_SUBSAMPLE = 48    # nodes per layer considered for connections
-CONNECT_PAIRS = 3         # closest pairs tried per (layer, layer) combination
+CONNECT_PAIRS = ks.CLOSEST_KEPT   # closest pairs tried per (layer, layer) combination (3)
 
 
 def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, scene_of, step, checker):
     """Tries to join the trees: a forward node at layer l and a backward node at layer l + k (k <= CONNECT_SPAN)
     whose hands differ by at most k steps, bridged by linear interpolation (of hand and arm offset); all bridges
-    of all guides are checked in one launch, and each guide keeps its first bridge that is free."""
+    of all guides are checked in one launch, and each guide keeps its first bridge that is free.
+
+    Per (layer, layer + k) pair of a guide, the bridges tried are the CONNECT_PAIRS closest pairs of the two
+    layers' subsampled nodes, nearest first and, among equal distances, the first in (forward node, backward node)
+    order: one launch finds them for every pair of every guide. Equal distances are common (a sample that holds its
+    parent's hand repeats it), so the rule is explicit: NumPy's default sort orders them by whichever SIMD code the
+    processor runs.
+    """
     n_layers, na = layers.shape[1], layers.shape[2]
-    attempts = []   # (g, l, i, l2, j, bridge nodes (k - 1, width))
+    # Each guide's subsample of every layer, in its own generator's order: forward layers, then backward ones.
+    f_rows, b_rows = [], []               # per (guide, layer) block: its sampled nodes (k, width)
+    f_idx, b_idx = [], []                 # and their indices in the layer
+    f_at, b_at = {}, {}                   # (guide, layer) -> block index
+    pairs = []                            # (g, layer, l2, forward block, backward block)
     for g in np.flatnonzero(active):
         rng = rngs[g]
-        pick = {}
-        for tree, name in ((fw, "f"), (bw, "b")):
+        for tree, rows, index, at in ((fw, f_rows, f_idx, f_at), (bw, b_rows, b_idx, b_at)):
             for layer in range(n_layers):
                 nodes = tree.nodes[g][layer]
                 idx = np.arange(len(nodes))
                 if len(idx) > CONNECT_SUBSAMPLE:
                     idx = rng.choice(len(nodes), CONNECT_SUBSAMPLE, replace=False)
-                pick[name, layer] = idx
+                if len(idx):
+                    at[g, layer] = len(rows)
+                    rows.append(nodes[idx])
+                    index.append(idx)
         for layer in range(n_layers - 1):
-            ia = pick["f", layer]
-            if not len(ia):
+            if (g, layer) not in f_at:
                 continue
-            a = fw.nodes[g][layer][ia]
             for l2 in range(layer + 1, min(n_layers, layer + 1 + CONNECT_SPAN)):
-                ib = pick["b", l2]
-                if not len(ib):
-                    continue
-                b = bw.nodes[g][l2][ib]
-                gap = np.abs(a[:, None, na:] - b[None, :, na:]).max(axis=2)
-                span = l2 - layer
-                flat = np.argsort(gap, axis=None)[:CONNECT_PAIRS]
-                for f in flat:
-                    i, j = np.unravel_index(f, gap.shape)
-                    if gap[i, j] > step * span:
-                        break
-                    s = (np.arange(1, span) / span)[:, None]
-                    attempts.append((g, layer, ia[i], l2, ib[j], a[i] + s * (b[j] - a[i])))
-    if not attempts:
+                if (g, l2) in b_at:
+                    pairs.append((g, layer, l2, f_at[g, layer], b_at[g, l2]))
+    if not pairs:
         return
+    pairs = np.array(pairs, int)
+    f_count, b_count = np.array([len(r) for r in f_rows]), np.array([len(r) for r in b_rows])
+    f_start, b_start = np.r_[0, np.cumsum(f_count)[:-1]], np.r_[0, np.cumsum(b_count)[:-1]]
+    f_all, b_all = np.concatenate(f_rows), np.concatenate(b_rows)
+    flat, gap = checker.closest_pairs(f_all[:, na:], b_all[:, na:], f_start[pairs[:, 3]], f_count[pairs[:, 3]],
+                                      b_start[pairs[:, 4]], b_count[pairs[:, 4]])
+    na_p, nb_p = f_count[pairs[:, 3]], b_count[pairs[:, 4]]
+    real = np.arange(ks.CLOSEST_KEPT)[None] < (na_p * nb_p)[:, None]
+    span = pairs[:, 2] - pairs[:, 1]
+    # The first CONNECT_PAIRS of each pair, up to the first farther apart than the span's steps.
+    close = real & np.cumprod(gap <= (step * span)[:, None], axis=1).astype(bool)
+    which, rank = np.nonzero(close)            # attempts in (pair, rank) order, as the guides' loops made them
+    if not len(which):
+        return
+    k = flat[which, rank]
+    i, j = k // nb_p[which], k % nb_p[which]
+    start = f_all[f_start[pairs[which, 3]] + i]
+    end = b_all[b_start[pairs[which, 4]] + j]
+    g_of, first, last = pairs[which, 0], pairs[which, 1], pairs[which, 2]
+    spans = span[which]
     # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included), assembled for
     # all bridges of one span at once.
-    spans = np.array([a[3] - a[1] for a in attempts])
-    tests, owner, scen = [], [], []
-    for span in np.unique(spans):
-        picked = np.flatnonzero(spans == span)
-        chosen = [attempts[k] for k in picked]
-        g, first = np.array([a[0] for a in chosen]), np.array([a[1] for a in chosen])
-        start = np.stack([fw.nodes[a[0]][a[1]][a[2]] for a in chosen])
-        end = np.stack([bw.nodes[a[0]][a[3]][a[4]] for a in chosen])
-        chain = np.concatenate([start[:, None], np.stack([a[5] for a in chosen]), end[:, None]], axis=1)
-        arm = layers[g[:, None], first[:, None] + np.arange(span + 1)]       # (m, span + 1, n_arm)
+    tests, owner, scen, mids = [], [], [], [None] * len(which)
+    for s_len in np.unique(spans):
+        picked = np.flatnonzero(spans == s_len)
+        a, b = start[picked], end[picked]
+        s = (np.arange(1, s_len) / s_len)[:, None]
+        mid = a[:, None] + s[None] * (b - a)[:, None]                       # (m, span - 1, width)
+        for m, row in zip(picked, mid):
+            mids[m] = row
+        chain = np.concatenate([a[:, None], mid, b[:, None]], axis=1)
+        g = g_of[picked]
+        arm = layers[g[:, None], first[picked][:, None] + np.arange(s_len + 1)]       # (m, span + 1, n_arm)
         q = np.concatenate([arm + chain[..., :na], chain[..., na:]], axis=2)
         pts = np.concatenate([q[:, 1:-1], 0.5 * (q[:, 1:] + q[:, :-1])], axis=1)
         tests.append(pts.reshape(-1, q.shape[2]))
         owner.append(np.repeat(picked, pts.shape[1]))
         scen.append(np.repeat(scene_of[g], pts.shape[1]))
     free = checker.free(np.concatenate(tests), np.concatenate(scen))
-    ok_attempt = np.ones(len(attempts), bool)
+    ok_attempt = np.ones(len(which), bool)
     ok_attempt[np.concatenate(owner)[~free]] = False
-    for k, (g, layer, i, l2, j, mid) in enumerate(attempts):
-        if ok_attempt[k] and active[g]:
-            found[g] = np.array(fw.trace(g, layer, i) + list(mid) + bw.trace(g, l2, j))
-            active[g] = False
+    good = np.flatnonzero(ok_attempt)
+    guides, at = np.unique(g_of[good], return_index=True)      # each guide's first free bridge
+    for g, m in zip(guides, good[at]):
+        node_i, node_j = f_idx[pairs[which[m], 3]][i[m]], b_idx[pairs[which[m], 4]][j[m]]
+        found[g] = np.array(fw.trace(g, first[m], node_i) + list(mids[m]) + bw.trace(g, last[m], node_j))
+        active[g] = False
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,

@@ -128,3 +128,63 @@ def nearest_node_kernel(
             low = gap
             pick = i
     best[s] = pick
+
+
+CLOSEST_KEPT = 3   # closest pairs closest_pairs_kernel keeps per block pair
+
+
+@wp.kernel
+def closest_pairs_kernel(
+    a: wp.array2d(dtype=wp.float64),         # (Na, h) rows of every A block
+    b: wp.array2d(dtype=wp.float64),         # (Nb, h) rows of every B block
+    a_start: wp.array(dtype=int),            # (P,) first row and row count of the pair's A block
+    a_count: wp.array(dtype=int),
+    b_start: wp.array(dtype=int),            # (P,) the same for its B block
+    b_count: wp.array(dtype=int),
+    flat: wp.array2d(dtype=int),             # (P, CLOSEST_KEPT) out: i * b_count + j of the closest (i, j), nearest first
+    gap: wp.array2d(dtype=wp.float64),       # (P, CLOSEST_KEPT) out: their max-norm distances (inf where fewer)
+):
+    """Per block pair, the CLOSEST_KEPT closest (A row, B row) pairs in the max norm, ordered by distance and, among
+    equal distances, by flat index: a stable sort's first CLOSEST_KEPT. In float64 the distances are NumPy's bit for
+    bit (subtraction is rounded alike, abs and max are exact)."""
+    p = wp.tid()
+    v0 = wp.float64(wp.inf)
+    v1 = wp.float64(wp.inf)
+    v2 = wp.float64(wp.inf)
+    k0 = int(-1)
+    k1 = int(-1)
+    k2 = int(-1)
+    na = a_count[p]
+    nb = b_count[p]
+    for i in range(na):
+        ra = a_start[p] + i
+        for j in range(nb):
+            rb = b_start[p] + j
+            d = wp.float64(0.0)
+            for c in range(a.shape[1]):
+                e = wp.abs(a[ra, c] - b[rb, c])
+                if e > d:
+                    d = e
+            k = i * nb + j
+            # Strictly less: a later pair never passes an equal earlier one.
+            if d < v2:
+                if d < v1:
+                    v2 = v1
+                    k2 = k1
+                    if d < v0:
+                        v1 = v0
+                        k1 = k0
+                        v0 = d
+                        k0 = k
+                    else:
+                        v1 = d
+                        k1 = k
+                else:
+                    v2 = d
+                    k2 = k
+    flat[p, 0] = k0
+    flat[p, 1] = k1
+    flat[p, 2] = k2
+    gap[p, 0] = v0
+    gap[p, 1] = v1
+    gap[p, 2] = v2

@@ -123,6 +123,44 @@ def test_nearest_node_matches_numpy_argmin_with_ties(device):
     assert ties > 20                                                # the first-on-ties rule was exercised
 
 
+@pytest.mark.parametrize("device", devices())
+def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
+    """The connect step's launch against float64 NumPy: per random block pair (1 to 48 rows each side, coarse
+    values and some duplicated rows, so that distances tie), the kept distances equal the smallest of NumPy's
+    distance matrix bit for bit, and their indices a stable sort's (equal distances by flat index)."""
+    from camp_warp.kernels.search import CLOSEST_KEPT
+
+    robot = cw.load_robot()
+    sc = cw.make_scene("wall_traversal", 0, robot=robot)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    rng = np.random.default_rng(5)
+    blocks_a, blocks_b, pairs = [], [], []
+    for _ in range(12):
+        for blocks in (blocks_a, blocks_b):
+            n = int(rng.integers(1, 49))
+            x = np.round(rng.uniform(-1, 1, (n, 16)), 1)       # coarse values: many equal distances
+            if rng.random() < 0.5:
+                x[rng.integers(0, n, n // 2)] = x[0]           # duplicated rows: equal distances
+            blocks.append(x)
+    for _ in range(40):
+        pairs.append((int(rng.integers(0, 12)), int(rng.integers(0, 12))))
+    start_a = np.r_[0, np.cumsum([len(x) for x in blocks_a])[:-1]]
+    start_b = np.r_[0, np.cumsum([len(x) for x in blocks_b])[:-1]]
+    pa, pb = np.array(pairs).T
+    flat, gap = check.closest_pairs(np.concatenate(blocks_a), np.concatenate(blocks_b), start_a[pa],
+                                    [len(blocks_a[k]) for k in pa], start_b[pb], [len(blocks_b[k]) for k in pb])
+    tied = 0
+    for p, (ka, kb) in enumerate(pairs):
+        d = np.abs(blocks_a[ka][:, None] - blocks_b[kb][None]).max(axis=2).ravel()
+        m = min(CLOSEST_KEPT, d.size)
+        np.testing.assert_array_equal(gap[p, :m], np.sort(d)[:m])
+        np.testing.assert_array_equal(d[flat[p, :m]], gap[p, :m])
+        assert np.all(np.isinf(gap[p, m:])) and np.all(flat[p, m:] == -1)
+        np.testing.assert_array_equal(flat[p, :m], np.argsort(d, kind="stable")[:m])
+        tied += int(np.any(np.diff(gap[p, :m]) == 0))
+    assert tied > 10                                             # the tie rule was exercised
+
+
 def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
     start = np.r_[HOME_ARM, POSTURES["relaxed"]]
     goal = np.r_[HOME_ARM, POSTURES["flat"]]
