@@ -197,6 +197,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
     nh = lo.shape[0]
     na = layers.shape[2]
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
+    span = hi - lo
     for layer in order:
         nxt = layer + 1 if tree.forward else layer - 1
         interior = bound > 0 and nxt not in (0, n_layers - 1)
@@ -208,7 +209,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             if not len(cur) or len(tree.nodes[g][nxt]) >= MAX_NODES_PER_LAYER:
                 continue
             rng = rngs[g]
-            target = rng.uniform(lo, hi, (samples, nh))
+            target = lo + span * rng.random((samples, nh))      # rng.uniform(lo, hi, ...) bit for bit, faster
             kind = rng.random(samples)
             towards = np.flatnonzero(kind < 0.25)               # towards the other tree
             goal_nodes = other.nodes[g][nxt]
@@ -220,7 +221,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             picked = rng.integers(0, len(cur), int(stay.sum()))
             noise = rng.normal(0, 0.3 * step, (int(stay.sum()), nh))
             u = rng.random(samples) if interior else None
-            offset = rng.uniform(-0.5 * bound, 0.5 * bound, (int((u < OFFSET_SHARE).sum()), na)) if interior else None
+            offset = -0.5 * bound + bound * rng.random((int((u < OFFSET_SHARE).sum()), na)) if interior else None
             draws.append((g, cur, target, kind, stay, picked, noise, u, offset))
         if not draws:
             continue
