@@ -336,11 +336,11 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
     f_all, b_all = np.concatenate(f_rows), np.concatenate(b_rows)
     flat, gap = checker.closest_pairs(f_all[:, na:], b_all[:, na:], f_start[pairs[:, 3]], f_count[pairs[:, 3]],
                                       b_start[pairs[:, 4]], b_count[pairs[:, 4]])
-    na_p, nb_p = f_count[pairs[:, 3]], b_count[pairs[:, 4]]
-    real = np.arange(ks.CLOSEST_KEPT)[None] < (na_p * nb_p)[:, None]
+    nb_p = b_count[pairs[:, 4]]
     span = pairs[:, 2] - pairs[:, 1]
-    # The first CONNECT_PAIRS of each pair, up to the first farther apart than the span's steps.
-    close = real & np.cumprod(gap <= (step * span)[:, None], axis=1).astype(bool)
+    # The first CONNECT_PAIRS of each pair, up to the first farther apart than the span's steps (a missing pair's
+    # distance is inf, so it ends the run too).
+    close = np.cumprod(gap <= (step * span)[:, None], axis=1).astype(bool)
     which, rank = np.nonzero(close)            # attempts in (pair, rank) order, as the guides' loops made them
     if not len(which):
         return
@@ -352,14 +352,12 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
     spans = span[which]
     # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included), assembled for
     # all bridges of one span at once.
-    tests, owner, scen, mids = [], [], [], [None] * len(which)
+    tests, owner, scen = [], [], []
     for s_len in np.unique(spans):
         picked = np.flatnonzero(spans == s_len)
         a, b = start[picked], end[picked]
         s = (np.arange(1, s_len) / s_len)[:, None]
         mid = a[:, None] + s[None] * (b - a)[:, None]                       # (m, span - 1, width)
-        for m, row in zip(picked, mid):
-            mids[m] = row
         chain = np.concatenate([a[:, None], mid, b[:, None]], axis=1)
         g = g_of[picked]
         arm = layers[g[:, None], first[picked][:, None] + np.arange(s_len + 1)]       # (m, span + 1, n_arm)
@@ -375,7 +373,8 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
     guides, at = np.unique(g_of[good], return_index=True)      # each guide's first free bridge
     for g, m in zip(guides, good[at]):
         node_i, node_j = f_idx[pairs[which[m], 3]][i[m]], b_idx[pairs[which[m], 4]][j[m]]
-        found[g] = np.array(fw.trace(g, first[m], node_i) + list(mids[m]) + bw.trace(g, last[m], node_j))
+        mid = start[m] + (np.arange(1, spans[m]) / spans[m])[:, None] * (end[m] - start[m])
+        found[g] = np.array(fw.trace(g, first[m], node_i) + list(mid) + bw.trace(g, last[m], node_j))
         active[g] = False
 
 
