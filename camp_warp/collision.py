@@ -242,6 +242,60 @@ class DistanceProbe:
         return self._world_np[:nb], self._own_np[:nb]
 
 
+class KinematicsProbe:
+    """Forward kinematics and the obstacle and self distances with their gradients, for B configurations measured
+    again and again (an IK loop).
+
+    One FK serves all three, the arrays are kept between calls and the recorded launches replayed. Same kernels,
+    same inputs: the results are those of ``kinematics_numpy``, ``world_distance(..., grad=True)`` and
+    ``self_distance(..., grad=True)`` bit for bit.
+
+    Args:
+        robot: the robot.
+        batch: B, the number of configurations of every call.
+        scene: the obstacles to measure (none: no obstacle distances).
+    """
+
+    def __init__(self, robot: Robot, batch: int, scene: Scene | None = None, device: str | None = None):
+        device = resolve_device(device)
+        ra = put_robot(robot, device)
+        self.batch = int(batch)
+        self._q = wp.zeros((self.batch, robot.n), dtype=float, device=device)
+        self._kin, self._cmds = _forward_kinematics(ra, self._q, robot.ncapsule, True)
+        self._world = self._own = None
+        if scene is not None and scene.obstacles:
+            self._item = wp.zeros(self.batch, dtype=int, device=device)
+            d, _, g, cmd = world_distance_device(ra, _scene_obstacles(scene, device), self._item, self._kin,
+                                                 robot.ncapsule, True, True)
+            self._world = (d, g)
+            self._cmds.append(cmd)
+        if robot.npair:
+            d, g, cmd = self_distance_device(ra, self._kin, robot.npair, True, True)
+            self._own = (d, g)
+            self._cmds.append(cmd)
+
+    def __call__(self, q: np.ndarray):
+        """For q (B, n): the FK dict of ``kinematics_numpy``, the obstacle (distances (B, ncapsule), gradient
+        (B, ncapsule, n)) or None without obstacles, and the self pairs' (distances (B, npair), gradient
+        (B, npair, n)) or None without pairs. On the CPU the distance arrays view memory the next call overwrites."""
+        from camp_warp.geometry import quat_to_mat
+
+        q = np.asarray(q)
+        if q.shape != tuple(self._q.shape):
+            raise InputError(f"q has shape {q.shape}; this probe measures {tuple(self._q.shape)}")
+        self._q.assign(np.ascontiguousarray(q, dtype=np.float32))
+        for cmd in self._cmds:
+            cmd.launch()
+        LAUNCHES.add(len(self._cmds))
+        kin = self._kin
+        xq = kin.xquat.numpy()[..., [3, 0, 1, 2]]
+        fk = {"xpos": kin.xpos.numpy().astype(float), "xmat": quat_to_mat(xq),
+              "janchor": kin.janchor.numpy().astype(float), "jaxis": kin.jaxis.numpy().astype(float)}
+        world = None if self._world is None else (self._world[0].numpy(), self._world[1].numpy())
+        own = None if self._own is None else (self._own[0].numpy(), self._own[1].numpy())
+        return fk, world, own
+
+
 def _scene_obstacles(scene: Scene, device: str) -> ObstacleArrays:
     key = f"obstacles:{device}"
     if key not in scene._cache:

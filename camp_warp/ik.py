@@ -12,7 +12,7 @@ from typing import Sequence
 
 import numpy as np
 
-from camp_warp.collision import kinematics_numpy, self_distance, world_distance
+from camp_warp.collision import KinematicsProbe
 from camp_warp.types import Robot, Scene
 
 
@@ -79,8 +79,9 @@ def solve_ik(
     active = np.ones(robot.n, bool) if active is None else np.asarray(active, bool)
     lo, hi = np.maximum(robot.lower, -2 * np.pi), np.minimum(robot.upper, 2 * np.pi)
     body_id = {n: i for i, n in enumerate(robot.body_names)}
+    probe = KinematicsProbe(robot, nb, scene, device)
     for it in range(iterations + 1):
-        kin = kinematics_numpy(robot, q, device)
+        kin, world, own = probe(q)
         rows, jacs = [], []
         perr = np.zeros(nb)
         aerr = np.zeros(nb)
@@ -103,13 +104,13 @@ def solve_ik(
             jacs.append(t.weight * np.transpose(dv, (0, 2, 1)))
         clearance = np.full(nb, np.inf)
         penalties = []
-        if scene is not None and scene.obstacles:
-            d, g = world_distance(scene, q, device=device, grad=True)
+        if world is not None:
+            d, g = world
             clearance = np.minimum(clearance, d.min(axis=1))
             penalties.append((margin - d, g))
-        if robot.npair:
+        if own is not None:
             # Self pairs only need to stay apart: adjacent fingers sit a millimetre apart by design.
-            d, g = self_distance(robot, q, device=device, grad=True)
+            d, g = own
             clearance = np.minimum(clearance, d.min(axis=1))
             penalties.append((self_margin - d, g))
         if it == iterations:

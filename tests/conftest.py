@@ -1,3 +1,5 @@
+import copy
+import dataclasses
 from pathlib import Path
 
 import mujoco
@@ -47,3 +49,16 @@ def menagerie_robot():
 def random_q(robot, n, seed):
     rng = np.random.default_rng(seed)
     return rng.uniform(np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi), (n, robot.n))
+
+
+_SCENES = {}
+
+
+def cached_scene(task, seed):
+    """``cw.make_scene(task, seed)`` on the default robot, generated once per test run (a scene's IK takes about
+    2 s on Warp's cpu device) and handed out as a copy whose arrays and info a test may change."""
+    if (task, seed) not in _SCENES:
+        _SCENES[task, seed] = cw.make_scene(task, seed)
+    s = _SCENES[task, seed]
+    return dataclasses.replace(s, q_start=s.q_start.copy(), q_goal=s.q_goal.copy(), witness=s.witness.copy(),
+                               obstacles=copy.deepcopy(s.obstacles), info=copy.deepcopy(s.info))

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 import camp_warp as cw
+from conftest import cached_scene
 from camp_warp.baselines import (
     BASELINES,
     BaselineOptions,
@@ -129,7 +130,7 @@ def test_rrt_connect_in_worker_processes(controls, control_results):
 def test_rrt_instance_stops_once_another_has_a_path(controls):
     """The shared solved-flags end an instance: in time-limited runs once any other instance of its search has a
     path, in iteration-limited runs only once a lower-numbered one has."""
-    hard = cw.make_scene("ball_in_box_pregrasp", 0)
+    hard = cached_scene("ball_in_box_pregrasp", 0)
     job = _SearchJob(hard, None, 1, 60.0, None, 1.0, 0.002, 0.004, False, 1, (0, 3), True)
     for flags, first_wins in (([0, 0, 1], True), ([1, 0, 0], False)):
         t0 = time.perf_counter()

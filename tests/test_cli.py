@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import camp_warp as cw
+from conftest import cached_scene
 
 TINY = ["--set", "n_guides=2", "--set", "guide_processes=1", "--set", "guide_iterations=3000", "--set",
         "hand_rounds=10", "--set", "coarse_iterations=40", "--set", "fine_iterations=60", "--set", "n_waypoints=100"]
@@ -39,7 +40,7 @@ def test_plan_saves_a_trajectory_that_validates(planned):
     assert "success: True" in out.stdout
     assert "[camp-warp] arm guides" in out.stderr          # progress on stderr
     traj = cw.load_trajectory(d / "t.json")
-    scene = cw.make_scene("wall_traversal", 10)
+    scene = cached_scene("wall_traversal", 10)
     np.testing.assert_array_equal(traj.positions[0], scene.q_start)
     assert traj.task == "wall_traversal" and traj.seed == 10
     ok = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "10", "--device", "cpu")
@@ -84,7 +85,7 @@ def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):
     assert "arm guides" not in out.stderr and "success" not in out.stdout
     out = run("demo", "--task", "bogus", "--device", "cpu")
     assert out.returncode == 2 and "unknown task 'bogus'" in out.stderr and "| task |" not in out.stdout
-    cw.save_scene(cw.make_scene("wall_traversal", 0), tmp_path / "wall.json")
+    cw.save_scene(cached_scene("wall_traversal", 0), tmp_path / "wall.json")
     out = run("validate", "line.npy", "--scene", str(tmp_path / "wall.json"), "--task", "multi_sphere_avoidance")
     assert out.returncode == 2 and "not both" in out.stderr
 
@@ -95,7 +96,7 @@ def test_bench_runs_a_script():
 
 
 def test_plan_from_a_scene_file(tmp_path):
-    scene = cw.make_scene("wall_traversal", 10)
+    scene = cached_scene("wall_traversal", 10)
     boxes = "\n".join(textwrap.dedent(f"""
         [[obstacles]]
         type = "box"

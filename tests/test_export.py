@@ -2,7 +2,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import random_q
+from conftest import cached_scene, random_q
 
 import camp_warp as cw
 from camp_warp.export import Trajectory, load_trajectory, save_trajectory
@@ -12,7 +12,7 @@ FORMATS = [".npz", ".csv", ".json"]
 
 @pytest.fixture(scope="module")
 def scene():
-    return cw.make_scene("wall_traversal", 0)
+    return cached_scene("wall_traversal", 0)
 
 
 def awkward_trajectory(robot, seed):

@@ -5,7 +5,7 @@ import warp as wp
 from conftest import devices, random_q
 
 import camp_warp as cw
-from camp_warp.collision import DistanceProbe, world_distance_batch
+from camp_warp.collision import DistanceProbe, KinematicsProbe, kinematics_numpy, world_distance_batch
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.geometry import segment_segment
 from camp_warp.robot import qpos_from_q, world_capsules_mujoco
@@ -187,6 +187,31 @@ def test_distance_probe_equals_one_shot_launches(robot):
     assert probe.capacity >= 30
     world, _ = probe(q)      # no scene index: the first scene
     np.testing.assert_array_equal(world, cw.world_distance(scenes[0], q, device="cpu"))
+
+
+@pytest.mark.parametrize("device", devices())
+def test_kinematics_probe_equals_one_shot_launches(robot, device):
+    """IK's probe (one FK for the obstacle and self distances, replayed launches) gives the one-shot functions'
+    kinematics, distances and gradients bit for bit, call after call; without obstacles it measures none."""
+    rng = np.random.default_rng(12)
+    scene = Scene("test", 0, robot, _random_obstacles(rng, 5), np.zeros(22), np.zeros(22), np.zeros(22))
+    probe = KinematicsProbe(robot, 6, scene, device)
+    for k in range(3):
+        q = random_q(robot, 6, seed=40 + k)
+        fk, world, own = probe(q)
+        ref = kinematics_numpy(robot, q, device)
+        assert sorted(fk) == sorted(ref)
+        for key in ref:
+            np.testing.assert_array_equal(fk[key], ref[key], err_msg=key)
+        for got, want in zip(world, cw.world_distance(scene, q, device=device, grad=True)):
+            np.testing.assert_array_equal(got, want)
+        for got, want in zip(own, cw.self_distance(robot, q, device=device, grad=True)):
+            np.testing.assert_array_equal(got, want)
+    bare = KinematicsProbe(robot, 6, None, device)
+    assert bare(q)[1] is None
+    np.testing.assert_array_equal(bare(q)[2][0], own[0])
+    with pytest.raises(cw.InputError, match="shape"):
+        probe(q[:2])
 
 
 def _spread_obstacles(rng, n):

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from conftest import devices
+from conftest import cached_scene, devices
 
 import camp_warp as cw
 from camp_warp.io import put_obstacles, put_robot
@@ -33,7 +33,7 @@ def _objective(robot, scene, basis, w, w0, q_first, q_last, sw, duration):
 def _setup(device, robot, representation="vmp", T=40):
     # Spheres and a hand posture perturbed off symmetry: distances here are differentiable (a capsule parallel to
     # a box face, or two parallel fingers, has a kink where the closest point jumps along it).
-    sc = cw.make_scene("multi_sphere_avoidance", 0)
+    sc = cached_scene("multi_sphere_avoidance", 0)
     basis = make_basis(robot.n_arm, robot.n_hand, T, 8, 6, representation)
     rng = np.random.default_rng(0)
     nodes = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.08, 22), sc.q_goal])

@@ -2,7 +2,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import devices
+from conftest import cached_scene, devices
 
 import camp_warp as cw
 from camp_warp.collision import kinematics_numpy, site_positions, world_distance
@@ -27,7 +27,7 @@ def _checker(robot, scene):
 
 
 def test_guides_are_valid_and_reproducible():
-    sc = cw.make_scene("ball_in_box_pregrasp", 1)
+    sc = cached_scene("ball_in_box_pregrasp", 1)
     a = plan_guides([sc], SMALL)[0]
     b = plan_guides([sc], SMALL)[0]
     assert any(g.path is not None for g in a)
@@ -56,7 +56,7 @@ def test_warm_up_starts_every_worker_that_the_plan_then_uses():
     started = [set(p._processes) for p in pools]
     assert [len(s) for s in started] == [2, 2]
     assert guides.start_pool(pools[0], 2) == started[0]   # each worker takes one warm-up job
-    plan_guides([cw.make_scene("multi_sphere_avoidance", 0)], opts)
+    plan_guides([cached_scene("multi_sphere_avoidance", 0)], opts)
     assert set(pools[0]._processes) == started[0]          # the plan ran on the warmed workers, none new
     with pytest.raises(cw.InputError, match="n_scenes"):
         cw.warm_up("cpu", opts, n_scenes=0)
@@ -67,7 +67,7 @@ def test_checker_reductions_match_float64_numpy(device):
     """The device-side reductions of the hand search's checker against float64 NumPy on the per-capsule and
     per-pair distances and gradients: the free verdict, and one repulsion step (penalty gradient, step cap,
     limits), on random configurations around a cluttered scene's start, many of them colliding."""
-    sc = cw.make_scene("multi_sphere_avoidance", 2)
+    sc = cached_scene("multi_sphere_avoidance", 2)
     robot = sc.robot
     rng = np.random.default_rng(7)
     q = np.clip(sc.q_start + rng.normal(0, 0.3, (300, robot.n)), robot.lower - 0.05, robot.upper + 0.05)
@@ -275,7 +275,7 @@ def test_arm_relaxation_repairs_a_window_the_hand_cannot(robot):
 
 
 def test_plan_wall_traversal_passes_the_exact_check():
-    sc = cw.make_scene("wall_traversal", 10)
+    sc = cached_scene("wall_traversal", 10)
     res = cw.plan(sc, SMALL, device="cpu")
     assert res.success, res.failure
     assert res.trajectory.shape == (100, 22) and res.trajectory.dtype == np.float64
@@ -290,7 +290,7 @@ def test_plan_wall_traversal_passes_the_exact_check():
 
 
 def test_plan_batch_equals_planning_alone():
-    scenes = [cw.make_scene("wall_traversal", s) for s in (11, 12)]
+    scenes = [cached_scene("wall_traversal", s) for s in (11, 12)]
     together = cw.plan_batch(scenes, SMALL, device="cpu")
     for sc, r in zip(scenes, together):
         alone = cw.plan(sc, SMALL, device="cpu")
@@ -341,7 +341,7 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
 
 
 def test_bad_plan_inputs(robot):
-    sc = cw.make_scene("wall_traversal", 0)
+    sc = cached_scene("wall_traversal", 0)
     crossed = sc.q_start.copy()
     crossed[10], crossed[13] = 0.35, -0.26   # index and middle finger abducted into each other
     with pytest.raises(cw.CampError, match="start is in collision"):
@@ -405,7 +405,7 @@ def test_plan_options_reject_values_they_cannot_plan_with(change, message):
 def test_settings_of_the_wrong_type_are_named_not_read_as_defaults(call, message):
     # An empty dict used to stand for the defaults (``options or PlanOptions()``), a string failed on an attribute.
     with pytest.raises(cw.InputError, match=message):
-        call(cw.make_scene("wall_traversal", 0))
+        call(cached_scene("wall_traversal", 0))
 
 
 def test_plan_options_accept_numpy_scalars_and_store_builtins():
@@ -420,8 +420,8 @@ def test_launches_per_stage_do_not_grow_with_the_batch():
     """Four scenes plan with as many kernel launches per stage (after the guides) as one: no loop over scenes.
     The four are copies of one scene, so their searches behave alike and any per-scene loop would show as a
     four-fold count."""
-    one = [cw.make_scene("wall_traversal", 10)]
-    four = [cw.make_scene("wall_traversal", 10) for _ in range(4)]
+    one = [cached_scene("wall_traversal", 10)]
+    four = [cached_scene("wall_traversal", 10) for _ in range(4)]
     a = cw.plan_batch(one, SMALL, device="cpu")[0]
     b = cw.plan_batch(four, SMALL, device="cpu")
     assert a.success and all(r.success for r in b)
@@ -431,7 +431,7 @@ def test_launches_per_stage_do_not_grow_with_the_batch():
 
 
 def test_time_limit_stops_the_plan_with_a_named_failure():
-    sc = cw.make_scene("wall_traversal", 10)
+    sc = cached_scene("wall_traversal", 10)
     res = cw.plan(sc, dataclasses.replace(SMALL, time_limit=1e-3), device="cpu")
     assert not res.success and res.trajectory is None
     assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")

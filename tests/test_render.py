@@ -3,6 +3,7 @@ import pytest
 from PIL import Image
 
 import camp_warp as cw
+from conftest import cached_scene
 from camp_warp.export import save_trajectory
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
@@ -13,7 +14,7 @@ NO_GL = ("no OpenGL backend for MuJoCo's offscreen renderer: install the Debian 
 
 @pytest.fixture(scope="module")
 def scene():
-    return cw.make_scene("wall_traversal", 0)
+    return cached_scene("wall_traversal", 0)
 
 
 @pytest.fixture(scope="module")

@@ -7,11 +7,12 @@ import pytest
 import trimesh
 
 import camp_warp as cw
+from conftest import cached_scene
 from camp_warp.scene_file import load_scene, save_scene
 
 
 def test_json_round_trip_of_a_task_scene(tmp_path):
-    scene = cw.make_scene("multi_sphere_avoidance", 3)
+    scene = cached_scene("multi_sphere_avoidance", 3)
     save_scene(scene, tmp_path / "s.json")
     back = load_scene(tmp_path / "s.json", robot=scene.robot)
     np.testing.assert_array_equal(back.q_start, scene.q_start)
@@ -97,7 +98,7 @@ def test_non_convex_mesh_is_rejected(tmp_path):
 def test_sizes_as_save_scene_writes_them_load_back(tmp_path):
     """Three size numbers load for every primitive (unused entries ignored, as Obstacle ignores them), and an empty
     [robot] table means the default robot."""
-    base = cw.make_scene("wall_traversal", 0)
+    base = cached_scene("wall_traversal", 0)
     far = [("plane", [0, 0, -3.0], [1.0, 1.0, 0.1]), ("sphere", [0, 3.0, 0], [0.1, 0.1, 0.1]),
            ("capsule", [0, -3.0, 0], [0.05, 0.2, 0.7]), ("cylinder", [3.0, 0, 0], [0.05, 0.2, 0.7])]
     obstacles = tuple(cw.Obstacle(t, np.array(p), np.array([1.0, 0, 0, 0]), np.array(z), t) for t, p, z in far)

@@ -18,19 +18,21 @@ RECORD = Path(__file__).with_name("data") / "frozen_scenes.json"
 SEEDS = range(5)
 
 
-def describe(robot) -> dict:
+def describe(make) -> dict:
     out = {}
     for task in cw.TASKS:
         for seed in SEEDS:
-            s = cw.make_scene(task, seed, robot=robot)
+            s = make(task, seed)
             out[f"{task}/{seed}"] = {"obstacles": s.obstacle_hash(), "q_start": s.q_start.tolist(),
                                      "q_goal": s.q_goal.tolist(), "witness": s.witness.tolist()}
     return out
 
 
 @pytest.fixture(scope="module")
-def current(robot):
-    return describe(robot)
+def current():
+    from conftest import cached_scene      # the same scenes as the other scene tests, generated once
+
+    return describe(cached_scene)
 
 
 def test_scenes_of_seeds_0_to_4_are_unchanged(current):
@@ -63,5 +65,5 @@ if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         raise SystemExit("usage: python tests/test_scene_freeze.py --write")
     RECORD.parent.mkdir(exist_ok=True)
-    RECORD.write_text(json.dumps(describe(cw.load_robot()), indent=1) + "\n")
+    RECORD.write_text(json.dumps(describe(cw.make_scene), indent=1) + "\n")
     print(f"wrote {RECORD}")

@@ -3,17 +3,12 @@ import numpy as np
 import pytest
 
 import camp_warp as cw
+from conftest import cached_scene
 from camp_warp.robot import qpos_from_q
 from camp_warp.scenes.tasks import BALL_BOX_COLLAR, CONSTRAINED_TASKS, POSTURES
 
 SEEDS = range(20)
-_SCENES = {}
-
-
-def scene(task, seed):
-    if (task, seed) not in _SCENES:
-        _SCENES[task, seed] = cw.make_scene(task, seed)
-    return _SCENES[task, seed]
+scene = cached_scene
 
 
 class MujocoChecker:

@@ -3,7 +3,7 @@ import dataclasses
 import mujoco
 import numpy as np
 import pytest
-from conftest import devices
+from conftest import cached_scene, devices
 
 import camp_warp as cw
 from camp_warp.robot import qpos_from_q
@@ -30,7 +30,7 @@ def _reference(scene, q):
 
 @pytest.mark.parametrize("task", cw.TASKS)
 def test_agrees_with_mj_geom_distance(task):
-    sc = cw.make_scene(task, 5)
+    sc = cached_scene(task, 5)
     rng = np.random.default_rng(11)
     # Random trajectories through the scene: start -> near the witness -> goal, with noise.
     knots = np.stack([sc.q_start, sc.witness + rng.normal(0, 0.05, 22), sc.q_goal])
@@ -48,7 +48,7 @@ def test_agrees_with_mj_geom_distance(task):
 def test_robot_inside_each_obstacle_fails(task):
     from camp_warp.ik import PointTarget, solve_ik
 
-    sc = cw.make_scene(task, 0)
+    sc = cached_scene(task, 0)
     r = sc.robot
     for k, o in enumerate(sc.obstacles):
         single = Scene("one", 0, r, (o,), sc.q_start, sc.q_goal, sc.witness)
@@ -69,7 +69,7 @@ def _free_scene(robot, obstacles, qa, qb):
 
 
 def test_passing_through_an_obstacle_is_rejected_at_the_right_index(robot):
-    qa = cw.make_scene("wall_traversal", 0).q_start
+    qa = cached_scene("wall_traversal", 0).q_start
     qb = qa.copy()
     qb[0] += 1.2   # swing the arm about the base
     traj = np.linspace(qa, qb, 30)
@@ -87,7 +87,7 @@ def test_passing_through_an_obstacle_is_rejected_at_the_right_index(robot):
 
 
 def test_a_touch_between_waypoints_is_caught(robot):
-    qa = cw.make_scene("wall_traversal", 0).q_start
+    qa = cached_scene("wall_traversal", 0).q_start
     qb = qa.copy()
     qb[0] += 0.6
     mid = 0.5 * (qa + qb)
@@ -103,7 +103,7 @@ def test_a_touch_between_waypoints_is_caught(robot):
 
 def test_densification_bounds_point_motion(robot):
     rng = np.random.default_rng(3)
-    traj = rng.uniform(-1, 1, (4, 22)) * 0.3 + cw.make_scene("wall_traversal", 0).q_start
+    traj = rng.uniform(-1, 1, (4, 22)) * 0.3 + cached_scene("wall_traversal", 0).q_start
     configs, _ = densify(robot, traj, 0.002)
     fk = cw.forward_kinematics(robot, configs, device="cpu")
     pts = np.concatenate([fk["capsule_p0"], fk["capsule_p1"]], axis=1)
@@ -114,7 +114,7 @@ def test_densification_bounds_point_motion(robot):
 
 
 def test_free_trajectory_is_accepted_and_limits_are_checked(robot):
-    sc = cw.make_scene("narrow_passage_traversal", 1)
+    sc = cached_scene("narrow_passage_traversal", 1)
     far = Obstacle("sphere", np.array([-0.8, -0.8, 0.3]), np.array([1.0, 0, 0, 0]), np.array([0.05, 0, 0]), "far")
     free = _free_scene(robot, [far], sc.q_start, sc.q_goal)
     traj = np.linspace(sc.q_start, sc.q_goal, 40)
@@ -134,7 +134,7 @@ def test_free_trajectory_is_accepted_and_limits_are_checked(robot):
 
 
 def test_required_clearance(robot):
-    sc = cw.make_scene("display_button_press", 2)
+    sc = cached_scene("display_button_press", 2)
     traj = np.stack([sc.witness, sc.witness])
     rep = cw.validate(dataclasses.replace(sc, q_start=sc.witness, q_goal=sc.witness), traj, device="cpu")
     assert rep.collision_free and 0 < rep.min_env_distance <= 0.010
@@ -143,7 +143,7 @@ def test_required_clearance(robot):
 
 
 def test_self_collision_uses_the_pair_list(robot):
-    sc = cw.make_scene("wall_traversal", 0)
+    sc = cached_scene("wall_traversal", 0)
     q = sc.q_start.copy()
     q[10], q[13] = 0.35, -0.26   # index and middle finger abducted into each other
     d = cw.self_distance(robot, q, device="cpu")
@@ -155,7 +155,7 @@ def test_self_collision_uses_the_pair_list(robot):
 
 
 def test_bad_input(robot):
-    sc = cw.make_scene("wall_traversal", 0)
+    sc = cached_scene("wall_traversal", 0)
     with pytest.raises(cw.InputError, match="22 joints"):
         cw.validate(sc, np.zeros((10, 16)), device="cpu")
     with pytest.raises(cw.InputError, match="T >= 2"):
@@ -189,7 +189,7 @@ def test_validation_options_reject_values_that_would_pass_collisions(change, mes
 
 def test_a_colliding_line_stays_invalid_under_the_accepted_options():
     """The straight start-goal line of the wall scene goes through the wall; every accepted option still says so."""
-    sc = cw.make_scene("wall_traversal", 0)
+    sc = cached_scene("wall_traversal", 0)
     line = np.linspace(sc.q_start, sc.q_goal, 2)
     for opts in (cw.ValidationOptions(), cw.ValidationOptions(max_step=0.05), cw.ValidationOptions(duration=100.0)):
         rep = cw.validate(sc, line, opts, device="cpu")
@@ -203,7 +203,7 @@ def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
 
     margin = cw.ValidationOptions().margin
     for task, seed in (("multi_sphere_avoidance", 1), ("wall_traversal", 0)):
-        sc = cw.make_scene(task, seed)
+        sc = cached_scene(task, seed)
         rng = np.random.default_rng(seed)
         q = np.linspace(sc.q_start, sc.q_goal, 24) + rng.normal(0.0, 0.02, (24, sc.robot.n))
         vm = validation_model(sc, margin)
@@ -220,7 +220,7 @@ def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
 def test_mujoco_warp_matches_mujoco():
     items = []
     for k, task in enumerate(cw.TASKS):
-        sc = cw.make_scene(task, k)
+        sc = cached_scene(task, k)
         items.append((sc, np.linspace(sc.q_start, sc.q_goal, 30)))
         items.append((sc, np.linspace(sc.q_start, sc.witness, 20)))
     cpu = cw.validate_batch(items, device="cpu")
@@ -243,7 +243,7 @@ def test_mujoco_warp_matches_mujoco():
 def _mesh_scenes(robot):
     import trimesh
 
-    base = cw.make_scene("wall_traversal", 0)
+    base = cached_scene("wall_traversal", 0)
     box = trimesh.creation.box([0.2, 0.1, 0.16])
     quat = np.array([0.9239, 0.0, 0.3827, 0.0])
     pos = np.array([0.45, 0.05, 0.4])
@@ -275,7 +275,7 @@ def test_convex_mesh_obstacles(robot):
 def test_non_convex_mesh_is_rejected(robot):
     import trimesh
 
-    base = cw.make_scene("wall_traversal", 0)
+    base = cached_scene("wall_traversal", 0)
     torus = trimesh.creation.torus(0.1, 0.03)
     o = Obstacle("mesh", np.array([0.5, 0, 0.3]), np.array([1.0, 0, 0, 0]), np.zeros(3), "ring",
                  vertices=torus.vertices, faces=torus.faces)
