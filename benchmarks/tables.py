@@ -97,9 +97,9 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     return p
 
 
-def _logged_config(path: Path, name: str, args) -> dict:
+def logged_config(path: Path, name: str, args) -> dict:
     """For --report-only: the settings of the log at ``path``, which the table's header then shows."""
-    if args.fresh or args.reuse:
+    if args.fresh or getattr(args, "reuse", None):
         raise SystemExit("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
     if not path.exists():
         raise SystemExit(f"--report-only: {path} does not exist")
@@ -107,8 +107,11 @@ def _logged_config(path: Path, name: str, args) -> dict:
     config = data.get("config") if isinstance(data, dict) else None
     if not isinstance(config, dict) or config.get("script") != name or "trials" not in data:
         raise SystemExit(f"--report-only: {path} is not a trial log of {name}.py")
-    args.set, args.baseline_set = config.get("set", []), config.get("baseline_set", [])
-    args.batch_size = config.get("batch_size", args.batch_size)
+    args.set = config.get("set", [])
+    if hasattr(args, "baseline_set"):
+        args.baseline_set = config.get("baseline_set", [])
+    if hasattr(args, "batch_size"):
+        args.batch_size = config.get("batch_size", args.batch_size)
     return config
 
 
@@ -473,7 +476,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
     out = Path(args.out)
     if args.report_only:
-        config = _logged_config(out.with_suffix(".json"), name, args)
+        config = logged_config(out.with_suffix(".json"), name, args)
         card = config["device"]
     else:
         card = device_label(resolve_device(args.device))

@@ -28,7 +28,8 @@ STAGES = ("guides", "layering", "hand_search", "arm_relaxation", "encode", "coar
 
 def main(argv=None) -> str:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--sizes", nargs="+", type=int, default=[1, 10, 100], help="scenes per batch")
+    p.add_argument("--sizes", nargs="+", type=int, default=None,
+                   help="scenes per batch (default 1 10 100; with --report-only, those the log holds)")
     p.add_argument("--tasks", nargs="+", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
     p.add_argument("--first-seed", type=int, default=0, help="a batch of N holds the scenes of seeds FIRST..FIRST+N-1")
     p.add_argument("--device", default=None, help="the one device (without --devices)")
@@ -40,32 +41,45 @@ def main(argv=None) -> str:
     p.add_argument("--out", default=str(tables.RESULTS / "throughput"), help="writes OUT.json and OUT.md")
     p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--report-only", action="store_true",
+                   help="plan nothing: write the table of the batches OUT.json holds, with its settings (--device, "
+                        "--devices and --set are the log's)")
     a = p.parse_args(argv)
-    if min(a.sizes) < 1:
+    if a.sizes is not None and min(a.sizes) < 1:
         raise SystemExit("--sizes must be at least 1")
     from tqdm import tqdm
 
-    options = replace_from_strings(cw.PlanOptions(), a.set)
-    from camp_warp.multi_device import resolve_devices
+    path = Path(a.out).with_suffix(".json")
+    if a.report_only:
+        config = tables.logged_config(path, "throughput", a)
+        card, pool = config["device"], config.get("pool", [])
+        log = tables.TrialLog(path, config)
+        a.devices = sorted({t["devices"] for t in log.trials}) if pool else None
+        a.sizes = a.sizes or sorted({t["scenes"] for t in log.trials})
+    else:
+        from camp_warp.multi_device import resolve_devices
 
-    pool = resolve_devices(a.device_pool or "all") if a.devices else []
-    if a.devices and max(a.devices) > len(pool):
-        raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
+        pool = resolve_devices(a.device_pool or "all") if a.devices else []
+        if a.devices and max(a.devices) > len(pool):
+            raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
+        card = tables.device_label(pool[0] if pool else resolve_device(a.device))
+        config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool}
+        # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).
+        log = tables.TrialLog(path, config, fresh=a.fresh)
+        a.sizes = a.sizes or [1, 10, 100]
+    options = replace_from_strings(cw.PlanOptions(), a.set)
     counts = a.devices or [1]
-    card = tables.device_label(pool[0] if pool else resolve_device(a.device))
-    config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool}
-    # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).
-    log = tables.TrialLog(Path(a.out).with_suffix(".json"), config, fresh=a.fresh)
     robot = cw.load_robot()
     def key(k):
         return "camp" if not a.devices else f"camp@{k}"
 
-    todo = [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
+    todo = [] if a.report_only else \
+        [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
     total = len(a.tasks) * len(a.sizes) * len(counts)
     if todo:
         for device in pool[:max(counts)] if a.devices else [a.device]:
             cw.warm_up(device, options, max(a.sizes))
-    with tqdm(total=total, initial=total - len(todo), unit="batch", file=sys.stderr, disable=a.quiet,
+    with tqdm(total=total, initial=total - len(todo), unit="batch", file=sys.stderr, disable=a.quiet or a.report_only,
               dynamic_ncols=True) as bar:
         for task, n, k in todo:
             bar.set_postfix_str(f"{task}, {n} scenes" + (f", {k} device(s)" if a.devices else ""))
@@ -91,7 +105,9 @@ def main(argv=None) -> str:
              f"plan_batch on the scenes of seeds {a.first_seed} onwards, device {card}. PlanOptions changes: "
              f"{', '.join(a.set) or 'none'}. Plans per second count every scene of the batch over its P.T. "
              f"(the solver's time, validation excluded; over several devices, the slowest shard's); stage columns are "
-             f"the batch's wall time per stage (the first shard's over several devices).", "",
+             f"the batch's wall time per stage (the first shard's over several devices)."
+             + (" Written from the log as it stands (--report-only): sizes without a row are not planned."
+                if a.report_only else ""), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for task in a.tasks:
         for n in a.sizes:

@@ -270,6 +270,21 @@ def test_throughput_reports_each_batch_size(tmp_path):
     md = out.with_suffix(".md").read_text()
     row = next(line for line in md.splitlines() if line.startswith("| Wall Traversal | 2 | 1 |"))
     assert row.split(" | ")[5] == f"{2 / batches[1]['planning_time']:.3f}"      # plans per second
+    # --report-only: the table of a log from another machine, with its device, planning nothing.
+    data = json.loads(out.with_suffix(".json").read_text())
+    data["config"]["device"] = "cuda:0 (NVIDIA H200)"
+    data["trials"] = data["trials"][1:]
+    log = tmp_path / "other.json"
+    log.write_text(json.dumps(data))
+    before = log.read_bytes()
+    report = script("throughput", "--report-only", "--quiet", "--out", str(tmp_path / "other"))
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert log.read_bytes() == before
+    md = (tmp_path / "other.md").read_text()
+    assert "device cuda:0 (NVIDIA H200)" in md and "--report-only" in md
+    assert [line.split(" | ")[1] for line in md.splitlines() if line.startswith("| Wall Traversal")] == ["2"]
+    other = script("throughput", "--report-only", "--out", str(tmp_path / "none"))
+    assert other.returncode != 0 and "does not exist" in other.stderr
 
 
 def _trial(seed, success, pt, ntl=None, n_valid_initial=8):
