@@ -12,11 +12,15 @@
 #         (in a batch of 20 they would share the cores and the batch would take 20 x 50 s).
 #   throughput: plan_batch on 1, 10 and 100 scenes of each task (plans per second, stage times).
 #   cells CELL...: single cells, in order, for a run with a wall-time window of BUDGET seconds (default 3600):
-#         a cell starts only if its estimate fits what is left of the window, and is stopped (SIGINT) at its end;
-#         every script saves after each batch, so a later call resumes where this one stopped. CELL is one of
-#           table1:TASK:METHOD  table2:TASK:METHOD  camp:TASK  retimed:TASK  table3:METHOD  throughput:SIZES:TASK
-#         (SIZES comma separated; retimed plans CAMP again into table2_camp_retimed, beside the recorded rows;
-#         throughput runs with time_limit=1200 so that a batch of 100 is not cut by the default 300 s).
+#         a cell starts only if its first batch (start-up included) fits what is left of the window, and is
+#         stopped (SIGINT) at its end; every script saves after each batch, so a later call resumes where this one
+#         stopped, planning the stopped batch again whole. CELL is one of
+#           table1:TASKS:METHODS  table2:TASKS:METHODS  camp:TASKS  retimed:TASKS  table3:METHODS
+#           throughput:SIZES:TASKS
+#         (TASKS, METHODS and SIZES comma separated: one process plans them all, so its start-up is paid once;
+#         RRT-Connect's first batch is one scene, of at most its 50 s; retimed plans CAMP again into
+#         table2_camp_retimed, beside the recorded rows; throughput runs with time_limit=1200 so that a batch of
+#         100 is not cut by the default 300 s).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 what=${1:-all}
@@ -66,18 +70,19 @@ if [[ $what == cells ]]; then
   for cell in "$@"; do
     IFS=: read -r kind a1 a2 <<<"$cell"
     case $kind in
-      table1) est=$([[ $a2 == p_then_a_then_h ]] && echo 240 || echo 60)
-              cmd=($b/table1_cooperation.py "${common[@]}" --tasks "$a1" --methods "$a2" "${reuse[@]}"
+      table1) est=$([[ ,$a2, == *,p_then_a_then_h,* ]] && echo 240 || echo 60)
+              cmd=($b/table1_cooperation.py "${common[@]}" --tasks ${a1//,/ } --methods ${a2//,/ } "${reuse[@]}"
                    --out "$results/table1") ;;
-      table2) est=$([[ $a2 == rrt_connect ]] && echo 1100 || echo 150)
-              cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods "$a2" --method-batch-size
+      table2) est=$([[ ,$a2, == *,rrt_connect,* ]] && echo 120 || echo 150)
+              cmd=($b/table2_planners.py "${common[@]}" --tasks ${a1//,/ } --methods ${a2//,/ } --method-batch-size
                    rrt_connect=1 "${reuse[@]}" --out "$results/table2") ;;
       camp|retimed) est=120; log=table2_camp$([[ $kind == retimed ]] && echo _retimed)
-                    cmd=($b/table2_planners.py "${common[@]}" --tasks "$a1" --methods camp --out "$results/$log") ;;
-      table3) est=150; cmd=($b/table3_ablation.py "${common[@]}" --methods "$a1" "${reuse[@]}"
+                    cmd=($b/table2_planners.py "${common[@]}" --tasks ${a1//,/ } --methods camp
+                         --out "$results/$log") ;;
+      table3) est=150; cmd=($b/table3_ablation.py "${common[@]}" --methods ${a1//,/ } "${reuse[@]}"
                             --out "$results/table3") ;;
       throughput) est=$([[ ,$a1, == *,100,* ]] && echo 300 || echo 90)
-                  cmd=($b/throughput.py --device "${DEVICE:-cuda:0}" --set time_limit=1200 --sizes ${a1//,/ } --tasks "$a2"
+                  cmd=($b/throughput.py --device "${DEVICE:-cuda:0}" --set time_limit=1200 --sizes ${a1//,/ } --tasks ${a2//,/ }
                        --out "$results/throughput") ;;
       *) echo "run_gpu.sh cells: unknown cell $cell" >&2; status=1; continue ;;
     esac

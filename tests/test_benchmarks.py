@@ -364,16 +364,18 @@ def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
 
 
 def test_run_gpu_cells_start_only_what_fits_the_window(tmp_path):
-    """``run_gpu.sh cells`` plans the cells whose estimate fits BUDGET, skips the rest and names unknown cells."""
-    env = {**os.environ, "DEVICE": "cpu", "TRIALS": "1", "BATCH": "1", "BUDGET": "300",
+    """``run_gpu.sh cells`` plans the cells whose first batch fits BUDGET, skips the rest and names unknown
+    cells; a cell of several tasks plans them all in one process."""
+    env = {**os.environ, "DEVICE": "cpu", "TRIALS": "1", "BATCH": "1", "BUDGET": "200",
            "RESULTS_DIR": str(tmp_path)}
-    run = subprocess.run(["bash", str(BENCH / "run_gpu.sh"), "cells", "table2:wall_traversal:rrt_connect",
-                          "table1:narrow_passage_traversal:a_then_h", "bogus:cell"],
+    both = "narrow_passage_traversal,display_button_press"
+    run = subprocess.run(["bash", str(BENCH / "run_gpu.sh"), "cells", f"table1:{both}:a_then_h,p_then_a_then_h",
+                          f"table1:{both}:a_then_h", "bogus:cell"],
                          capture_output=True, text=True, timeout=600, env=env)
     assert run.returncode == 1                                     # the unknown cell
     assert "unknown cell bogus:cell" in run.stderr
-    assert "== table2:wall_traversal:rrt_connect: not started" in run.stdout
-    assert "== table1:narrow_passage_traversal:a_then_h: exit 0" in run.stdout
-    assert not (tmp_path / "table2.json").exists()
+    assert f"== table1:{both}:a_then_h,p_then_a_then_h: not started" in run.stdout    # P->A->H: 240 s
+    assert f"== table1:{both}:a_then_h: exit 0" in run.stdout
     trials = records(tmp_path / "table1.json")
-    assert [(t["task"], t["method"], t["seed"]) for t in trials] == [("narrow_passage_traversal", "a_then_h", 0)]
+    assert sorted((t["task"], t["method"], t["seed"]) for t in trials) == [
+        ("display_button_press", "a_then_h", 0), ("narrow_passage_traversal", "a_then_h", 0)]
