@@ -278,8 +278,6 @@ class KinematicsProbe:
         """For q (B, n): the FK dict of ``kinematics_numpy``, the obstacle (distances (B, ncapsule), gradient
         (B, ncapsule, n)) or None without obstacles, and the self pairs' (distances (B, npair), gradient
         (B, npair, n)) or None without pairs. On the CPU the distance arrays view memory the next call overwrites."""
-        from camp_warp.geometry import quat_to_mat
-
         q = np.asarray(q)
         if q.shape != tuple(self._q.shape):
             raise InputError(f"q has shape {q.shape}; this probe measures {tuple(self._q.shape)}")
@@ -287,10 +285,7 @@ class KinematicsProbe:
         for cmd in self._cmds:
             cmd.launch()
         LAUNCHES.add(len(self._cmds))
-        kin = self._kin
-        xq = kin.xquat.numpy()[..., [3, 0, 1, 2]]
-        fk = {"xpos": kin.xpos.numpy().astype(float), "xmat": quat_to_mat(xq),
-              "janchor": kin.janchor.numpy().astype(float), "jaxis": kin.jaxis.numpy().astype(float)}
+        fk = _host_kinematics(self._kin)
         world = None if self._world is None else (self._world[0].numpy(), self._world[1].numpy())
         own = None if self._own is None else (self._own[0].numpy(), self._own[1].numpy())
         return fk, world, own
@@ -383,7 +378,11 @@ def kinematics_numpy(robot: Robot, q, device: str | None = None) -> dict[str, np
     device = resolve_device(device)
     ra = put_robot(robot, device)
     qd, _ = _q_device(robot, np.asarray(q).reshape(-1, robot.n), device)
-    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
+    return _host_kinematics(forward_kinematics_device(ra, qd, robot.ncapsule))
+
+
+def _host_kinematics(kin: Kinematics) -> dict[str, np.ndarray]:
+    """The host arrays of ``kinematics_numpy`` from device FK results."""
     from camp_warp.geometry import quat_to_mat
 
     xq = kin.xquat.numpy()[..., [3, 0, 1, 2]]
