@@ -179,6 +179,13 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
     return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
 
 
+def _state_reader(n: int):
+    """``state -> (n,) array`` for OMPL states of n dimensions."""
+    def to_np(state) -> np.ndarray:
+        return np.array([state[i] for i in range(n)])
+    return to_np
+
+
 class RRTConnectSetup:
     """OMPL RRT-Connect over the box [lo, hi], seeded, between two states.
 
@@ -204,7 +211,9 @@ class RRTConnectSetup:
         space.setBounds(bounds)
         self.ss = og.SimpleSetup(space)
         self.si = self.ss.getSpaceInformation()
-        to_np = self.to_np
+        # The callbacks OMPL keeps must not reach this object: OMPL's objects would then hold themselves through
+        # them, beyond the reach of Python's garbage collector, and every search would stay in memory.
+        to_np = _state_reader(n)
 
         class EdgeValidator(ob.MotionValidator):
             def checkMotion(self, s1, s2, *args):

@@ -1,4 +1,6 @@
 import dataclasses
+import gc
+import weakref
 
 import numpy as np
 import pytest
@@ -6,8 +8,8 @@ from conftest import cached_scene, devices
 
 import camp_warp as cw
 from camp_warp.collision import kinematics_numpy, site_positions, world_distance
-from camp_warp.guides import (APPROACH_ROOM, LAYER_FLOOR, ArmChecker, approach_path, finger_axis, guide_margins,
-                              layer_path, layer_paths, plan_guides)
+from camp_warp.guides import (APPROACH_ROOM, LAYER_FLOOR, ArmChecker, RRTConnectSetup, approach_path, finger_axis,
+                              guide_margins, layer_path, layer_paths, plan_guides)
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble, shortcut_hands
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
@@ -45,6 +47,30 @@ def test_guides_are_valid_and_reproducible():
         length = np.linalg.norm(np.diff(g.path, axis=0), axis=1).sum()
         # Layers are equally spaced along the path: chords never exceed the spacing (shorter only at corners).
         assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
+
+
+def test_a_dropped_rrt_connect_search_is_freed():
+    # OMPL keeps the validity and edge callbacks; were they to reach the setup, OMPL's objects would hold
+    # themselves through them, out of the garbage collector's reach: every search would stay in memory, and each
+    # worker process would report them as leaked when it exits.
+    from ompl import base as ob
+
+    def valid(x):
+        return not (0.4 < x[0] < 0.6 and x[1] < 0.8)    # a wall with a gap above it
+
+    def motion(a, b):
+        return all(valid(a + s * (b - a)) for s in np.linspace(0.0, 1.0, 50))
+
+    search = RRTConnectSetup(np.zeros(2), np.ones(2), 3, valid, motion, 0.2, np.array([0.1, 0.1]),
+                             np.array([0.9, 0.1]))
+    search.ss.solve(ob.timedPlannerTerminationCondition(2.0))
+    assert search.ss.haveExactSolutionPath()
+    path = search.states()
+    assert all(valid(x) for x in path) and all(motion(a, b) for a, b in zip(path[:-1], path[1:]))
+    alive = weakref.ref(search)
+    del search
+    gc.collect()
+    assert alive() is None
 
 
 def test_warm_up_starts_every_worker_that_the_plan_then_uses():
