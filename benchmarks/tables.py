@@ -48,6 +48,9 @@ METHODS = {m.name: m for m in (
     Method("camp_joint", "CAMP, joint-space optimisation", "camp", (("representation", "joint"),)),
     Method("camp_fine_only", "CAMP, fine stage only", "camp", (("optimization", "fine_only"),)),
 )}
+# Methods whose P.T. has no GPU stage: OMPL searches on the host's CPU cores, then host-side resampling. A table
+# may show their cells from a log of another machine (``--host-rows``), naming that machine.
+HOST_ONLY = ("rrt_connect", "a_then_h", "p_then_a_then_h")
 
 TASK_LABELS = {
     "wall_traversal": "Wall Traversal",
@@ -94,6 +97,10 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
     p.add_argument("--report-only", action="store_true",
                    help="plan nothing: write the table of the trials OUT.json holds, with its settings (missing cells: "
                         "'not planned'; --device, --batch-size, --set are the log's)")
+    p.add_argument("--host-rows", nargs="+", default=[], metavar="LOG.json",
+                   help="with --report-only: the cells of " + ", ".join(METHODS[m].label for m in HOST_ONLY) +
+                        " (no GPU stage in their P.T.) that OUT.json lacks, from logs of other machines run with the "
+                        "same settings; the table marks them and names their machine. OUT.json is not rewritten")
     return p
 
 
@@ -245,14 +252,7 @@ class TrialLog:
         when that log was run with the same settings (its script aside), leaving out those planned on other
         versions of their scenes when ``hashes`` is given, and those of a method that the other log planned with
         another batch size; returns how many were added."""
-        data = json.loads(Path(path).read_text())
-        theirs, mine = dict(data.get("config", {})), dict(self.config)
-        for key in ("script", "batch_size", "method_batch_size"):
-            theirs.pop(key, None)
-            mine.pop(key, None)
-        if theirs != mine:
-            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
-            raise SystemExit(f"--reuse {path}: its trials were run with other settings (differing: {', '.join(diff)})")
+        data = self._same_settings(path, "--reuse", ("script", "batch_size", "method_batch_size"))
         wanted = set(wanted) - self._keys
         records = [t for t in data["trials"] if self.key(t) in wanted]
         other = {m for m in {t["method"] for t in records}
@@ -268,6 +268,38 @@ class TrialLog:
         if records:
             self.add(records)
         return len(records)
+
+    def borrow(self, path: Path, cells, seeds, hashes: SceneHashes) -> int:
+        """For a table composed of several machines' logs (``--host-rows``): adds, in memory only, the trials of
+        ``cells`` ((task, method) pairs of ``HOST_ONLY`` methods that this log holds no trial of) and ``seeds`` that
+        the log at ``path`` holds, when that log was run with the same settings apart from its device and batch
+        sizes, and leaves out those planned on other versions of their scenes; returns how many were added."""
+        data = self._same_settings(path, "--host-rows", ("script", "device", "batch_size", "method_batch_size"))
+        cells = {c for c in cells if c[1] in HOST_ONLY and not self.cell(*c, seeds)}
+        other = {m for _, m in cells if batch_size(data["config"], m) != batch_size(self.config, m)}
+        if other:                              # the table's header gives this log's batch sizes
+            print(f"--host-rows {path}: {', '.join(sorted(other))} not taken, planned there with another batch size",
+                  file=sys.stderr)
+        cells = {c for c in cells if c[1] not in other}
+        seeds = set(seeds)
+        records = [t for t in data["trials"] if (t["task"], t["method"]) in cells and t["seed"] in seeds]
+        stale = {id(t) for t in stale_records(records, {t["task"] for t in records}, hashes)}
+        records = [t for t in records if id(t) not in stale]
+        self.trials.extend(records)
+        self._keys.update(self.key(t) for t in records)
+        return len(records)
+
+    def _same_settings(self, path: Path, option: str, ignored: tuple[str, ...]) -> dict:
+        """The log at ``path``, when its settings equal this log's (the ``ignored`` keys aside)."""
+        data = json.loads(Path(path).read_text())
+        theirs, mine = dict(data.get("config", {})), dict(self.config)
+        for key in ignored:
+            theirs.pop(key, None)
+            mine.pop(key, None)
+        if theirs != mine:
+            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+            raise SystemExit(f"{option} {path}: its trials were run with other settings (differing: {', '.join(diff)})")
+        return data
 
     def drop(self, stale: list[dict]) -> None:
         """Removes these records (so that the run plans their trials again) and rewrites the log."""
@@ -412,10 +444,16 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
              f"PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
              f"{', '.join(args.baseline_set) or 'none'}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    elsewhere: dict[str, set[str]] = {}          # method label -> the other machines its marked cells ran on
     for task in args.tasks:
         for name in args.methods:
-            c = summarise(log.cell(task, name, seeds), args.group)
+            trials = log.cell(task, name, seeds)
+            c = summarise(trials, args.group)
             ref = paper.get((task, name), {})
+            label = METHODS[name].label
+            if cards := {t.get("card", card) for t in trials} - {card}:
+                elsewhere.setdefault(label, set()).update(cards)
+                label += " †"
             if c is None:                      # a cell the log lacks (only with --report-only)
                 gone = left_out.get((task, name), 0)
                 n, sr = "0", f"stale ({gone} left out)" if gone else "not planned"
@@ -424,11 +462,14 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
                 n, sr, pt = str(c.n), _pm(c.sr, c.sr_std, 1), _pm(c.pt, c.pt_std, 2)
                 per_scene, ntl, low = f"{c.per_scene:.2f}", _pm(c.ntl, None, 3), f"{c.low_initial} / {c.n}"
                 failures = ", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–"
-            row = [TASK_LABELS[task], METHODS[name].label, n, sr, _pm(ref.get("sr"), ref.get("sr_std"), 1), pt,
+            row = [TASK_LABELS[task], label, n, sr, _pm(ref.get("sr"), ref.get("sr_std"), 1), pt,
                    _pm(ref.get("pt"), ref.get("pt_std"), 2), per_scene, ntl, _pm(ref.get("ntl"), None, 3)]
             if low_initial:
                 row += [low, str(ref["low_initial"]) if "low_initial" in ref else "–"]
             lines.append("| " + " | ".join(row + [failures]) + " |")
+    for label, cards in elsewhere.items():
+        notes = [*notes, f"† {label}: planned on another machine, {', '.join(sorted(cards))}; its P.T. has no GPU "
+                         f"stage (OMPL searches on the host's CPU cores)."]
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 
@@ -472,6 +513,8 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     args = parser(name, doc, tasks, methods).parse_args(argv)
     if args.trials < 1 or args.batch_size < 1 or args.group < 1:
         raise SystemExit("--trials, --batch-size and --group must be at least 1")
+    if args.host_rows and not args.report_only:
+        raise SystemExit("--host-rows composes the table of several logs: it goes with --report-only")
     options = replace_from_strings(cw.PlanOptions(), args.set)
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
     out = Path(args.out)
@@ -503,6 +546,9 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     for path in args.reuse:
         n = log.reuse(path, itertools.product(args.tasks, args.methods, seeds), hashes)
         print(f"reused {n} trials from {path}", file=sys.stderr)
+    for path in args.host_rows:
+        n = log.borrow(path, itertools.product(args.tasks, args.methods), seeds, hashes)
+        print(f"took {n} trials from {path}", file=sys.stderr)
     if not args.report_only:
         run(args, log, options, baseline, card)
     else:

@@ -154,6 +154,7 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
     data["trials"] = [t for t in data["trials"] if t["method"] != "p_then_a_then_h"
                       and not (t["method"] == "a_then_h" and t["seed"] == 1)]
     for t in data["trials"]:
+        t["card"] = data["config"]["device"]
         if t["method"] == "camp":
             t["scene"] = "0" * 64                                      # planned on another version of the scenes
     log = tmp_path / "t1.json"
@@ -177,6 +178,51 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
     assert other.returncode != 0 and "not a trial log of table3_ablation.py" in other.stderr
     reuse = script("table1_cooperation", "--report-only", "--out", str(tmp_path / "t1"), "--reuse", str(log))
     assert reuse.returncode != 0 and "--report-only" in reuse.stderr
+
+
+def test_host_rows_show_cpu_only_cells_of_another_machine_and_name_it(table1, tmp_path):
+    out, _, run = table1
+    assert run.returncode == 0, run.stderr[-3000:]
+    data = json.loads(out.with_suffix(".json").read_text())
+    h200, h100 = "cuda:0 (NVIDIA H200)", "cuda:0 (NVIDIA H100 80GB HBM3)"
+
+    def log_of(path, device, methods):
+        trials = [dict(t, card=device) for t in data["trials"] if t["method"] in methods]
+        path.write_text(json.dumps({"config": dict(data["config"], device=device), "trials": trials}))
+        return trials
+
+    mine = log_of(tmp_path / "t1.json", h200, {"camp"})
+    other = tmp_path / "h100.json"
+    theirs = log_of(other, h100, {"camp", "a_then_h", "p_then_a_then_h"})
+    before = (tmp_path / "t1.json").read_bytes()
+    args = ["--trials", "2", "--tasks", "narrow_passage_traversal", "--no-plot", "--report-only", "--out",
+            str(tmp_path / "t1")]
+    report = script("table1_cooperation", *args, "--host-rows", str(other))
+    assert report.returncode == 0, report.stderr[-3000:]
+    assert "took 4 trials" in report.stderr                            # A->H and P->A->H, not CAMP
+    assert (tmp_path / "t1.json").read_bytes() == before
+    md = (tmp_path / "t1.md").read_text()
+    rows = {r.split(" | ")[1]: r.split(" | ") for r in md.splitlines() if r.startswith("| Narrow Passage")}
+    assert set(rows) == {"A->H †", "P->A->H †", "CAMP"}
+    for name, label in (("a_then_h", "A->H †"), ("p_then_a_then_h", "P->A->H †"), ("camp", "CAMP")):
+        cell = tables.summarise([t for t in (theirs if name != "camp" else mine) if t["method"] == name], 10)
+        assert rows[label][2:4] == [str(cell.n), f"{cell.sr:.1f}"]
+    assert f"† A->H: planned on another machine, {h100}" in md and f"† P->A->H: planned on another machine, {h100}" in md
+    # A GPU method is never taken from another machine, and a cell this log holds is not replaced.
+    log_of(tmp_path / "t1.json", h200, {"a_then_h"})
+    again = script("table1_cooperation", *args, "--host-rows", str(other))
+    assert again.returncode == 0, again.stderr[-3000:]
+    rows = {r.split(" | ")[1]: r.split(" | ") for r in (tmp_path / "t1.md").read_text().splitlines()
+            if r.startswith("| Narrow Passage")}
+    assert set(rows) == {"A->H", "P->A->H †", "CAMP"} and rows["CAMP"][3] == "not planned"
+    # Other settings, or a run that would plan: refused.
+    data["config"]["set"] = data["config"]["set"] + ["hand_step=0.2"]
+    log_of(other, h100, {"a_then_h"})
+    refused = script("table1_cooperation", *args, "--host-rows", str(other))
+    assert refused.returncode != 0 and "other settings" in refused.stderr
+    planning = script("table1_cooperation", "--trials", "2", "--tasks", "narrow_passage_traversal", "--out",
+                      str(tmp_path / "t1"), "--host-rows", str(other), *TINY)
+    assert planning.returncode != 0 and "--report-only" in planning.stderr
 
 
 def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_path):
