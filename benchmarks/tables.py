@@ -272,8 +272,9 @@ class TrialLog:
     def borrow(self, path: Path, cells, seeds, hashes: SceneHashes) -> int:
         """For a table composed of several machines' logs (``--host-rows``): adds, in memory only, the trials of
         ``cells`` ((task, method) pairs of ``HOST_ONLY`` methods that this log holds no trial of) and ``seeds`` that
-        the log at ``path`` holds, when that log was run with the same settings apart from its device and batch
-        sizes, and leaves out those planned on other versions of their scenes; returns how many were added."""
+        the log at ``path`` holds, when that log was run with the same settings apart from its device (and planned
+        the method with the same batch size), leaving out those planned on other versions of their scenes; returns
+        how many were added."""
         data = self._same_settings(path, "--host-rows", ("script", "device", "batch_size", "method_batch_size"))
         cells = {c for c in cells if c[1] in HOST_ONLY and not self.cell(*c, seeds)}
         other = {m for _, m in cells if batch_size(data["config"], m) != batch_size(self.config, m)}

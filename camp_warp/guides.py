@@ -213,7 +213,7 @@ class RRTConnectSetup:
         self.si = self.ss.getSpaceInformation()
         # The callbacks OMPL keeps must not reach this object: OMPL's objects would then hold themselves through
         # them, beyond the reach of Python's garbage collector, and every search would stay in memory.
-        to_np = _state_reader(n)
+        to_np = self.to_np = _state_reader(n)
 
         class EdgeValidator(ob.MotionValidator):
             def checkMotion(self, s1, s2, *args):
@@ -232,9 +232,6 @@ class RRTConnectSetup:
             b[i] = float(goal[i])
         self.ss.setStartAndGoalStates(a, b)
         self.ss.setup()
-
-    def to_np(self, state) -> np.ndarray:
-        return np.array([state[i] for i in range(self.n)])
 
     def states(self, path=None) -> np.ndarray:
         """(M, n) states of ``path`` (an ``og.PathGeometric``; default: the solution path)."""
