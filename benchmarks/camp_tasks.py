@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 import camp_warp as cw
+from camp_warp.cli import run_script
 
 import tables
 
@@ -124,4 +125,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

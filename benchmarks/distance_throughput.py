@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 
@@ -15,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import camp_warp as cw
+from camp_warp.cli import run_script
 from camp_warp.collision import forward_kinematics_device, world_distance_device, self_distance_device
 from camp_warp.io import put_obstacles, put_robot
 
@@ -87,4 +89,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -26,6 +27,7 @@ import numpy as np
 
 import camp_warp as cw
 import camp_warp.planner as planner
+from camp_warp.cli import run_script
 from camp_warp.optimize import TrajectoryOptimizer
 from camp_warp.types import ValidationOptions
 
@@ -196,4 +198,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

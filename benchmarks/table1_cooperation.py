@@ -6,6 +6,9 @@ arm plan) and CAMP on the four constrained tasks, S.R. beside the paper's.
 python benchmarks/table1_cooperation.py --trials 20 --device cuda:0
 """
 
+import sys
+
+from camp_warp.cli import run_script
 from camp_warp.scenes.tasks import CONSTRAINED_TASKS
 
 import tables
@@ -34,4 +37,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -6,7 +6,10 @@ A*+CHOMP and CAMP; S.R. and P.T. beside the paper's (10 batches of 100 trials th
 python benchmarks/table2_planners.py --trials 20 --device cuda:0
 """
 
+import sys
+
 import camp_warp as cw
+from camp_warp.cli import run_script
 
 import tables
 
@@ -44,4 +47,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

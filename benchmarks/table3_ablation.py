@@ -6,6 +6,10 @@ only, and in full; S.R., P.T., N.T.L. and the trials with at most two valid init
 python benchmarks/table3_ablation.py --trials 20 --device cuda:0
 """
 
+import sys
+
+from camp_warp.cli import run_script
+
 import tables
 
 TASK = "ball_in_box_pregrasp"
@@ -31,4 +35,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 
 import camp_warp as cw
+from camp_warp.cli import run_script
 from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
 
@@ -136,4 +137,4 @@ def main(argv=None) -> str:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

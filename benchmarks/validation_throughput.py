@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import camp_warp as cw
+from camp_warp.cli import run_script
 from camp_warp.validation import densify
 
 
@@ -92,4 +93,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

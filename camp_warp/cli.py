@@ -78,9 +78,12 @@ def _print_result(result, wall: float) -> None:
     print("counts: " + ", ".join(f"{k} {v}" for k, v in result.counts.items()))
     if result.success:
         rep = result.report
+        q = result.trajectory
+        # Eq. (14) divides by the start-goal distance: undefined for a scene whose start is its goal.
+        ntl = f"{cw.normalized_trajectory_length(q):.3f}" if np.any(q[-1] != q[0]) else "undefined (start = goal)"
         print(f"exact check ({rep.backend}): {rep.n_checked} configurations, min distance to the environment "
               f"{rep.min_env_distance * 1000:.1f} mm, self {rep.min_self_distance * 1000:.1f} mm; normalised "
-              f"trajectory length {cw.normalized_trajectory_length(result.trajectory):.3f}")
+              f"trajectory length {ntl}")
 
 
 def _device(args) -> str:
@@ -122,7 +125,10 @@ def _demo(args) -> int:
 
 def _plan(args) -> int:
     import camp_warp as cw
+    from camp_warp.errors import InputError
 
+    if args.method not in cw.planner.METHODS:
+        raise InputError(f"unknown method {args.method!r}; available: {', '.join(cw.planner.METHODS)}")
     _check_out(args)
     options = _options(args)
     device = _device(args)
@@ -145,7 +151,10 @@ def _load_any(path: str, robot):
     if Path(path).suffix.lower() == ".npy":
         if not Path(path).is_file():
             raise InputError(f"trajectory file {path} does not exist")
-        return np.load(path)
+        try:
+            return np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:   # not an .npy file, truncated, or pickled objects
+            raise InputError(f"trajectory file {path}: not a NumPy array file ({e})") from e
     return load_trajectory(path, robot=robot).positions
 
 
@@ -168,13 +177,15 @@ def _validate(args) -> int:
 
 
 def _render(args) -> int:
+    from camp_warp.device import resolve_device
     from camp_warp.render import plot_traces, render_animation, render_frames
 
+    device = resolve_device(args.device)   # the traces' kinematics; the frames are MuJoCo's OpenGL renderer
     scene = _scene(args)
     q = _load_any(args.trajectory, scene.robot)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    made = [plot_traces(scene, q, out / "traces.png")]
+    made = [plot_traces(scene, q, out / "traces.png", device=device)]
     if not args.plot_only:
         made += render_frames(scene, q, out, n_frames=args.frames, width=args.width, height=args.height)
         if args.gif:
@@ -208,10 +219,11 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="camp-warp", description="Cooperative arm-hand motion planning (CAMP).")
     sub = parser.add_subparsers(dest="command")
 
-    def common(p, scene=True):
+    def common(p, scene=True, plans=False):
         if scene:
             p.add_argument("--task", default=None, help="a built-in task (see `camp-warp demo`)")
-            p.add_argument("--seed", type=int, default=0, help="scene seed (and the planner's seed)")
+            p.add_argument("--seed", type=int, default=0,
+                           help="scene seed" + (" (and the planner's seed)" if plans else ""))
             p.add_argument("--scene", default=None, help="a scene file (.toml or .json) instead of --task")
         p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
         p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -224,8 +236,9 @@ def _parser() -> argparse.ArgumentParser:
     common(demo, scene=False)
 
     plan = sub.add_parser("plan", help="plan one scene and save the trajectory")
-    common(plan)
-    plan.add_argument("--method", default="camp", help="planner (default: camp)")
+    common(plan, plans=True)
+    plan.add_argument("--method", default="camp",
+                      help="camp (default), or a baseline: rrt_connect, a_then_h, p_then_a_then_h, chomp, astar_chomp")
     plan.add_argument("--out", default="trajectory.npz", help="output file: .npz, .csv, .json or .npy")
     plan.add_argument("--set", action="append", metavar="KEY=VALUE",
                       help="override a PlanOptions field, e.g. --set n_guides=4 (repeatable)")
@@ -246,9 +259,13 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--gif", action="store_true", help="also an animated GIF")
     ren.add_argument("--plot-only", action="store_true", help="only the matplotlib trace plot (no OpenGL)")
 
-    bench = sub.add_parser("bench", help="run a benchmark script: camp-warp bench NAME [its arguments]")
+    bench = sub.add_parser("bench", help="run a benchmark script: camp-warp bench NAME [its arguments]",
+                           description="Runs benchmarks/NAME.py with the arguments that follow NAME; the table "
+                                       "scripts take --trials, --tasks, --methods and --device (see "
+                                       "`camp-warp bench NAME --help`).")
     bench.add_argument("name", choices=BENCHMARKS)
-    bench.add_argument("rest", nargs=argparse.REMAINDER, help="arguments passed to the script (see its --help)")
+    bench.add_argument("rest", nargs=argparse.REMAINDER,
+                       help="arguments passed to the script, e.g. --trials 2 --device cpu (see its --help)")
     return parser
 
 
@@ -268,6 +285,19 @@ def main(argv=None) -> int:
     except CampError as e:   # a CampError's message is meant for the user
         print(f"camp-warp: {e}", file=sys.stderr)
         return 2
+
+
+def run_script(main) -> int:
+    """Runs a benchmark script's ``main()`` as ``camp-warp`` runs a command: bad input (a ``CampError``)
+    is a one-line message on stderr and exit code 2, not a traceback."""
+    from camp_warp.errors import CampError
+
+    try:
+        code = main()
+    except CampError as e:
+        print(f"{Path(sys.argv[0]).name}: {e}", file=sys.stderr)
+        return 2
+    return code if isinstance(code, int) else 0
 
 
 if __name__ == "__main__":

@@ -202,7 +202,7 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
         raise InputError(f"{path}: no such trajectory file")
     names, time, positions, task, seed = {".npz": _read_npz, ".csv": _read_csv, ".json": _read_json}[suffix](path)
     t = _checked(path, names, time, positions, task, seed)
-    return t if robot is None else _reordered(path, t, robot)
+    return t if robot is None else in_robot_order(t, robot, str(path))
 
 
 def _read_npz(path: Path):
@@ -350,7 +350,8 @@ def _checked(path: Path, names, time, positions, task, seed) -> Trajectory:
     return Trajectory(names, time, positions, task, seed)
 
 
-def _reordered(path: Path, t: Trajectory, robot: Robot) -> Trajectory:
+def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -> Trajectory:
+    """``t`` with its columns in ``robot.joint_names`` order; a JointNameError names joints either side lacks."""
     unknown = [n for n in t.joint_names if n not in robot.joint_names]
     missing = [n for n in robot.joint_names if n not in t.joint_names]
     if unknown or missing:
@@ -359,6 +360,6 @@ def _reordered(path: Path, t: Trajectory, robot: Robot) -> Trajectory:
             parts.append(f"joints the robot does not have: {unknown}")
         if missing:
             parts.append(f"robot joints the file lacks: {missing}")
-        raise JointNameError(f"{path}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
+        raise JointNameError(f"{where}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
     order = [t.joint_names.index(n) for n in robot.joint_names]
     return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed)

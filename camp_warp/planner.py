@@ -36,6 +36,20 @@ class PlanInputError(InputError):
     """A scene or option that planning cannot start from."""
 
 
+def _scene_list(scenes) -> list[Scene]:
+    """``scenes`` as a list of Scene objects, or a PlanInputError that says what was passed instead."""
+    if isinstance(scenes, Scene):
+        raise PlanInputError("plan_batch takes a list of scenes; for one scene call plan(scene)")
+    if isinstance(scenes, (str, bytes)) or not hasattr(scenes, "__iter__"):
+        raise PlanInputError(f"plan_batch takes a list of Scene objects; got {type(scenes).__name__}")
+    scenes = list(scenes)
+    for i, s in enumerate(scenes):
+        if not isinstance(s, Scene):
+            raise PlanInputError(f"scenes[{i}] is a {type(s).__name__}, not a Scene (make one with make_scene or "
+                                 f"load_scene)")
+    return scenes
+
+
 def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
     if not scenes:
         raise PlanInputError("plan_batch needs at least one scene; got an empty list")
@@ -136,6 +150,7 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
     """
     from camp_warp.baselines import BaselineOptions
 
+    scenes = _scene_list(scenes)
     options = checks.settings("options", options, PlanOptions)
     if baseline is not None:
         checks.settings("baseline", baseline, BaselineOptions)
@@ -377,6 +392,9 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
 def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",
          device: str | None = None, baseline=None) -> PlanResult:
     """Plans one scene; see ``plan_batch``."""
+    if not isinstance(scene, Scene):
+        raise PlanInputError(f"plan takes one Scene; got {type(scene).__name__}"
+                             + (" (for several scenes call plan_batch)" if isinstance(scene, (list, tuple)) else ""))
     return plan_batch([scene], options, method, device, baseline)[0]
 
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from camp_warp.collision import forward_kinematics, site_positions
 from camp_warp.errors import CampError, InputError
-from camp_warp.export import Trajectory
+from camp_warp.export import Trajectory, in_robot_order
 from camp_warp.scene_io import scene_spec
 from camp_warp.types import Robot, Scene
 
@@ -60,11 +60,8 @@ sys.exit(_render_job(sys.argv[1]))
 def _joint_path(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray]:
     """Positions (T, n) in the robot's joint order and times (T,) of an array or a ``Trajectory``."""
     if isinstance(trajectory, Trajectory):
-        missing = set(robot.joint_names) - set(trajectory.joint_names)
-        if missing:
-            raise InputError(f"the trajectory lacks the robot joints {sorted(missing)}")
-        order = [trajectory.joint_names.index(n) for n in robot.joint_names]
-        return trajectory.positions[:, order], np.asarray(trajectory.time, float)
+        trajectory = in_robot_order(trajectory, robot)
+        return trajectory.positions, np.asarray(trajectory.time, float)
     try:
         q = np.asarray(trajectory, dtype=np.float64)
     except (TypeError, ValueError) as e:
@@ -426,7 +423,7 @@ def _obstacle_surfaces(o) -> tuple[list[np.ndarray], list[np.ndarray]]:
 
 
 def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int = 800, height: int = 640,
-                title: str | None = None) -> Path:
+                title: str | None = None, device: str | None = None) -> Path:
     """A 3-D plot of the wrist (palm site) and fingertip traces over the scene's obstacles, with the robot's
     capsules at the start and at the goal drawn as ghost segments (like Fig. 5 of the CAMP paper).
 
@@ -437,6 +434,7 @@ def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int
         n_samples: configurations along the trajectory whose site positions make the traces.
         width, height: figure size in pixels (at 100 dpi).
         title: the figure's title (default: task and seed).
+        device: Warp device for the kinematics (``None``: CUDA if available, else the CPU).
 
     Returns:
         ``path``.
@@ -449,8 +447,8 @@ def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int
     q, time = _joint_path(robot, trajectory)
     dense = _resample(q, time, _count("n_samples", n_samples))
     names = [robot.palm_site, *robot.fingertip_sites]
-    traces = site_positions(robot, dense, names=names)       # (S, nsite, 3)
-    kin = forward_kinematics(robot, np.stack([q[0], q[-1]]))
+    traces = site_positions(robot, dense, names=names, device=device)       # (S, nsite, 3)
+    kin = forward_kinematics(robot, np.stack([q[0], q[-1]]), device=device)
     ghosts = np.stack([kin["capsule_p0"], kin["capsule_p1"]], axis=2)   # (2, ncapsule, 2, 3)
 
     fig = Figure(figsize=(_count("width", width) / 100, _count("height", height) / 100), dpi=100,

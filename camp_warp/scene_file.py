@@ -53,17 +53,26 @@ IK_TOLERANCE = 0.005       # [m] largest accepted target error
 def _read(path: Path) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"scene file {path} does not exist")
-    text = path.read_text()
+    suffix = path.suffix.lower()
+    if suffix not in (".toml", ".json"):
+        raise InputError(f"scene file {path}: use a .toml or .json file")
     try:
-        if path.suffix.lower() == ".toml":
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise InputError(f"scene file {path}: not UTF-8 text ({e.reason} at byte {e.start})") from e
+    try:
+        if suffix == ".toml":
             import tomllib
 
-            return tomllib.loads(text)
-        if path.suffix.lower() == ".json":
-            return json.loads(text)
+            data = tomllib.loads(text)
+        else:
+            data = json.loads(text)
     except (ValueError, TypeError) as e:   # tomllib.TOMLDecodeError and json.JSONDecodeError are ValueErrors
         raise InputError(f"scene file {path}: {e}") from e
-    raise InputError(f"scene file {path}: use a .toml or .json file")
+    if not isinstance(data, dict):         # TOML is always a table; JSON may hold a list or a number
+        raise InputError(f"scene file {path}: the file must hold one JSON object (name, seed, robot, start, goal, "
+                         f"obstacles); got a {type(data).__name__}")
+    return data
 
 
 def _numbers(where: str, value, n: int | None = None) -> np.ndarray:

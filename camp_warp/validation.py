@@ -21,6 +21,7 @@ import numpy as np
 from camp_warp import checks
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
+from camp_warp.export import Trajectory, in_robot_order
 from camp_warp.io import check_q
 from camp_warp.robot import qpos_from_q
 from camp_warp.scene_io import scene_spec
@@ -130,6 +131,8 @@ def validation_model(scene: Scene, margin: float) -> _ValidationModel:
 
 
 def _check_trajectory(robot: Robot, trajectory) -> np.ndarray:
+    if isinstance(trajectory, Trajectory):   # as load_trajectory returns it: its positions, in the robot's order
+        trajectory = in_robot_order(trajectory, robot).positions
     traj = check_q(robot, trajectory, "trajectory")
     if traj.ndim != 2 or traj.shape[0] < 2:
         raise InputError(f"a trajectory has shape (T >= 2, {robot.n}); got {traj.shape}")
@@ -273,7 +276,8 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
     """Validates many (scene, trajectory) pairs; on CUDA all configurations of a scene go in one batch.
 
     Args:
-        items: pairs of a scene and a trajectory (T, n) for that scene's robot.
+        items: pairs of a scene and a trajectory (T, n) for that scene's robot, or a ``Trajectory`` (as
+            ``load_trajectory`` returns; its columns are matched to the robot's joints by name).
         options: densification, clearance, margin, duration and goal tolerance.
         device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
     """

@@ -403,11 +403,14 @@ def make_scene(task: str, seed: int = 0, robot: Robot | None = None) -> Scene:
     Raises:
         TaskError: an unknown task, or a robot the tasks cannot be posed for.
     """
-    if task not in _BUILDERS:
+    if not isinstance(task, str) or task not in _BUILDERS:
         raise TaskError(f"unknown task {task!r}; the tasks are {TASKS}")
     seed = checks.seed(seed)
     if robot is None:
         robot = _default_robot()
+    elif not isinstance(robot, Robot):
+        raise TaskError(f"robot must be a Robot (from load_robot()) or None for the default; got "
+                        f"{type(robot).__name__} {robot!r}")
     from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
 
     if robot.joint_names != ARM_JOINTS + hand_joint_names():

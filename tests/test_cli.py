@@ -90,6 +90,43 @@ def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):
     assert out.returncode == 2 and "not both" in out.stderr
 
 
+def test_files_and_arguments_that_are_not_usable_end_with_a_message(tmp_path):
+    """Bad input to any command, the benchmark scripts included, is a one-line message and exit code 2."""
+    np.save(tmp_path / "objects.npy", np.array([object()]))
+    for command in ("validate", "render"):
+        out = run(command, str(tmp_path / "objects.npy"), "--task", "wall_traversal", "--device", "cpu")
+        assert out.returncode == 2 and "objects.npy: not a NumPy array file" in out.stderr, out.stderr
+        assert "Traceback" not in out.stderr
+    out = run("plan", "--task", "wall_traversal", "--method", "magic")
+    assert out.returncode == 2 and "unknown method 'magic'" in out.stderr and "planning" not in out.stderr
+    out = run("render", str(tmp_path / "objects.npy"), "--task", "wall_traversal", "--plot-only", "--device", "tpu")
+    assert out.returncode == 2 and "unknown device 'tpu'" in out.stderr
+    out = run("bench", "camp_tasks", "--tasks", "nope", "--seeds", "0", "1")
+    assert out.returncode == 2 and "camp_tasks.py: unknown task 'nope'" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_a_plan_whose_start_is_its_goal_prints_no_length():
+    """Eq. (14) is undefined there; the summary says so instead of failing after the plan succeeded."""
+    import io
+    from contextlib import redirect_stdout
+    from types import SimpleNamespace
+
+    from camp_warp.cli import _print_result
+
+    sc = cached_scene("wall_traversal", 0)
+    rep = cw.validate(sc, np.stack([sc.q_start] * 3), device="cpu")
+    printed = {}
+    for name, q in (("still", np.stack([sc.q_start] * 3)), ("moving", np.linspace(sc.q_start, sc.q_goal, 3))):
+        result = SimpleNamespace(success=True, failure=None, planning_time=1.0, stage_times={}, counts={},
+                                 report=rep, trajectory=q)
+        with redirect_stdout(io.StringIO()) as buf:
+            _print_result(result, 1.0)
+        printed[name] = buf.getvalue()
+    assert "normalised trajectory length undefined (start = goal)" in printed["still"]
+    assert "normalised trajectory length 1.000" in printed["moving"]
+
+
 def test_bench_runs_a_script():
     out = run("bench", "distance_throughput", "--help")
     assert out.returncode == 0 and "--scenes" in out.stdout

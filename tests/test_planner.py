@@ -389,6 +389,15 @@ def test_bad_plan_inputs(robot):
         cw.plan(sc, SMALL, method="magic", device="cpu")
     with pytest.raises(cw.CampError, match=r"start has shape \(1, 22\); expected one configuration"):
         cw.plan(dataclasses.replace(sc, q_start=sc.q_start[None]), SMALL, device="cpu")
+    # Arguments of the wrong kind are named before anything is planned.
+    with pytest.raises(cw.InputError, match=r"plan_batch takes a list of scenes; for one scene call plan\(scene\)"):
+        cw.plan_batch(sc, SMALL, device="cpu")
+    with pytest.raises(cw.InputError, match=r"scenes\[1\] is a NoneType, not a Scene"):
+        cw.plan_batch([sc, None], SMALL, device="cpu")
+    with pytest.raises(cw.InputError, match="a list of Scene objects; got int"):
+        cw.plan_batch(3, SMALL, device="cpu")
+    with pytest.raises(cw.InputError, match="plan takes one Scene; got list .*plan_batch"):
+        cw.plan([sc], SMALL, device="cpu")
 
 
 @pytest.mark.parametrize("change, message", [

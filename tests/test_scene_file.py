@@ -85,6 +85,16 @@ def test_bad_files_say_what_is_wrong(tmp_path, body, message):
         load_scene(tmp_path / "s.toml")
 
 
+def test_files_that_are_not_a_scene_text_say_so(tmp_path):
+    (tmp_path / "b.toml").write_bytes(b"\x89PNG\r\n\x1a\n\x00")
+    with pytest.raises(cw.InputError, match="b.toml: not UTF-8 text"):
+        load_scene(tmp_path / "b.toml")
+    for body, kind in (("[1, 2, 3]", "list"), ('"hello"', "str"), ("3", "int")):
+        (tmp_path / "s.json").write_text(body)
+        with pytest.raises(cw.InputError, match=f"must hold one JSON object .* got a {kind}$"):
+            load_scene(tmp_path / "s.json")
+
+
 def test_non_convex_mesh_is_rejected(tmp_path):
     a = trimesh.creation.box(extents=(0.2, 0.05, 0.05))
     b = trimesh.creation.box(extents=(0.05, 0.2, 0.05))

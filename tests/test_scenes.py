@@ -46,6 +46,10 @@ def test_task_names():
     for seed in (-1, 1.7, "3", None):
         with pytest.raises(cw.InputError, match=f"seed must be an integer >= 0, got {seed!r}"):
             cw.make_scene("wall_traversal", seed)
+    with pytest.raises(cw.TaskError, match=r"unknown task \['wall_traversal'\]"):
+        cw.make_scene(["wall_traversal"], 0)
+    with pytest.raises(cw.TaskError, match="robot must be a Robot .* got str 'default'"):
+        cw.make_scene("wall_traversal", 0, robot="default")
 
 
 @pytest.mark.parametrize("task", cw.TASKS)

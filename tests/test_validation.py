@@ -154,6 +154,23 @@ def test_self_collision_uses_the_pair_list(robot):
     assert abs(own[0] - d.min()) < 1e-4
 
 
+def test_a_loaded_trajectory_is_checked_in_the_robots_joint_order(robot, tmp_path):
+    """``validate`` takes what ``load_trajectory`` returns; its columns are matched to the joints by name."""
+    sc = cached_scene("wall_traversal", 0)
+    rng = np.random.default_rng(4)
+    noise = rng.normal(0, 0.02, (12, robot.n))
+    noise[[0, -1]] = 0.0                                    # the ends stay the scene's start and goal
+    q = np.linspace(sc.q_start, sc.q_goal, 12) + noise
+    order = rng.permutation(robot.n)
+    shuffled = cw.Trajectory(tuple(np.array(robot.joint_names)[order]), np.linspace(0, 5, 12), q[:, order])
+    a, b = cw.validate(sc, q, device="cpu"), cw.validate(sc, shuffled, device="cpu")
+    assert (a.min_env_distance, a.min_self_distance, a.n_checked, a.success) == \
+        (b.min_env_distance, b.min_self_distance, b.n_checked, b.success)
+    assert not cw.validate(sc, q[:, order], device="cpu").reaches_goal    # the same array, unnamed, is wrong
+    with pytest.raises(cw.JointNameError, match="robot joints the file lacks"):
+        cw.validate(sc, cw.Trajectory(robot.joint_names[:-1], np.linspace(0, 5, 12), q[:, :-1]), device="cpu")
+
+
 def test_bad_input(robot):
     sc = cached_scene("wall_traversal", 0)
     with pytest.raises(cw.InputError, match="22 joints"):
