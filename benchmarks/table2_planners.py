@@ -37,7 +37,8 @@ PAPER = _paper()
 NOTES = [
     "QRRT* (the paper's second row: 96.7, 70.4, 14.6, 12.1, 23.0 and 8.1 % S.R.) is not run: OMPL's Python "
     "bindings do not expose it, and a stand-in would not be the planner the paper measured.",
-    "P.T. is the solver's wall time (no setup, validation or I/O), mean over all trials, failures included.",
+    "P.T. is the solver's wall time (no setup, path simplification, validation or I/O), mean over all trials, "
+    "failures included.",
 ]
 
 

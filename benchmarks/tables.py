@@ -424,6 +424,18 @@ def _pm(mean, std, digits) -> str:
     return f"{mean:.{digits}f}" if std is None else f"{mean:.{digits}f} ± {std:.{digits}f}"
 
 
+# Stage -> the stage time that says its path simplification is left out of the trial's P.T. (the paper's definition).
+# Trials planned before it was left out lack the second key; their P.T. includes the simplification.
+SIMPLIFICATION = {"guides": "guides_simplify", "rrt": "rrt_simplify_wall", "arm_rrt": "arm_simplify_wall"}
+
+
+def simplification_timed(trial: dict) -> bool:
+    """Whether a logged trial's P.T. includes the simplification of its searches' paths (planned before it was
+    left out)."""
+    st = trial.get("stage_times", {})
+    return any(stage in st and mark not in st for stage, mark in SIMPLIFICATION.items())
+
+
 def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: list[str],
              low_initial: bool = False, left_out: dict | None = None) -> str:
     """The table: our numbers beside the paper's (``paper[(task, method)]``: keys sr, sr_std, pt, pt_std, ntl,
@@ -446,6 +458,7 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
              f"{', '.join(args.baseline_set) or 'none'}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     elsewhere: dict[str, set[str]] = {}          # method label -> the other machines its marked cells ran on
+    timed = [0, 0]                                # trials of ‡ cells whose P.T. includes path simplification, all
     for task in args.tasks:
         for name in args.methods:
             trials = log.cell(task, name, seeds)
@@ -461,6 +474,10 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
                 pt = per_scene = ntl = low = failures = "–"
             else:
                 n, sr, pt = str(c.n), _pm(c.sr, c.sr_std, 1), _pm(c.pt, c.pt_std, 2)
+                if old := sum(map(simplification_timed, trials)):
+                    pt += " ‡"
+                    timed[0] += old
+                    timed[1] += len(trials)
                 per_scene, ntl, low = f"{c.per_scene:.2f}", _pm(c.ntl, None, 3), f"{c.low_initial} / {c.n}"
                 failures = ", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–"
             row = [TASK_LABELS[task], label, n, sr, _pm(ref.get("sr"), ref.get("sr_std"), 1), pt,
@@ -471,6 +488,9 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
     for label, cards in elsewhere.items():
         notes = [*notes, f"† {label}: planned on another machine, {', '.join(sorted(cards))}; its P.T. has no GPU "
                          f"stage (OMPL searches on the host's CPU cores)."]
+    if timed[0]:
+        notes = [*notes, f"‡ P.T. includes the simplification of the searches' paths in {timed[0]} of the "
+                         f"{timed[1]} trials of these cells, planned before it was left out (the paper's definition)."]
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
 

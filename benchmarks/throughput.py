@@ -105,11 +105,12 @@ def main(argv=None) -> str:
     lines = ["### CAMP batch throughput", "",
              f"plan_batch on the scenes of seeds {a.first_seed} onwards, device {card}. PlanOptions changes: "
              f"{', '.join(a.set) or 'none'}. Plans per second count every scene of the batch over its P.T. "
-             f"(the solver's time, validation excluded; over several devices, the slowest shard's); stage columns are "
-             f"the batch's wall time per stage (the first shard's over several devices)."
+             f"(the solver's time, path simplification and validation excluded; over several devices, the slowest "
+             f"shard's); stage columns are the batch's wall time per stage (the first shard's over several devices)."
              + (" Written from the log as it stands (--report-only): sizes without a row are not planned."
                 if a.report_only else ""), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    timed = 0
     for task in a.tasks:
         for n in a.sizes:
             for k in counts:
@@ -118,8 +119,10 @@ def main(argv=None) -> str:
                 if r is None:
                     continue
                 pt = r["planning_time"]
+                old = tables.simplification_timed(r)
+                timed += old
                 lines.append("| " + " | ".join([
-                    tables.TASK_LABELS[task], str(n), str(k), f"{r['successes']} / {n}", f"{pt:.2f}",
+                    tables.TASK_LABELS[task], str(n), str(k), f"{r['successes']} / {n}", f"{pt:.2f}" + " ‡" * old,
                     f"{n / pt:.3f}", f"{r['successes'] / pt:.3f}",
                     *[f"{r['stage_times'].get(s, 0.0):.2f}" for s in stages]]) + " |")
     for n in a.sizes:
@@ -130,6 +133,9 @@ def main(argv=None) -> str:
                 ok = sum(t["successes"] for t in rows)
                 lines.append(f"| all tasks | {n} each | {k} | {ok} / {n * len(rows)} | {total:.2f} | "
                              f"{n * len(rows) / total:.3f} | {ok / total:.3f} |" + " |" * len(stages))
+    if timed:
+        lines += ["", f"‡ Planned before path simplification was left out of P.T. (the paper's definition): this "
+                      f"P.T. includes the arm guides' simplification."]
     table = "\n".join(lines) + "\n"
     Path(a.out).with_suffix(".md").write_text(table)
     print(table)

@@ -13,13 +13,17 @@
 
 Every method returns one ``PlanResult`` per scene: a (T, n) float64 trajectory (T = ``PlanOptions.n_waypoints``)
 whose first and last rows are the scene's start and goal; success only when ``validate_batch`` (one call for every
-scene's trajectories) passes it; ``planning_time`` the solver's wall time up to that check. Random streams depend on
-``PlanOptions.seed`` and ``scene_key(scene)`` only, so a scene plans the same alone or in a batch, and RRT-Connect
-searches repeat exactly when ``PlanOptions.guide_iterations`` replaces their time limits. OMPL types stay here.
+scene's trajectories) passes it; ``planning_time`` the solver's wall time up to that check, less the simplification
+of the paths found (the paper's P.T.). A search's time limit is wall time from its start, and once
+``PlanOptions.time_limit`` has passed every scene of the call fails with a "time limit" failure, as in CAMP. Random
+streams depend on ``PlanOptions.seed`` and ``scene_key(scene)`` only, so a scene plans the same alone or in a batch,
+and RRT-Connect searches repeat exactly when ``PlanOptions.guide_iterations`` replaces their time limits. OMPL types
+stay here.
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -40,7 +44,9 @@ from camp_warp.collision import (
 from camp_warp.device import resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.geometry import quat_to_mat
-from camp_warp.guides import MAIN_GUARD_HINT, RRTConnectSetup, scene_key, start_pool, worker_count
+from camp_warp.guides import (
+    MAIN_GUARD_HINT, RRTConnectSetup, scene_key, simplification_wall, start_pool, worker_count,
+)
 from camp_warp.io import mesh_planes, put_obstacles, put_robot
 from camp_warp.scenes.tasks import POSTURES
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Scene, ValidationOptions
@@ -223,6 +229,7 @@ class _SearchJob:
     slot: int                  # this instance's flag
     group: tuple[int, int]     # flags of the instances of the same search
     first_wins: bool           # stop once any instance of the group solved (else once a lower-numbered one did)
+    call_deadline: float       # time.time() at which the plan call's PlanOptions.time_limit runs out
 
 
 @dataclass
@@ -232,18 +239,25 @@ class _SearchOutcome:
     simplify_time: float       # [s]
     found_at: float            # time.time() when the solve returned
     slot: int
+    worker: int                # pid of the process that ran the instance
+    ended: float               # time.time() when the instance (simplification included) returned
 
 
 _FLAGS = None                  # shared solved-flags of the worker pool (one byte per instance)
-_POOLS: dict[int, tuple[ProcessPoolExecutor, object, int]] = {}
+_STARTS = None                 # shared start times (time.time()) of the searches, at their first instance's flag
+_POOLS: dict[int, tuple[ProcessPoolExecutor, object, object, int]] = {}
 
 
-def _init_worker(flags) -> None:
-    global _FLAGS
-    _FLAGS = flags
+def _init_worker(flags, starts) -> None:
+    global _FLAGS, _STARTS
+    _FLAGS, _STARTS = flags, starts
 
 
-def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
+def _search(job: _SearchJob, flags=None, starts=None) -> _SearchOutcome:
+    """One instance. Its time limit is the search's wall time: it runs out ``job.time_limit`` after the search's
+    first instance started (recorded in ``starts``, shared by the processes; none: this instance's start), so a
+    search ends near its limit however many instances share a core, or at the call's deadline if that comes first.
+    """
     from ompl import base as ob
     from ompl import geometric as og
 
@@ -268,14 +282,19 @@ def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
     g0, g1 = job.group
     others = [k for k in range(g0, g1) if k != job.slot] if job.first_wins else list(range(g0, job.slot))
     calls = [0]
-    deadline = time.perf_counter() + job.time_limit
+    now = time.time()
+    if starts is not None:
+        if starts[g0] == 0.0:
+            starts[g0] = now
+        now = starts[g0]
+    deadline = min(now + job.time_limit, job.call_deadline)
 
     def stop() -> bool:
         calls[0] += 1
         if job.iterations is not None:
             if calls[0] > job.iterations:
                 return True
-        elif time.perf_counter() > deadline:
+        elif time.time() > deadline:
             return True
         return flags is not None and any(flags[k] for k in others)
 
@@ -284,7 +303,7 @@ def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
     solve_time = time.perf_counter() - t0
     found_at = time.time()
     if not ss.haveExactSolutionPath():
-        return _SearchOutcome(None, solve_time, 0.0, found_at, job.slot)
+        return _SearchOutcome(None, solve_time, 0.0, found_at, job.slot, os.getpid(), time.time())
     if flags is not None:
         flags[job.slot] = 1
     t0 = time.perf_counter()
@@ -295,11 +314,11 @@ def _search(job: _SearchJob, flags=None) -> _SearchOutcome:
         simplifier.collapseCloseVertices(path)
         simplifier.reduceVertices(path)
     states = search.states(path)
-    return _SearchOutcome(states, solve_time, time.perf_counter() - t0, found_at, job.slot)
+    return _SearchOutcome(states, solve_time, time.perf_counter() - t0, found_at, job.slot, os.getpid(), time.time())
 
 
 def _search_worker(job: _SearchJob) -> _SearchOutcome:
-    return _search(job, _FLAGS)
+    return _search(job, _FLAGS, _STARTS)
 
 
 def _pool(nproc: int, slots: int):
@@ -308,45 +327,49 @@ def _pool(nproc: int, slots: int):
     if getattr(mp.current_process(), "_inheriting", False):
         # A spawned worker is importing the user's script, and the script plans at import time.
         raise CampError(MAIN_GUARD_HINT)
-    if nproc in _POOLS and _POOLS[nproc][2] < slots:
+    if nproc in _POOLS and _POOLS[nproc][3] < slots:
         _POOLS.pop(nproc)[0].shutdown(wait=True)
     if nproc not in _POOLS:
         ctx = mp.get_context("spawn")
         capacity = max(slots, 1024)
-        flags = ctx.RawArray("b", capacity)
-        _POOLS[nproc] = (ProcessPoolExecutor(nproc, mp_context=ctx, initializer=_init_worker, initargs=(flags,)),
-                         flags, capacity)
+        flags, starts = ctx.RawArray("b", capacity), ctx.RawArray("d", capacity)
+        _POOLS[nproc] = (ProcessPoolExecutor(nproc, mp_context=ctx, initializer=_init_worker,
+                                             initargs=(flags, starts)), flags, starts, capacity)
     return _POOLS[nproc]
 
 
 def start_workers(nproc: int) -> None:
     """Starts the RRT-Connect worker pool of ``nproc`` processes (``guides.start_pool``); 1 or less: nothing."""
     if nproc > 1:
-        pool, _, _ = _pool(nproc, 1)
+        pool = _pool(nproc, 1)[0]
         start_pool(pool, nproc)
 
 
-def _run_searches(groups: list[list[_SearchJob]], processes: int | None) -> list[tuple[_SearchOutcome | None, int]]:
+def _run_searches(groups: list[list[_SearchJob]], processes: int | None
+                  ) -> tuple[list[tuple[_SearchOutcome | None, int]], float]:
     """Runs every group's instances; per group the winning outcome (or None) and the number of instances that
-    found a path. Deterministic (iteration-limited) runs: the lowest-numbered instance with a path wins and
-    higher-numbered ones stop once it has; time-limited runs: the first to find one wins and stops the rest."""
+    found a path, and the seconds of the stage's wall time spent simplifying (``simplification_wall``).
+    Deterministic (iteration-limited) runs: the lowest-numbered instance with a path wins and higher-numbered ones
+    stop once it has; time-limited runs: the first to find one wins and stops the rest."""
     jobs = [j for g in groups for j in g]
     if not jobs:
-        return [(None, 0) for _ in groups]
+        return [(None, 0) for _ in groups], 0.0
     nproc = worker_count(len(jobs), processes)
     outcomes: dict[int, _SearchOutcome] = {}
     if nproc <= 1:
+        starts = [0.0] * (max(j.slot for j in jobs) + 1)
         for g in groups:
             for j in g:   # in order; the first instance with a path wins
-                out = _search(j)
+                out = _search(j, None, starts)
                 outcomes[j.slot] = out
                 if out.path is not None:
                     break
     else:
         from concurrent.futures.process import BrokenProcessPool
 
-        pool, flags, _ = _pool(nproc, len(jobs))
+        pool, flags, starts, _ = _pool(nproc, len(jobs))
         flags[0:len(jobs)] = bytes(len(jobs))
+        starts[0:len(jobs)] = [0.0] * len(jobs)
         try:
             for out in pool.map(_search_worker, jobs):
                 outcomes[out.slot] = out
@@ -364,7 +387,7 @@ def _run_searches(groups: list[list[_SearchJob]], processes: int | None) -> list
         else:
             best = min(found, key=lambda o: o.slot)
         result.append((best, len(found)))
-    return result
+    return result, simplification_wall(list(outcomes.values()))
 
 
 def _search_margins(scenes: Sequence[Scene], hands: Sequence[np.ndarray | None], options: PlanOptions,
@@ -390,8 +413,11 @@ def _search_margins(scenes: Sequence[Scene], hands: Sequence[np.ndarray | None],
 
 
 def _search_groups(scenes: Sequence[Scene], hands: Sequence[np.ndarray | None], margins: Sequence[float | None],
-                   options: PlanOptions, baseline: BaselineOptions, tag: int) -> list[list[_SearchJob]]:
-    """``options.n_guides`` instances per scene with a margin (an empty group for the others), seeded per scene."""
+                   options: PlanOptions, baseline: BaselineOptions, tag: int, t_start: float
+                   ) -> list[list[_SearchJob]]:
+    """``options.n_guides`` instances per scene with a margin (an empty group for the others), seeded per scene;
+    ``t_start`` (``time.perf_counter()``) is when the plan call started, from which its time limit runs."""
+    call_deadline = time.time() - (time.perf_counter() - t_start) + options.time_limit
     groups, slot = [], 0
     for s, hand, margin in zip(scenes, hands, margins):
         if margin is None:
@@ -409,7 +435,7 @@ def _search_groups(scenes: Sequence[Scene], hands: Sequence[np.ndarray | None], 
             seed = int(np.random.SeedSequence([options.seed, scene_key(s), tag, k]).generate_state(1)[0])
             group.append(_SearchJob(s, None if hand is None else np.asarray(hand, float), seed, limit,
                                     options.guide_iterations, step, margin, baseline.edge_step, baseline.simplify,
-                                    slot + k, (slot, slot + n), options.guide_iterations is None))
+                                    slot + k, (slot, slot + n), options.guide_iterations is None, call_deadline))
         slot += n
         groups.append(group)
     return groups
@@ -490,19 +516,22 @@ def plan_batch_rrt_connect(scenes: Sequence[Scene], options: PlanOptions | None 
     robot = scenes[0].robot
     t_start = time.perf_counter()
     margins, bad_end = _search_margins(scenes, [None] * len(scenes), options, baseline)
-    groups = _search_groups(scenes, [None] * len(scenes), margins, options, baseline, tag=1)
-    outcomes = _run_searches(groups, options.guide_processes)
+    groups = _search_groups(scenes, [None] * len(scenes), margins, options, baseline, 1, t_start)
+    outcomes, simplify = _run_searches(groups, options.guide_processes)
     t_search = time.perf_counter() - t_start
+    if (late := _out_of_time(scenes, options, t_start, "the RRT-Connect searches", simplify)) is not None:
+        return late
     trajs = [None if o is None else resample_polyline(o.path, options.n_waypoints, robot.velocity_limit)
              for o, _ in outcomes]
-    planning_time = time.perf_counter() - t_start
+    planning_time = time.perf_counter() - t_start - simplify
     t0 = time.perf_counter()
     items = [(s, q) for s, q in zip(scenes, trajs) if q is not None]
     reports = iter(_validate(items, options, device))
     t_val = time.perf_counter() - t0
     results = []
     for s, q, (o, found), end in zip(scenes, trajs, outcomes, bad_end):
-        times = {"rrt": t_search, "resample": planning_time - t_search, "validation": t_val}
+        times = {"rrt": t_search, "rrt_simplify_wall": simplify, "resample": planning_time + simplify - t_search,
+                 "validation": t_val}
         counts = {"n_instances": options.n_guides if end is None else 0, "n_found": found}
         if q is None:
             limit = (f"{options.guide_iterations} iterations" if options.guide_iterations is not None
@@ -522,20 +551,32 @@ def plan_batch_rrt_connect(scenes: Sequence[Scene], options: PlanOptions | None 
 # --- decoupled arm-then-hand baselines -----------------------------------------------------------------------------
 
 
-def _arm_searches(scenes, hands, options, baseline, tag, held: Callable[[int], str]):
+def _arm_searches(scenes, hands, options, baseline, tag, held: Callable[[int], str], t_start: float):
     """Arm RRT-Connect per scene holding ``hands[i]`` (named ``held(i)`` in messages); start and goal checked
-    first. Returns per scene (arm path, instances with a path) or None, and a failure reason or None."""
+    first. Returns per scene (arm path, instances with a path) or None, a failure reason or None, and the seconds
+    of the stage's wall time spent simplifying."""
     margins, bad_end = _search_margins(scenes, hands, options, baseline)
     reasons = [None if end is None else f"arm planning: the {end} arm with {held(i)} is in collision"
                for i, end in enumerate(bad_end)]
-    groups = _search_groups(scenes, hands, margins, options, baseline, tag)
-    outcomes = _run_searches(groups, options.guide_processes)
+    groups = _search_groups(scenes, hands, margins, options, baseline, tag, t_start)
+    outcomes, simplify = _run_searches(groups, options.guide_processes)
     paths = []
     for i, (o, found) in enumerate(outcomes):
         if o is None and reasons[i] is None:
             reasons[i] = "arm planning: no RRT-Connect instance found an arm path"
         paths.append(None if o is None else (o.path, found))
-    return paths, reasons
+    return paths, reasons, simplify
+
+
+def _out_of_time(scenes, options: PlanOptions, t_start: float, stage: str, untimed: float = 0.0
+                 ) -> list[PlanResult] | None:
+    """Failures for every scene once ``options.time_limit`` has passed since ``t_start``, as CAMP's; ``untimed``
+    seconds (path simplification) are left out of their P.T."""
+    wall = time.perf_counter() - t_start
+    if wall <= options.time_limit:
+        return None
+    why = f"time limit: {options.time_limit:g} s passed during {stage} ({wall:.1f} s)"
+    return [PlanResult(False, None, wall - untimed, {}, why, {}) for _ in scenes]
 
 
 def plan_batch_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = None, device: str | None = None,
@@ -547,9 +588,11 @@ def plan_batch_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = N
     robot = scenes[0].robot
     na = robot.n_arm
     t_start = time.perf_counter()
-    arms, reasons = _arm_searches(scenes, [s.q_start[na:] for s in scenes], options, baseline, 2,
-                                  lambda i: "the start hand")
+    arms, reasons, simplify = _arm_searches(scenes, [s.q_start[na:] for s in scenes], options, baseline, 2,
+                                            lambda i: "the start hand", t_start)
     t_arm = time.perf_counter() - t_start
+    if (late := _out_of_time(scenes, options, t_start, "the arm searches", simplify)) is not None:
+        return late
     trajs = []
     for s, a in zip(scenes, arms):
         if a is None:
@@ -557,8 +600,9 @@ def plan_batch_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = N
             continue
         poly = _hand_along(a[0], s.q_start[na:], s.q_goal[na:])
         trajs.append(resample_polyline(poly, options.n_waypoints, robot.velocity_limit))
-    planning_time = time.perf_counter() - t_start
-    return _arm_results(scenes, trajs, arms, reasons, {"arm_rrt": t_arm, "hand": planning_time - t_arm},
+    planning_time = time.perf_counter() - t_start - simplify
+    return _arm_results(scenes, trajs, arms, reasons,
+                        {"arm_rrt": t_arm, "arm_simplify_wall": simplify, "hand": planning_time + simplify - t_arm},
                         planning_time, options, device)
 
 
@@ -578,9 +622,11 @@ def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | N
     t_start = time.perf_counter()
     pre = [np.array(POSTURES[baseline.preshape(s.task)], float) for s in scenes]
     t_pre = time.perf_counter() - t_start
-    arms, reasons = _arm_searches(scenes, pre, options, baseline, 3,
-                                  lambda i: f"the {baseline.preshape(scenes[i].task)!r} preshape")
+    arms, reasons, simplify = _arm_searches(scenes, pre, options, baseline, 3,
+                                            lambda i: f"the {baseline.preshape(scenes[i].task)!r} preshape", t_start)
     t_arm = time.perf_counter() - t_start - t_pre
+    if (late := _out_of_time(scenes, options, t_start, "the arm searches", simplify)) is not None:
+        return late
     trajs, phase_end = [], []
     for s, a, h in zip(scenes, arms, pre):
         if a is None:
@@ -595,14 +641,15 @@ def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | N
         at_pre = np.all(np.abs(q[:, na:] - h) < 1e-9, axis=1)
         idx = np.flatnonzero(at_pre)
         phase_end.append((int(idx[0]) if len(idx) else 0, int(idx[-1]) if len(idx) else len(q) - 1))
-    planning_time = time.perf_counter() - t_start
+    planning_time = time.perf_counter() - t_start - simplify
 
     def phases(ends):
         return lambda w: ("hand to the preshape" if w < ends[0] else "arm with the preshape" if w < ends[1]
                           else "hand to the goal")
 
     return _arm_results(scenes, trajs, arms, reasons,
-                        {"preshape": t_pre, "arm_rrt": t_arm, "hand": planning_time - t_pre - t_arm},
+                        {"preshape": t_pre, "arm_rrt": t_arm, "arm_simplify_wall": simplify,
+                         "hand": planning_time + simplify - t_pre - t_arm},
                         planning_time, options, device, [None if e is None else phases(e) for e in phase_end])
 
 
@@ -750,6 +797,8 @@ def _chomp_results(scenes, init, options, baseline, device, t_start, times, coun
     t0 = time.perf_counter()
     state = _chomp(scenes, init, options, baseline, device, t_start + options.time_limit)
     times["chomp"] = time.perf_counter() - t0
+    if (late := _out_of_time(scenes, options, t_start, "the CHOMP iterations")) is not None:
+        return late
     planning_time = time.perf_counter() - t_start
     s_count, c_count = init.shape[:2]
     energy = np.sum(np.diff(state.trajectories, axis=2) ** 2, axis=(2, 3))   # (S, C)
@@ -1031,6 +1080,8 @@ def plan_batch_astar_chomp(scenes: Sequence[Scene], options: PlanOptions | None 
         counts.append(cnt)
         times["astar"] += info["astar"]
         times["ik"] += info["ik"]
+        if (late := _out_of_time(scenes, options, t_start, "the A* and IK initialisation")) is not None:
+            return late
     init = _candidates(scenes, np.stack(base), options, baseline, tag=5)
     return _chomp_results(scenes, init, options, baseline, device, t_start, times, counts)
 

@@ -28,6 +28,21 @@ class GuideResult:
     solve_time: float         # [s] inside OMPL's solve
     simplify_time: float      # [s]
     seed: int
+    worker: int = 0           # pid of the process that ran the search
+    ended: float = 0.0        # time.time() when the search (simplification included) returned
+
+
+def simplification_wall(outcomes) -> float:
+    """Seconds of a search stage's wall time spent simplifying paths, which the paper's P.T. leaves out.
+
+    A stage of searches in a pool ends with the worker whose last search ends last; the simplifications on that
+    worker lie on the stage's clock, those of the other workers ran beside its searches. ``outcomes`` have
+    ``worker``, ``ended`` and ``simplify_time``; in one process every simplification is on the clock."""
+    outcomes = [o for o in outcomes if o is not None]
+    if not outcomes:
+        return 0.0
+    last = max(outcomes, key=lambda o: o.ended).worker
+    return float(sum(o.simplify_time for o in outcomes if o.worker == last))
 
 
 def arm_capsule_mask(robot) -> np.ndarray:
@@ -283,12 +298,12 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     search.ss.solve(ptc)
     solve_time = time.perf_counter() - t0
     if not search.ss.haveExactSolutionPath():
-        return GuideResult(None, solve_time, 0.0, seed)
+        return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time())
     t0 = time.perf_counter()
     search.ss.simplifySolution()
     states = search.states()
     states = np.concatenate([lead, states[1:-1], tail[::-1]])
-    return GuideResult(states, solve_time, time.perf_counter() - t0, seed)
+    return GuideResult(states, solve_time, time.perf_counter() - t0, seed, os.getpid(), time.time())
 
 
 def _worker(args):

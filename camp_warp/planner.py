@@ -20,7 +20,7 @@ from camp_warp import checks
 from camp_warp.collision import self_distance, world_distance
 from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
-from camp_warp.guides import layer_paths, plan_guides, scene_key
+from camp_warp.guides import layer_paths, plan_guides, scene_key, simplification_wall
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble, shortcut_hands
 from camp_warp.io import check_q, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
@@ -188,13 +188,17 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
     t_start = time.perf_counter()
     deadline = t_start + options.time_limit
 
+    def solver_time() -> float:
+        """The paper's P.T. so far: wall time since the start, less the guides' path simplification."""
+        return time.perf_counter() - t_start - times.get("guides_simplify", 0.0)
+
     def out_of_time(stage: str) -> list[PlanResult] | None:
         """Failures for every scene once the time limit has passed (checked between stages)."""
         if time.perf_counter() <= deadline:
             return None
-        total = time.perf_counter() - t_start
-        why = f"time limit: {options.time_limit:g} s passed during {stage} ({total:.1f} s)"
+        why = f"time limit: {options.time_limit:g} s passed during {stage} ({time.perf_counter() - t_start:.1f} s)"
         LOG.info(why)
+        total = solver_time()
         return [PlanResult(False, None, total, dict(times), failures[i] or why, counts[i])
                 for i in range(len(scenes))]
 
@@ -205,6 +209,7 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
     LOG.info("arm guides: %d RRT-Connect searches for %d scene(s) ...", options.n_guides * len(scenes), len(scenes))
     guides = plan_guides(scenes, options)
     times["guides"] = time.perf_counter() - t0
+    times["guides_simplify"] = simplification_wall([g for gs in guides for g in gs])   # not in P.T.
     LOG.info("arm guides: %d found in %.1f s", sum(g.path is not None for gs in guides for g in gs), times["guides"])
     if (late := out_of_time("the arm guides")) is not None:
         return late
@@ -284,7 +289,7 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
             cand.append(paths[g])
             cand_scene.append(si)
     if not cand:
-        total = time.perf_counter() - t_start
+        total = solver_time()
         return [PlanResult(False, None, total, dict(times), failures[i], counts[i]) for i in range(len(scenes))]
     cand_scene = np.array(cand_scene, int)
     if options.hand_shortcut:
@@ -348,8 +353,9 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
     q_fine = opt.decoded()
     times["fine"] = time.perf_counter() - t0
     LOG.info("fine optimisation of %d candidates: %.1f s", len(keep), times["fine"])
-    # The paper's P.T.: the solver's wall time, every stage up to the exact check (validation and I/O excluded).
-    planning_time = time.perf_counter() - t_start
+    # The paper's P.T.: the solver's wall time, every stage up to the exact check (path simplification, validation
+    # and I/O excluded).
+    planning_time = solver_time()
 
     # 6. One exact validation of every survivor, then the valid one of best quality per scene.
     LAUNCHES.stage = "validation"

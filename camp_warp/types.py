@@ -286,7 +286,7 @@ class PlanResult:
 
     success: bool
     trajectory: np.ndarray | None      # (T, n) float64, validated; None on failure
-    planning_time: float               # [s] solver time (the paper's P.T.)
+    planning_time: float               # [s] solver time, the paper's P.T. (no path simplification, validation or I/O)
     stage_times: dict[str, float]
     failure: str | None                # which stage failed, or None
     counts: dict[str, int] = field(default_factory=dict)

@@ -1,3 +1,4 @@
+import collections
 import dataclasses
 import time
 
@@ -17,6 +18,7 @@ from camp_warp.baselines import (
     plan_batch_rrt_connect,
     resample_polyline,
 )
+from camp_warp.guides import simplification_wall
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
 from camp_warp.types import Obstacle, Scene
 
@@ -131,7 +133,7 @@ def test_rrt_instance_stops_once_another_has_a_path(controls):
     """The shared solved-flags end an instance: in time-limited runs once any other instance of its search has a
     path, in iteration-limited runs only once a lower-numbered one has."""
     hard = cached_scene("ball_in_box_pregrasp", 0)
-    job = _SearchJob(hard, None, 1, 60.0, None, 1.0, 0.002, 0.004, False, 1, (0, 3), True)
+    job = _SearchJob(hard, None, 1, 60.0, None, 1.0, 0.002, 0.004, False, 1, (0, 3), True, np.inf)
     for flags, first_wins in (([0, 0, 1], True), ([1, 0, 0], False)):
         t0 = time.perf_counter()
         out = _search(dataclasses.replace(job, first_wins=first_wins), flags)
@@ -139,6 +141,47 @@ def test_rrt_instance_stops_once_another_has_a_path(controls):
     easy = dataclasses.replace(job, scene=controls[0], iterations=2000)
     assert _search(dataclasses.replace(easy, first_wins=False), [0, 0, 1]).path is not None
     assert _search(dataclasses.replace(easy, first_wins=True), [0, 0, 1]).path is None
+
+
+def test_a_search_ends_at_its_wall_time_limit_however_many_instances_share_a_core():
+    """Four instances in one process, one after another: the search's 1 s limit runs from its first instance's
+    start, so the later instances get what is left of it, not 1 s each."""
+    hard = cached_scene("ball_in_box_pregrasp", 0)
+    timed = dataclasses.replace(SMALL, n_guides=4, guide_iterations=None)
+    t0 = time.perf_counter()
+    r = plan_batch_rrt_connect([hard], timed, "cpu", BaselineOptions(rrt_time_limit=1.0))[0]
+    assert not r.success and "within 1 s" in r.failure
+    assert time.perf_counter() - t0 < 3.0 and r.planning_time < 2.0
+
+
+def test_the_call_time_limit_fails_every_scene(controls):
+    """Once PlanOptions.time_limit has passed, every scene of the call fails with a time-limit failure, as in
+    CAMP, also where the method found a trajectory after it."""
+    late = dataclasses.replace(SMALL, time_limit=0.01)
+    for method in ("chomp", "astar_chomp", "a_then_h"):
+        for r in BASELINES[method](controls[:2], late, "cpu", SMALL_BASELINE):
+            assert not r.success and r.trajectory is None
+            assert r.failure.startswith("time limit: 0.01 s passed during"), (method, r.failure)
+    hard = cached_scene("ball_in_box_pregrasp", 0)
+    timed = dataclasses.replace(SMALL, n_guides=2, guide_iterations=None, time_limit=0.5)
+    r = plan_batch_rrt_connect([hard], timed, "cpu")[0]   # rrt_time_limit 50 s: the call's limit ends it
+    assert r.failure.startswith("time limit: 0.5 s passed during the RRT-Connect searches"), r.failure
+    assert r.planning_time < 2.0
+
+
+def test_simplification_is_left_out_of_the_planning_time():
+    """P.T. excludes path simplification (the paper's definition): of a pool stage, the simplifications of the
+    worker that ended last; in one process, every simplification."""
+    Outcome = collections.namedtuple("Outcome", "worker ended simplify_time")
+    pool = [Outcome(1, 5.0, 0.5), Outcome(2, 7.0, 0.25), Outcome(1, 6.0, 1.0), Outcome(2, 3.0, 2.0), None]
+    assert simplification_wall(pool) == 2.25 and simplification_wall([]) == 0.0
+    # One process: the planning time is the stage's wall time less every instance's simplification.
+    scene = cached_scene("wall_traversal", 0)
+    t0 = time.perf_counter()
+    r = plan_batch_rrt_connect([scene], dataclasses.replace(SMALL, n_guides=2), "cpu")[0]
+    wall = time.perf_counter() - t0
+    assert r.success and r.stage_times["rrt_simplify_wall"] >= r.stage_times["rrt_simplify"] > 0
+    assert r.planning_time <= wall - r.stage_times["validation"] - r.stage_times["rrt_simplify_wall"]
 
 
 def test_resample_polyline_keeps_vertices_and_a_uniform_velocity_ratio():

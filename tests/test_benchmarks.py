@@ -157,6 +157,8 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
         t["card"] = data["config"]["device"]
         if t["method"] == "camp":
             t["scene"] = "0" * 64                                      # planned on another version of the scenes
+        if t["method"] == "a_then_h":                                  # planned before simplification left P.T.
+            assert t["stage_times"].pop("arm_simplify_wall") >= 0 and tables.simplification_timed(t)
     log = tmp_path / "t1.json"
     log.write_text(json.dumps(data))
     before = log.read_bytes()
@@ -172,6 +174,7 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
     assert rows["P->A->H"][2:5] == ["0", "not planned", "85.0"]
     assert rows["CAMP"][2:5] == ["0", "stale (2 left out)", "93.0"]
     assert rows["A->H"][2] == "1" and len(rows["A->H"]) == len(rows["CAMP"])
+    assert rows["A->H"][5].endswith(" ‡") and "simplification of the searches' paths in 1 of the 1 trials" in md
     missing = script("table1_cooperation", "--report-only", "--out", str(tmp_path / "none"))
     assert missing.returncode != 0 and "does not exist" in missing.stderr
     other = script("table3_ablation", "--report-only", "--out", str(tmp_path / "t1"))

@@ -1,5 +1,6 @@
 import dataclasses
 import gc
+import time
 import weakref
 
 import numpy as np
@@ -302,7 +303,9 @@ def test_arm_relaxation_repairs_a_window_the_hand_cannot(robot):
 
 def test_plan_wall_traversal_passes_the_exact_check():
     sc = cached_scene("wall_traversal", 10)
+    t0 = time.perf_counter()
     res = cw.plan(sc, SMALL, device="cpu")
+    wall = time.perf_counter() - t0
     assert res.success, res.failure
     assert res.trajectory.shape == (100, 22) and res.trajectory.dtype == np.float64
     np.testing.assert_array_equal(res.trajectory[0], sc.q_start)
@@ -312,7 +315,9 @@ def test_plan_wall_traversal_passes_the_exact_check():
     assert res.counts["n_valid_initial"] >= 1 and res.failure is None
     assert set(res.stage_times) >= {"guides", "hand_search", "arm_relaxation", "encode", "coarse", "fine",
                                     "validation"}
-    assert 0 < res.planning_time
+    # The paper's P.T.: neither the exact check nor the guides' path simplification is on its clock.
+    assert res.stage_times["guides_simplify"] > 0
+    assert 0 < res.planning_time <= wall - res.stage_times["validation"] - res.stage_times["guides_simplify"]
 
 
 def test_plan_batch_equals_planning_alone():
