@@ -28,6 +28,9 @@ NOTES = [
     "The paper gives only S.R. for this table (100 trials per cell).",
     "A->H holds the start hand during the arm search and P->A->H the task's preshape "
     "(camp_warp.baselines.PRESHAPES); both then move the hand linearly to the goal hand along the arm path.",
+    "P->A->H's preshape for the display button is the pointing hand, which is also that task's goal hand, where the "
+    "paper holds an open hand: at the goal arm the open hand sits 27-30 mm inside our bezel (seeds 0-2), so with it "
+    "P->A->H would fail by construction.",
 ]
 
 
