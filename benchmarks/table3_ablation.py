@@ -17,12 +17,14 @@ PAPER = {
     (TASK, "camp_fixed_arm"): {"sr": 74, "pt": 32.68, "ntl": 1.614, "low_initial": "12 / 100"},
     (TASK, "camp_joint"): {"sr": 79, "pt": 84.97, "ntl": 2.260},
     (TASK, "camp_fine_only"): {"sr": 81, "pt": 25.15, "ntl": 1.679},
-    (TASK, "camp"): {"sr": 92, "pt": 32.45, "ntl": 1.598, "low_initial": "0 / 100"},
+    (TASK, "camp"): {"sr": 92, "pt": 32.45, "ntl": 1.598, "low_initial": "≥ 2 in all"},
 }
 
 NOTES = [
     "The paper reports the count of trials with at most two valid initial candidates only for the fixed-arm "
-    "variant and for CAMP.",
+    "variant (12 of 100, one of which succeeded); of CAMP it says that every trial produced at least two, which "
+    "leaves open how many produced exactly two. Trials that failed on the time limit are not counted: their "
+    "search was cut short.",
     "Each variant changes one PlanOptions field: arm_relaxation=False, representation='joint', "
     "optimization='fine_only'.",
 ]

@@ -387,7 +387,8 @@ class Cell:
     pt_std: float | None
     per_scene: float          # batch wall time per scene
     ntl: float | None         # over the successful trials
-    low_initial: int          # trials with at most two valid initial candidates (CAMP only)
+    low_initial: int          # trials with at most two valid initial candidates (CAMP only) ...
+    low_counted: int          # ... of these trials: those that did not fail on the time limit
     failures: dict[str, int]  # failure stage -> trials
 
 
@@ -401,6 +402,8 @@ def summarise(trials: list[dict], group: int) -> Cell | None:
     if len(batch_pt) < len(groups):
         pt = batch_pt
     ok = [t["ntl"] for t in trials if t["success"]]
+    # A search cut short by the time limit leaves its count of valid initial candidates unfinished (or unset).
+    counted = [t for t in trials if not (t.get("failure") or "").startswith("time limit")]
     stages: dict[str, int] = {}
     for t in trials:
         if not t["success"]:
@@ -413,7 +416,8 @@ def summarise(trials: list[dict], group: int) -> Cell | None:
         pt_std=float(np.std(pt)) if len(pt) > 1 else None,
         per_scene=float(np.mean([t["batch_time"] / t["batch_size"] for t in trials])),
         ntl=float(np.mean(ok)) if ok else None,
-        low_initial=sum(t["counts"].get("n_valid_initial", 0) <= 2 for t in trials),
+        low_initial=sum(t["counts"].get("n_valid_initial", 0) <= 2 for t in counted),
+        low_counted=len(counted),
         failures=stages,
     )
 
@@ -478,9 +482,10 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
                     pt += " ‡"
                     timed[0] += old
                     timed[1] += len(trials)
-                per_scene, ntl, low = f"{c.per_scene:.2f}", _pm(c.ntl, None, 3), f"{c.low_initial} / {c.n}"
+                per_scene, ntl, low = f"{c.per_scene:.2f}", _pm(c.ntl, None, 3), f"{c.low_initial} / {c.low_counted}"
                 failures = ", ".join(f"{k} {v}" for k, v in sorted(c.failures.items())) or "–"
-            row = [TASK_LABELS[task], label, n, sr, _pm(ref.get("sr"), ref.get("sr_std"), 1), pt,
+            paper_sr = _pm(ref.get("sr"), ref.get("sr_std"), 1 if ref.get("sr_std") is None else 2)
+            row = [TASK_LABELS[task], label, n, sr, paper_sr, pt,
                    _pm(ref.get("pt"), ref.get("pt_std"), 2), per_scene, ntl, _pm(ref.get("ntl"), None, 3)]
             if low_initial:
                 row += [low, str(ref["low_initial"]) if "low_initial" in ref else "–"]

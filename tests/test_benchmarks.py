@@ -263,7 +263,7 @@ def test_table2_runs_every_planner(tmp_path):
                                                                  ("camp", 2)}
     md = out.with_suffix(".md").read_text()
     assert "plan_batch of 2 scene(s) per call (RRT-Connect: 1)" in md
-    assert "98.5 ± 1.3" in md and "3.40 ± 1.13" in md       # the paper's CAMP wall-traversal cell
+    assert "98.50 ± 1.33" in md and "3.40 ± 1.13" in md     # the paper's CAMP wall-traversal cell, its digits
     assert "QRRT*" in md and "not run" in md
     assert out.with_suffix(".png").is_file()
 
@@ -349,7 +349,11 @@ def test_summary_groups_trials_for_mean_and_std():
     assert c.n == 4 and c.sr == 75.0 and c.sr_std == pytest.approx(25.0)        # groups: 50 %, 100 %
     assert c.pt == 2.0 and c.pt_std == pytest.approx(0.0)                        # groups: 2.0, 2.0
     assert c.per_scene == pytest.approx(2.0) and c.ntl == pytest.approx(1.4)
-    assert c.low_initial == 1 and c.failures == {"arm guides": 1}
+    assert c.low_initial == 1 and c.low_counted == 4 and c.failures == {"arm guides": 1}
+    late = dict(_trial(4, False, 9.0, n_valid_initial=0), failure="time limit: 1 s passed during the hand search",
+                failure_stage="time limit")
+    c = tables.summarise([*trials, late], group=2)      # its search was cut short: not counted
+    assert c.low_initial == 1 and c.low_counted == 4 and c.n == 5 and c.failures["time limit"] == 1
     one = tables.summarise(trials, group=10)
     assert one.sr_std is None and one.pt_std is None
     assert tables.summarise([], group=10) is None
