@@ -54,6 +54,7 @@ def main(argv=None) -> str:
     if a.report_only:
         config = tables.logged_config(path, "throughput", a)
         card, pool = config["device"], config.get("pool", [])
+        a.first_seed = config.get("first_seed", 0)
         log = tables.TrialLog(path, config)
         a.devices = sorted({t["devices"] for t in log.trials}) if pool else None
         a.sizes = a.sizes or sorted({t["scenes"] for t in log.trials})
@@ -65,6 +66,8 @@ def main(argv=None) -> str:
             raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
         card = tables.device_label(pool[0] if pool else resolve_device(a.device))
         config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool}
+        if a.first_seed:                       # absent for seed 0, so that logs from before the key still match
+            config["first_seed"] = a.first_seed
         # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).
         log = tables.TrialLog(path, config, fresh=a.fresh)
         a.sizes = a.sizes or [1, 10, 100]

@@ -334,6 +334,10 @@ def test_throughput_reports_each_batch_size(tmp_path):
     assert [line.split(" | ")[1] for line in md.splitlines() if line.startswith("| Wall Traversal")] == ["2"]
     other = script("throughput", "--report-only", "--out", str(tmp_path / "none"))
     assert other.returncode != 0 and "does not exist" in other.stderr
+    # The batches hold the scenes of seeds 0 onwards: another first seed is another log, not a resume of this one.
+    moved = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--first-seed", "3", "--out", str(out),
+                   *TINY)
+    assert moved.returncode != 0 and "first_seed" in moved.stderr, moved.stderr[-2000:]
 
 
 def _trial(seed, success, pt, ntl=None, n_valid_initial=8):
