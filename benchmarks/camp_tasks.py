@@ -76,20 +76,32 @@ def main():
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     if a.from_log:
-        trials, hashes, left_out = [], tables.SceneHashes(cw.load_robot()), 0
+        trials, hashes, left_out, changes = [], tables.SceneHashes(cw.load_robot()), 0, {}
         for path in a.from_log:                # each log checked on its own: their lowest seeds may differ
-            mine = [t for t in json.loads(Path(path).read_text())["trials"] if t["method"] == "camp"]
+            data = json.loads(Path(path).read_text())
+            changes[path] = ", ".join(data.get("config", {}).get("set", [])) or "none"
+            mine = [t for t in data["trials"] if t["method"] == "camp"]
             stale = {id(t) for t in tables.stale_records(mine, {t["task"] for t in mine}, hashes)}
             left_out += len(stale)
             trials += [t for t in mine if id(t) not in stale]
+        if len(set(changes.values())) > 1:
+            raise SystemExit("the logs were planned with different PlanOptions changes: "
+                             + "; ".join(f"{p}: {c}" for p, c in changes.items()))
+        unique = {}                            # a trial that --reuse copied into several logs counts once
+        for t in trials:
+            unique.setdefault((t["task"], t["seed"]), t)
+        if len(unique) < len(trials):
+            print(f"{len(trials) - len(unique)} trials held by more than one log counted once", file=sys.stderr)
+        trials = list(unique.values())
         if left_out:
             print(f"{left_out} trials planned on other versions of their scenes left out", file=sys.stderr)
         if not trials:
             raise SystemExit("no CAMP trials on the current scenes in " + ", ".join(a.from_log))
         cards = sorted({t["card"] for t in trials})
         seeds = sorted({t["seed"] for t in trials})
-        title = (f"CAMP, plan_batch, default PlanOptions, scene seeds {seeds[0]}-{seeds[-1]}, device "
-                 f"{', '.join(cards)}; from {', '.join(Path(x).name for x in a.from_log)}")
+        title = (f"CAMP, plan_batch, PlanOptions changes: {next(iter(changes.values()))}, scene seeds "
+                 f"{seeds[0]}-{seeds[-1]}, device {', '.join(cards)}; from "
+                 f"{', '.join(Path(x).name for x in a.from_log)}")
     else:
         robot = cw.load_robot()
         options = cw.PlanOptions() if a.guide_time is None else cw.PlanOptions(guide_time_limit=a.guide_time)

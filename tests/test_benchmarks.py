@@ -241,6 +241,13 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
     assert cells[1] == f"{n_ok}/2 ({100 * n_ok / 2:.0f} %)"
     assert cells[2] == f"{camp[0]['planning_time']:.2f}"                      # one batch of 2
     assert cells[3] == f"{camp[0]['planning_time'] / 2:.2f}" and cells[4] == "1 x 2"
+    head = (tmp_path / "ct.md").read_text().splitlines()[0]
+    assert "PlanOptions changes: coarse_iterations=30, fine_iterations=40, guide_iterations=1500" in head
+    # The same log twice (trials that --reuse copied into another log): each trial counts once.
+    twice = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), str(out.with_suffix(".json")),
+                   "--out", str(tmp_path / "twice"))
+    assert twice.returncode == 0 and "counted once" in twice.stderr, twice.stderr[-3000:]
+    assert (tmp_path / "twice.md").read_text().splitlines()[2:] == (tmp_path / "ct.md").read_text().splitlines()[2:]
     data = json.loads(out.with_suffix(".json").read_text())
     for t in data["trials"]:
         t["scene"] = "0" * 64                                # as if planned on another version of the scenes
@@ -248,6 +255,11 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
     old = script("camp_tasks", "--from-log", str(tmp_path / "old.json"), "--out", str(tmp_path / "old"))
     assert old.returncode != 0 and "2 trials planned on other versions" in old.stderr
     assert "no CAMP trials on the current scenes" in old.stderr
+    data["config"]["set"] = ["n_guides=4"]
+    (tmp_path / "other.json").write_text(json.dumps(data))
+    mixed = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), str(tmp_path / "other.json"),
+                   "--out", str(tmp_path / "mixed"))
+    assert mixed.returncode != 0 and "different PlanOptions changes" in mixed.stderr
 
 
 def test_table2_runs_every_planner(tmp_path):
