@@ -15,7 +15,7 @@ import os
 import sys
 import time
 from collections import Counter
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -215,6 +215,27 @@ def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]
     return stale
 
 
+def settings_record(*settings) -> dict:
+    """Every field of these settings dataclasses, as JSON gives it back: a log's ``options``, so that a changed
+    default is a change of settings too, not only a changed ``--set``."""
+    return json.loads(json.dumps({type(x).__name__: asdict(x) for x in settings}))
+
+
+def differing(theirs: dict, mine: dict) -> list[str]:
+    """The settings in which two logs' configs differ; ``options`` only where both record them (logs written
+    before the key hold only the changed fields, ``set``). A difference in ``options`` is named by its fields."""
+    keys = set(theirs) | set(mine)
+    if "options" not in theirs or "options" not in mine:
+        keys.discard("options")
+    out = sorted(k for k in keys - {"options"} if theirs.get(k) != mine.get(k))
+    if "options" in keys:
+        a, b = theirs["options"], mine["options"]
+        out += [f"{kind}.{field}" for kind in sorted(set(a) | set(b))
+                for field in sorted(set(a.get(kind, {})) | set(b.get(kind, {})))
+                if a.get(kind, {}).get(field) != b.get(kind, {}).get(field)]
+    return out
+
+
 class TrialLog:
     """The JSON record of every trial of a run, rewritten atomically (a temporary file, then a rename)."""
 
@@ -224,11 +245,11 @@ class TrialLog:
         self.trials: list[dict] = []
         if self.path.exists() and not fresh:
             data = json.loads(self.path.read_text())
-            if data.get("config") != config:
-                diff = sorted(k for k in set(config) | set(data.get("config", {}))
-                              if config.get(k) != data.get("config", {}).get(k))
+            if diff := differing(data.get("config", {}), config):
                 raise SystemExit(f"{self.path} holds trials run with other settings (differing: {', '.join(diff)});"
                                  f" pass --fresh to discard them or --out to write elsewhere")
+            if "options" not in data.get("config", {}):
+                self.config = data.get("config", {})   # a log from before: its fields stay unknown
             self.trials = data["trials"]
         self._keys = {self.key(t) for t in self.trials}
 
@@ -297,8 +318,7 @@ class TrialLog:
         for key in ignored:
             theirs.pop(key, None)
             mine.pop(key, None)
-        if theirs != mine:
-            diff = sorted(k for k in set(theirs) | set(mine) if theirs.get(k) != mine.get(k))
+        if diff := differing(theirs, mine):
             raise SystemExit(f"{option} {path}: its trials were run with other settings (differing: {', '.join(diff)})")
         return data
 
@@ -550,7 +570,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     else:
         card = device_label(resolve_device(args.device))
         config = {"script": name, "set": sorted(args.set), "baseline_set": sorted(args.baseline_set),
-                  "batch_size": args.batch_size, "device": card}
+                  "batch_size": args.batch_size, "device": card, "options": settings_record(options, baseline)}
         per_method = method_batch_sizes(args.method_batch_size, methods)
         if per_method:                         # absent otherwise, so that logs from before the option still match
             config["method_batch_size"] = per_method

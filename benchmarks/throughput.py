@@ -65,7 +65,8 @@ def main(argv=None) -> str:
         if a.devices and max(a.devices) > len(pool):
             raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
         card = tables.device_label(pool[0] if pool else resolve_device(a.device))
-        config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool}
+        config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool,
+                  "options": tables.settings_record(replace_from_strings(cw.PlanOptions(), a.set))}
         if a.first_seed:                       # absent for seed 0, so that logs from before the key still match
             config["first_seed"] = a.first_seed
         # One record per batch; the trial log's key (task, method, seed) holds (task, "camp", batch size).

@@ -89,6 +89,20 @@ def test_table1_resumes_and_refuses_other_settings(table1):
     other = script("table1_cooperation", *args, "--set", "hand_step=0.2")
     assert other.returncode != 0 and "other settings" in other.stderr
     assert records(log) == after
+    # Every field is recorded: a default that changed since the log was written is another setting too.
+    data = json.loads(log.read_text())
+    assert data["config"]["options"]["PlanOptions"]["n_guides"] == 2
+    assert data["config"]["options"]["BaselineOptions"]["rrt_time_limit"] == cw.BaselineOptions().rrt_time_limit
+    data["config"]["options"]["PlanOptions"]["n_layers"] += 1
+    log.write_text(json.dumps(data))
+    moved = script("table1_cooperation", *args)
+    assert moved.returncode != 0 and "differing: PlanOptions.n_layers)" in moved.stderr, moved.stderr[-2000:]
+    # A log from before the fields were recorded resumes on its changed fields alone.
+    del data["config"]["options"]
+    log.write_text(json.dumps(data))
+    old = script("table1_cooperation", *args)
+    assert old.returncode == 0, old.stderr[-3000:]
+    assert records(log) == after and "options" not in json.loads(log.read_text())["config"]
 
 
 def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(robot, tmp_path):
