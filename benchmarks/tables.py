@@ -477,8 +477,11 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
              f"Ours: {args.trials} trials per cell (scene seeds {seeds[0]}-{seeds[-1]}), device {card}, "
              f"plan_batch of {args.batch_size} scene(s) per call{sizes}, "
              f"mean ± std over groups of {args.group} trials (P.T.: over batches where a cell has fewer batches "
-             f"than groups; no std for one batch). "
-             f"PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
+             f"than groups; no std for one batch)"
+             + (f"; the paper's ± is over 10 batches of 100, so for the same spread of outcomes a std over groups of "
+                f"{args.group} reads about {np.sqrt(100 / args.group):.1f} times larger"
+                if args.group < 100 and any("sr_std" in ref for ref in paper.values()) else "")
+             + f". PlanOptions changes: {', '.join(args.set) or 'none'}; BaselineOptions changes: "
              f"{', '.join(args.baseline_set) or 'none'}.", "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     elsewhere: dict[str, set[str]] = {}          # method label -> the other machines its marked cells ran on
