@@ -24,7 +24,8 @@ from camp_warp.settings import replace_from_strings
 
 import tables
 
-STAGES = ("guides", "layering", "hand_search", "arm_relaxation", "encode", "coarse", "ranking", "fine", "validation")
+STAGES = ("guides", "guides_simplify", "layering", "hand_search", "arm_relaxation", "encode", "coarse", "ranking",
+          "fine", "validation")
 
 
 def main(argv=None) -> str:
@@ -128,7 +129,7 @@ def main(argv=None) -> str:
                 lines.append("| " + " | ".join([
                     tables.TASK_LABELS[task], str(n), str(k), f"{r['successes']} / {n}", f"{pt:.2f}" + " ‡" * old,
                     f"{n / pt:.3f}", f"{r['successes'] / pt:.3f}",
-                    *[f"{r['stage_times'].get(s, 0.0):.2f}" for s in stages]]) + " |")
+                    *[f"{r['stage_times'][s]:.2f}" if s in r["stage_times"] else "–" for s in stages]]) + " |")
     for n in a.sizes:
         for k in counts:
             rows = [t for t in log.trials if t["seed"] == n and t["task"] in a.tasks and t["method"] == key(k)]
