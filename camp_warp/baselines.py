@@ -523,14 +523,15 @@ def plan_batch_rrt_connect(scenes: Sequence[Scene], options: PlanOptions | None 
         return late
     trajs = [None if o is None else resample_polyline(o.path, options.n_waypoints, robot.velocity_limit)
              for o, _ in outcomes]
-    planning_time = time.perf_counter() - t_start - simplify
+    wall = time.perf_counter() - t_start
+    planning_time = wall - simplify
     t0 = time.perf_counter()
     items = [(s, q) for s, q in zip(scenes, trajs) if q is not None]
     reports = iter(_validate(items, options, device))
     t_val = time.perf_counter() - t0
     results = []
     for s, q, (o, found), end in zip(scenes, trajs, outcomes, bad_end):
-        times = {"rrt": t_search, "rrt_simplify_wall": simplify, "resample": planning_time + simplify - t_search,
+        times = {"rrt": t_search, "rrt_simplify_wall": simplify, "resample": wall - t_search,
                  "validation": t_val}
         counts = {"n_instances": options.n_guides if end is None else 0, "n_found": found}
         if q is None:
@@ -600,9 +601,10 @@ def plan_batch_a_then_h(scenes: Sequence[Scene], options: PlanOptions | None = N
             continue
         poly = _hand_along(a[0], s.q_start[na:], s.q_goal[na:])
         trajs.append(resample_polyline(poly, options.n_waypoints, robot.velocity_limit))
-    planning_time = time.perf_counter() - t_start - simplify
+    wall = time.perf_counter() - t_start
+    planning_time = wall - simplify
     return _arm_results(scenes, trajs, arms, reasons,
-                        {"arm_rrt": t_arm, "arm_simplify_wall": simplify, "hand": planning_time + simplify - t_arm},
+                        {"arm_rrt": t_arm, "arm_simplify_wall": simplify, "hand": wall - t_arm},
                         planning_time, options, device)
 
 
@@ -641,7 +643,8 @@ def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | N
         at_pre = np.all(np.abs(q[:, na:] - h) < 1e-9, axis=1)
         idx = np.flatnonzero(at_pre)
         phase_end.append((int(idx[0]) if len(idx) else 0, int(idx[-1]) if len(idx) else len(q) - 1))
-    planning_time = time.perf_counter() - t_start - simplify
+    wall = time.perf_counter() - t_start
+    planning_time = wall - simplify
 
     def phases(ends):
         return lambda w: ("hand to the preshape" if w < ends[0] else "arm with the preshape" if w < ends[1]
@@ -649,7 +652,7 @@ def plan_batch_p_then_a_then_h(scenes: Sequence[Scene], options: PlanOptions | N
 
     return _arm_results(scenes, trajs, arms, reasons,
                         {"preshape": t_pre, "arm_rrt": t_arm, "arm_simplify_wall": simplify,
-                         "hand": planning_time + simplify - t_pre - t_arm},
+                         "hand": wall - t_pre - t_arm},
                         planning_time, options, device, [None if e is None else phases(e) for e in phase_end])
 
 
