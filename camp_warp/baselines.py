@@ -130,6 +130,15 @@ class BaselineOptions:
             "simplify": checks.flag})
         if not self.chomp_smoothness < 1:
             raise InputError(f"BaselineOptions.chomp_smoothness must be in [0, 1), got {self.chomp_smoothness!r}")
+        pairs = self.preshapes.items() if isinstance(self.preshapes, dict) else self.preshapes
+        try:
+            pairs = tuple((task, posture) for task, posture in pairs)
+        except (TypeError, ValueError):
+            pairs = None
+        if pairs is None or not all(isinstance(x, str) for pair in pairs for x in pair):
+            raise InputError(f"BaselineOptions.preshapes maps task names to posture names, as a dict or (task, "
+                             f"posture) pairs; got {self.preshapes!r}")
+        object.__setattr__(self, "preshapes", pairs)
         unknown = sorted(({p for _, p in self.preshapes} | {self.default_preshape}) - set(POSTURES))
         if unknown:
             raise InputError(f"unknown preshape postures {unknown}; the postures are {sorted(POSTURES)}")

@@ -311,6 +311,9 @@ def world_distance(scene: Scene, q, device: str | None = None, grad: bool = Fals
         distances (..., ncapsule) [m], negative when penetrating; +1e10 where the scene has no obstacle. With
         ``grad=True``, a tuple (distances, gradient (..., ncapsule, n)).
     """
+    if not isinstance(scene, Scene):
+        raise InputError(f"world_distance measures a Scene's obstacles; got {type(scene).__name__}"
+                         + (" (self_distance takes the robot)" if isinstance(scene, Robot) else ""))
     device = resolve_device(device)
     robot = scene.robot
     ra = put_robot(robot, device)
@@ -360,6 +363,9 @@ def self_distance(robot: Robot, q, device: str | None = None, grad: bool = False
 
     Returns distances (..., npair) [m], and with ``grad=True`` also the gradient (..., npair, n).
     """
+    if not isinstance(robot, Robot):
+        raise InputError(f"self_distance takes a Robot; got {type(robot).__name__}"
+                         + (" (pass scene.robot)" if isinstance(robot, Scene) else ""))
     device = resolve_device(device)
     ra = put_robot(robot, device)
     qd, batch = _q_device(robot, q, device)

@@ -33,6 +33,9 @@ def resolve_devices(devices: str | Sequence[str]) -> list[str]:
         if devices == "all":
             return [str(d) for d in wp.get_cuda_devices()] or ["cpu"]
         devices = [devices]
+    elif not isinstance(devices, (list, tuple)):
+        raise InputError(f"devices must be 'all', a device name or a list of names such as ['cuda:0', 'cuda:1']; "
+                         f"got {devices!r}")
     out = [resolve_device(d) for d in devices]
     if not out:
         raise InputError("devices is empty: name at least one device, or pass devices='all'")

@@ -57,7 +57,10 @@ def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
     for s in scenes:
         if s.robot is not robot:
             raise PlanInputError("every scene of one batch must use the same Robot object; load the robot once and "
-                                 "pass it to make_scene(..., robot=robot)")
+                                 "pass it to make_scene(..., robot=robot) or load_scene(path, robot=robot)")
+    if not robot.mjcf:
+        raise PlanInputError("this robot was loaded from an MjModel, which keeps no MJCF, so the exact check that "
+                             "ends every plan cannot build its scenes; load the robot from its MJCF file or an MjSpec")
     for s in scenes:
         for label, q in (("start", s.q_start), ("goal", s.q_goal)):
             q = check_q(robot, q, f"{s.task} seed {s.seed} {label}")
@@ -71,8 +74,19 @@ def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
             env = world_distance(s, q, device="cpu").min() if s.obstacles else np.inf
             own = self_distance(robot, q, device="cpu").min() if robot.npair else np.inf
             if env <= 0 or own <= 0:
-                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is in collision (environment "
-                                     f"{env * 1000:.1f} mm, self {own * 1000:.1f} mm)")
+                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is in collision on the robot's capsule "
+                                     f"model (environment {env * 1000:.1f} mm, self {own * 1000:.1f} mm)")
+            if env <= options.clearance or own <= options.clearance:
+                raise PlanInputError(f"{s.task} seed {s.seed}: the {label} keeps {min(env, own) * 1000:.2f} mm "
+                                     f"(environment {env * 1000:.2f} mm, self {own * 1000:.2f} mm), not more than "
+                                     f"PlanOptions.clearance ({options.clearance * 1000:.2f} mm), so no trajectory "
+                                     f"from it can pass the exact check; lower the clearance or move the {label}")
+        need = np.abs(np.asarray(s.q_goal, float) - np.asarray(s.q_start, float)) / robot.velocity_limit
+        j = int(np.argmax(need))
+        if need[j] > options.duration * (1 + 1e-9):
+            raise PlanInputError(f"{s.task} seed {s.seed}: within PlanOptions.duration ({options.duration:g} s) "
+                                 f"joint {robot.joint_names[j]!r} cannot move from start to goal under its velocity "
+                                 f"limit ({robot.velocity_limit[j]:g}); that takes at least {need[j]:.4g} s")
 
 
 def _quality(q: np.ndarray) -> np.ndarray:
@@ -409,6 +423,8 @@ def normalized_trajectory_length(trajectory) -> float:
     q = np.asarray(trajectory, float)
     if q.ndim != 2 or len(q) < 2:
         raise InputError(f"a trajectory has shape (T >= 2, n); got {q.shape}")
+    if not np.isfinite(q).all():
+        raise InputError("the trajectory holds NaN or infinite values")
     direct = np.linalg.norm(q[-1] - q[0])
     if direct <= 0:
         raise InputError("start and goal coincide: the normalised length is undefined")

@@ -44,6 +44,20 @@ def _name_geoms(spec: mujoco.MjSpec) -> None:
             g.name = f"geom{i}"
 
 
+def _portable_xml(spec: mujoco.MjSpec) -> str:
+    """The spec's MJCF with its mesh and texture folders made absolute, so that the text compiles from any working
+    directory (MuJoCo resolves relative asset paths against the model file's folder, or the working directory for a
+    model without a file); the spec itself is left as it was."""
+    base = Path(spec.modelfiledir or Path.cwd())
+    saved = spec.meshdir, spec.texturedir
+    try:
+        for attr, value in zip(("meshdir", "texturedir"), saved):
+            setattr(spec, attr, str((base / value).resolve()))
+        return spec.to_xml()
+    finally:
+        spec.meshdir, spec.texturedir = saved
+
+
 def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
     """Compiles the input; returns the model, a description of the source, and MJCF text ('' if unknown)."""
     if isinstance(path_or_spec, mujoco.MjModel):
@@ -54,12 +68,12 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
             model = path_or_spec.compile()
         except Exception as e:  # MuJoCo raises ValueError with its compiler's message
             raise RobotModelError(f"MuJoCo rejected the MjSpec: {e}") from e
-        return model, f"MjSpec {path_or_spec.modelname!r}", path_or_spec.to_xml()
+        return model, f"MjSpec {path_or_spec.modelname!r}", _portable_xml(path_or_spec)
     if isinstance(path_or_spec, str) and path_or_spec.lstrip().startswith("<"):
         try:
             spec = mujoco.MjSpec.from_string(path_or_spec)
             _name_geoms(spec)
-            return spec.compile(), "MJCF string", spec.to_xml()
+            return spec.compile(), "MJCF string", _portable_xml(spec)
         except Exception as e:
             raise RobotModelError(f"MuJoCo rejected the MJCF string: {e}") from e
     if isinstance(path_or_spec, (str, Path)):
@@ -69,7 +83,7 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
         try:
             spec = mujoco.MjSpec.from_file(str(path))
             _name_geoms(spec)
-            return spec.compile(), str(path), spec.to_xml()
+            return spec.compile(), str(path), _portable_xml(spec)
         except Exception as e:
             raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e
     raise RobotModelError(
@@ -90,6 +104,9 @@ def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str
             f"say which joints are the arm and which the hand: pass arm_joints=[...] and hand_joints=[...]; "
             f"the model's hinge and slide joints are {movable}"
         )
+    for label, g in (("arm_joints", arm_joints), ("hand_joints", hand_joints)):
+        if isinstance(g, str):
+            raise JointNameError(f"{label} takes a list of joint names; got the string {g!r} (write [{g!r}])")
     arm = list(arm_joints) if arm_joints is not None else None
     hand = list(hand_joints) if hand_joints is not None else None
     given = [n for g in (arm, hand) if g is not None for n in g]
@@ -328,6 +345,14 @@ def load_robot(
         raise RobotModelError(f"velocity limits must be finite and positive, got {velocity}")
 
     bodies = _robot_bodies(model, joint_ids)
+    outside = [model.geom(g).name or f"geom{g}" for g in range(model.ngeom)
+               if int(model.geom_bodyid[g]) not in bodies and (model.geom_contype[g] or model.geom_conaffinity[g])]
+    if outside:
+        raise RobotModelError(
+            f"collision geoms {outside[:8]}{' ...' if len(outside) > 8 else ''} lie outside the robot's body tree "
+            "(on the world body, such as a floor or table, or on other bodies): the planner would not see them but "
+            "the exact check would; give them to the scene as obstacles, or set contype=conaffinity=0 on them"
+        )
     for j in range(model.njnt):
         if int(model.jnt_bodyid[j]) in bodies and int(model.jnt_type[j]) not in _SUPPORTED_JOINTS:
             raise RobotModelError(

@@ -259,9 +259,9 @@ class PlanOptions:
     def __post_init__(self):
         count, positive = partial(checks.integer, low=1), partial(checks.real, strict=True)
         checks.fields(self, {
-            **dict.fromkeys(("n_guides", "n_layers", "hand_samples", "hand_rounds", "relaxation_samples",
+            **dict.fromkeys(("n_guides", "hand_samples", "hand_rounds", "relaxation_samples",
                              "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
-            "n_waypoints": partial(checks.integer, low=2),
+            **dict.fromkeys(("n_waypoints", "n_layers"), partial(checks.integer, low=2)),
             **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
             **dict.fromkeys(("guide_iterations", "guide_processes"), partial(checks.integer, low=1, none_ok=True)),
             **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",

@@ -61,15 +61,20 @@ def lever_bounds(robot: Robot) -> np.ndarray:
     return out
 
 
-def densify(robot: Robot, trajectory: np.ndarray, max_step: float) -> tuple[np.ndarray, np.ndarray]:
+def densify(robot: Robot, trajectory: np.ndarray, max_step: float,
+            limit: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Configurations (N, n) such that no robot point moves more than ``max_step`` between neighbours.
 
-    Returns them and, for each, the index of the waypoint that starts its segment.
+    Returns them and, for each, the index of the waypoint that starts its segment. With ``limit``, an InputError
+    instead of more than ``limit`` configurations, raised before any is built.
     """
     lever = lever_bounds(robot)
     dq = np.diff(trajectory, axis=0)
     motion = np.abs(dq) @ lever
-    steps = np.maximum(1, np.ceil(motion / max_step).astype(int))
+    steps = np.maximum(1, np.ceil(motion / max_step)).astype(np.int64)
+    if limit is not None and int(steps.sum()) + 1 > limit:
+        raise InputError(f"the trajectory densifies to {int(steps.sum()) + 1} configurations (limit {limit}); is it "
+                         "far longer than intended?")
     seg = np.repeat(np.arange(len(dq)), steps)
     offset = np.arange(len(seg)) - np.repeat(np.cumsum(steps) - steps, steps)
     s = (offset / np.repeat(steps, steps))[:, None]
@@ -284,12 +289,14 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
     options = checks.settings("options", options, ValidationOptions)
     device = resolve_device(device)
     prepared = []
-    for scene, trajectory in items:
+    if isinstance(items, (str, bytes, Scene)) or not hasattr(items, "__iter__"):
+        raise InputError(f"validate_batch takes a list of (scene, trajectory) pairs; got {type(items).__name__}")
+    for i, item in enumerate(items):
+        if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], Scene)):
+            raise InputError(f"items[{i}] is not a (Scene, trajectory) pair; got {type(item).__name__}")
+        scene, trajectory = item
         traj = _check_trajectory(scene.robot, trajectory)
-        configs, seg = densify(scene.robot, traj, options.max_step)
-        if len(configs) > options.max_configurations:
-            raise InputError(f"the trajectory densifies to {len(configs)} configurations (limit "
-                             f"{options.max_configurations}); is it far longer than intended?")
+        configs, seg = densify(scene.robot, traj, options.max_step, options.max_configurations)
         prepared.append((scene, traj, configs, seg))
     # Group by scene object: one model, one batch.
     groups: dict[int, list[int]] = {}
@@ -351,4 +358,6 @@ def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationR
 def validate(scene: Scene, trajectory, options: ValidationOptions | None = None,
              device: str | None = None) -> ValidationReport:
     """Checks one trajectory (T, n) exactly; see ``validate_batch``. Collisions are reported, never raised."""
+    if not isinstance(scene, Scene):
+        raise InputError(f"validate takes a Scene and a trajectory; got a {type(scene).__name__} for the scene")
     return validate_batch([(scene, trajectory)], options, device)[0]

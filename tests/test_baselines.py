@@ -241,6 +241,14 @@ def test_bad_baseline_inputs_raise(robot, controls):
         BASELINES["chomp"]([sc], SMALL, "cpu", BaselineOptions(chomp_candidates=0))
     with pytest.raises(cw.CampError, match="unknown preshape postures.*fist"):
         plan_batch_p_then_a_then_h([sc], SMALL, "cpu", BaselineOptions(default_preshape="fist"))
+    # preshapes is task -> posture, as a dict or as pairs; either gives the same options.
+    as_dict = BaselineOptions(preshapes={"wall_traversal": "flat", "custom": "open"})
+    assert as_dict.preshapes == (("wall_traversal", "flat"), ("custom", "open"))
+    assert as_dict.preshape("wall_traversal") == "flat" and as_dict.preshape("other") == "compact"
+    with pytest.raises(cw.InputError, match="preshapes maps task names to posture names"):
+        BaselineOptions(preshapes=("wall_traversal", "flat"))
+    with pytest.raises(cw.CampError, match="unknown preshape postures.*'fist'"):
+        BaselineOptions(preshapes={"wall_traversal": "fist"})
     with pytest.raises(cw.CampError, match="rrt_time_limit"):
         plan_batch_rrt_connect([sc], SMALL, "cpu", BaselineOptions(rrt_time_limit=0.0))
     with pytest.raises(cw.InputError, match="check_margin must be a finite number >= 0, got nan"):

@@ -293,6 +293,10 @@ def test_bad_configurations(robot):
         cw.self_distance(robot, bad, device="cpu")
     with pytest.raises(cw.DeviceError, match="unknown device"):
         cw.world_distance(scene, np.zeros(22), device="tpu:3")
+    with pytest.raises(cw.InputError, match=r"world_distance measures a Scene's obstacles; got Robot \(self_distance"):
+        cw.world_distance(robot, np.zeros(22), device="cpu")
+    with pytest.raises(cw.InputError, match=r"self_distance takes a Robot; got Scene \(pass scene.robot\)"):
+        cw.self_distance(scene, np.zeros(22), device="cpu")
     with pytest.raises(cw.InputError, match="type"):
         cw.world_distance(Scene("t", 0, robot, (Obstacle("torus", np.zeros(3), np.array([1.0, 0, 0, 0]),
                                                           np.ones(3)),), np.zeros(22), np.zeros(22), np.zeros(22)),

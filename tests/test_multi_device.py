@@ -72,3 +72,5 @@ def test_bad_input_is_raised_before_any_worker_starts(robot):
         cw.plan_batch([scene], SMALL, device="cpu", devices=["cpu", "cpu"])
     with pytest.raises(cw.InputError):
         cw.plan_batch([], SMALL, devices=["cpu", "cpu"])
+    with pytest.raises(cw.InputError, match="devices must be 'all', a device name or a list of names.*got 3"):
+        cw.plan_batch([scene], SMALL, devices=3)

@@ -403,6 +403,18 @@ def test_bad_plan_inputs(robot):
         cw.plan_batch(3, SMALL, device="cpu")
     with pytest.raises(cw.InputError, match="plan takes one Scene; got list .*plan_batch"):
         cw.plan([sc], SMALL, device="cpu")
+    # A start that keeps no more than the required clearance, or a duration too short for the velocity limits,
+    # cannot lead to a plan that passes the exact check: both are refused before planning.
+    own = cw.self_distance(robot, sc.q_start, device="cpu").min()
+    assert 0 < own < 0.005
+    with pytest.raises(cw.InputError, match=r"start keeps .* not more than PlanOptions.clearance"):
+        cw.plan(sc, dataclasses.replace(SMALL, clearance=float(own) + 1e-4), device="cpu")
+    need = np.max(np.abs(sc.q_goal - sc.q_start) / robot.velocity_limit)
+    with pytest.raises(cw.InputError, match=r"PlanOptions.duration .* takes at least"):
+        cw.plan(sc, dataclasses.replace(SMALL, duration=float(need) * 0.99), device="cpu")
+    with pytest.raises(cw.InputError, match="loaded from an MjModel"):
+        mj_robot = cw.load_robot(robot.model, arm_joints=robot.joint_names[:6], hand_joints=robot.joint_names[6:])
+        cw.plan(cw.make_scene("wall_traversal", 0, robot=mj_robot), SMALL, device="cpu")
 
 
 @pytest.mark.parametrize("change, message", [
@@ -411,7 +423,7 @@ def test_bad_plan_inputs(robot):
     ({"n_guides": "2"}, r"n_guides must be an integer"),
     ({"n_guides": True}, r"n_guides must be an integer"),
     ({"max_candidates": 0}, r"max_candidates must be an integer >= 1"),
-    ({"n_layers": 0}, r"n_layers"),
+    ({"n_layers": 1}, r"n_layers must be an integer >= 2, got 1"),
     ({"n_waypoints": 1}, r"n_waypoints must be an integer >= 2"),
     ({"arm_basis": -3}, r"arm_basis"),
     ({"coarse_iterations": -5}, r"coarse_iterations must be an integer >= 0"),
@@ -476,3 +488,20 @@ def test_time_limit_stops_the_plan_with_a_named_failure():
     assert not res.success and res.trajectory is None
     assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")
     assert "hand_search" not in res.stage_times         # nothing after the guides ran
+
+
+def test_normalized_trajectory_length():
+    """Eq. (14): summed joint-space step lengths over the start-goal distance, against a plain loop."""
+    rng = np.random.default_rng(3)
+    q = rng.normal(size=(30, 22))
+    steps = sum(np.sqrt(sum((q[t + 1, j] - q[t, j]) ** 2 for j in range(22))) for t in range(29))
+    direct = np.sqrt(sum((q[-1, j] - q[0, j]) ** 2 for j in range(22)))
+    assert cw.normalized_trajectory_length(q) == pytest.approx(steps / direct, rel=1e-12)
+    assert cw.normalized_trajectory_length(np.linspace(q[0], q[-1], 7)) == pytest.approx(1.0, rel=1e-12)
+    with pytest.raises(cw.InputError, match="start and goal coincide"):
+        cw.normalized_trajectory_length(np.stack([q[0], q[1], q[0]]))
+    q[4, 2] = np.nan
+    with pytest.raises(cw.InputError, match="NaN or infinite"):
+        cw.normalized_trajectory_length(q)
+    with pytest.raises(cw.InputError, match=r"shape \(T >= 2, n\)"):
+        cw.normalized_trajectory_length(q[0])

@@ -173,6 +173,46 @@ def test_mesh_geom_is_covered(tmp_path):
     assert r.geom_volume_ratio["geom1"] < 2.5
 
 
+def test_relative_mesh_paths_work_from_any_folder(tmp_path, monkeypatch):
+    import trimesh
+
+    (tmp_path / "model" / "assets").mkdir(parents=True)
+    trimesh.creation.icosphere(1, 0.03).export(tmp_path / "model" / "assets" / "ball.stl")
+    path = tmp_path / "model" / "robot.xml"
+    path.write_text("""<mujoco><compiler meshdir="assets"/><asset><mesh name="ball" file="ball.stl"/></asset>
+    <worldbody><body name="a"><joint name="j1" axis="0 0 1"/><geom type="capsule" size="0.02 0.05"/>
+    <body name="b" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/><geom name="ball" type="mesh" mesh="ball"/></body>
+    </body></worldbody></mujoco>""")
+    monkeypatch.chdir(tmp_path / "model")
+    r = cw.load_robot("robot.xml", arm_joints=["j1"], hand_joints=["j2"])
+    monkeypatch.chdir(tmp_path)                    # the model's folder is no longer the working directory
+    q0, q1 = np.zeros(2), np.array([0.5, 0.3])
+    # An obstacle 1 cm into the mesh ball (radius 3 cm) at q0, far from the capsule: the exact check meets the mesh.
+    obstacle = cw.Obstacle("sphere", np.array([0.2, 0.0, 0.04]), np.array([1.0, 0, 0, 0]), np.array([0.02, 0, 0]))
+    scene = cw.Scene("custom", 0, r, (obstacle,), q0, q1, q0)
+    report = cw.validate(scene, np.stack([q0, q0]), device="cpu")
+    assert not report.collision_free and "ball" in report.first_bad_geoms
+    assert report.min_distance == pytest.approx(-0.01, abs=2e-3)
+
+
+def test_collision_geoms_outside_the_robot_are_refused(tmp_path):
+    robot = """<body name="a"><joint name="j1" axis="0 0 1"/><geom type="capsule" size="0.02 0.05"/>
+      <body name="b" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/><geom type="capsule" size="0.02 0.05"/></body>
+      </body>"""
+    floor = '<geom name="floor" type="plane" size="1 1 0.1" pos="0 0 -0.5"/>'
+    with pytest.raises(cw.RobotModelError, match=r"collision geoms \['floor'\] lie outside the robot's body tree"):
+        cw.load_robot(f"<mujoco><worldbody>{floor}{robot}</worldbody></mujoco>", arm_joints=["j1"],
+                      hand_joints=["j2"])
+    table = '<body name="table" pos="1 0 0"><geom name="top" type="box" size="0.2 0.2 0.02"/></body>'
+    with pytest.raises(cw.RobotModelError, match=r"\['top'\] lie outside"):
+        cw.load_robot(f"<mujoco><worldbody>{table}{robot}</worldbody></mujoco>", arm_joints=["j1"],
+                      hand_joints=["j2"])
+    visual = floor.replace("/>", ' contype="0" conaffinity="0"/>')
+    r = cw.load_robot(f"<mujoco><worldbody>{visual}{robot}</worldbody></mujoco>", arm_joints=["j1"],
+                      hand_joints=["j2"])
+    assert r.n == 2
+
+
 def test_bad_inputs(tmp_path):
     with pytest.raises(cw.RobotModelError, match="not found"):
         cw.load_robot(tmp_path / "missing.xml", arm_joints=["a"])
@@ -189,6 +229,8 @@ def test_bad_inputs(tmp_path):
         cw.load_robot(path, arm_joints=["shoulder_pan", "elbow"], hand_joints=["elbow"])
     with pytest.raises(cw.JointNameError, match="arm_joints"):
         cw.load_robot(path)
+    with pytest.raises(cw.JointNameError, match=r"hand_joints takes a list of joint names; got the string 'elbow'"):
+        cw.load_robot(path, arm_joints=["shoulder_pan"], hand_joints="elbow")
     ball = tmp_path / "ball.xml"
     ball.write_text("<mujoco><worldbody><body><joint name='b' type='ball'/><geom size='0.1'/>"
                     "<body pos='0 0 0.3'><joint name='h'/><geom size='0.1'/></body></body></worldbody></mujoco>")
