@@ -134,12 +134,18 @@ def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: 
 
 def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.array, kin: Kinematics,
                           ncapsule: int, grad: bool, record: bool = False, grad_below: float = np.inf,
-                          exact_below: float = np.inf):
+                          exact_below: float = np.inf, exact_creases: bool = True):
     """Launch over (B, ncapsule): distances (B, ncapsule), nearest obstacle (B, ncapsule), gradient (B, ncapsule, n).
     With ``record`` the launch is recorded, not run, and returned after the three arrays. For a caller that reads
     only what lies below a margin: a distance above ``exact_below`` is only known to be above it (its nearest
     obstacle and gradient row may be another's), and the gradient rows of capsules at least ``grad_below`` away
-    are left unwritten."""
+    are left unwritten.
+
+    ``exact_creases``: the gradient is the distance's own (True) everywhere; with False, where the closest point
+    along a capsule sits on a crease of a box's or cylinder's SDF (inside it) or of a mesh's face planes, it is
+    the SDF's normal there instead: a push straight out of the obstacle, which never vanishes where the exact
+    gradient can (a capsule through the middle of a slab), for the steps that only push capsules out (IK, the hand
+    search's repair)."""
     nb = kin.p0.shape[0]
     dev = ra.device
     dist = wp.empty((nb, ncapsule), dtype=float, device=dev)
@@ -149,7 +155,7 @@ def world_distance_device(ra: RobotArrays, obs: ObstacleArrays, item_scene: wp.a
         dim=(nb, ncapsule),
         inputs=[ra.capsule_body, ra.capsule_radius, ra.body_dofs, ra.q_type, item_scene, obs.start, obs.type,
                 obs.pos, obs.quat, obs.size, obs.plane_start, obs.planes, kin.p0, kin.p1, kin.janchor, kin.jaxis,
-                int(grad), float(grad_below), float(exact_below)],
+                int(grad), float(grad_below), float(exact_below), int(bool(exact_creases))],
         outputs=[dist, nearest, g],
         device=dev, record=record,
     )
@@ -254,9 +260,11 @@ class KinematicsProbe:
         robot: the robot.
         batch: B, the number of configurations of every call.
         scene: the obstacles to measure (none: no obstacle distances).
+        exact_creases: False for the obstacle push of ``world_distance_device`` in place of the exact gradient.
     """
 
-    def __init__(self, robot: Robot, batch: int, scene: Scene | None = None, device: str | None = None):
+    def __init__(self, robot: Robot, batch: int, scene: Scene | None = None, device: str | None = None,
+                 exact_creases: bool = True):
         device = resolve_device(device)
         ra = put_robot(robot, device)
         self.batch = int(batch)
@@ -266,7 +274,7 @@ class KinematicsProbe:
         if scene is not None and scene.obstacles:
             self._item = wp.zeros(self.batch, dtype=int, device=device)
             d, _, g, cmd = world_distance_device(ra, _scene_obstacles(scene, device), self._item, self._kin,
-                                                 robot.ncapsule, True, True)
+                                                 robot.ncapsule, True, True, exact_creases=exact_creases)
             self._world = (d, g)
             self._cmds.append(cmd)
         if robot.npair:

@@ -128,7 +128,7 @@ class BatchChecker:
             # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
             kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
             d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin,
-                                            exact_below=margin)
+                                            exact_below=margin, exact_creases=False)   # a push out
             ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
             launch(ks.penetrating_rows_kernel, dim=len(q), inputs=[d, margin, ds, r.npair, self_margin],
                    outputs=[rows, nrows], device=dev)

@@ -79,7 +79,9 @@ def solve_ik(
     active = np.ones(robot.n, bool) if active is None else np.asarray(active, bool)
     lo, hi = np.maximum(robot.lower, -2 * np.pi), np.minimum(robot.upper, 2 * np.pi)
     body_id = {n: i for i, n in enumerate(robot.body_names)}
-    probe = KinematicsProbe(robot, nb, scene, device)
+    # The collision penalty pushes capsules out along the obstacle's normal, which never vanishes inside it
+    # (``world_distance_device``'s exact_creases=False); the benchmark scenes were generated with this push.
+    probe = KinematicsProbe(robot, nb, scene, device, exact_creases=False)
     for it in range(iterations + 1):
         kin, world, own = probe(q)
         rows, jacs = [], []

@@ -169,8 +169,8 @@ class TrajectoryOptimizer:
     def _iteration_no_step(self):
         lr = self.lr
         self.lr = 0.0
-        w = self.w.numpy()
-        m, v, s = self.m.numpy(), self.v.numpy(), self.step.numpy()
+        # Copies: on the CPU, numpy() is a view of the array that the iteration is about to overwrite.
+        w, m, v, s = (a.numpy().copy() for a in (self.w, self.m, self.v, self.step))
         self._iteration()
         self.w.assign(w)
         self.m.assign(m)

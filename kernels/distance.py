@@ -4,7 +4,8 @@ A capsule is a segment swept by a ball, so its distance to a convex obstacle is 
 obstacle's signed distance function, minus the radius. For spheres, capsules and planes the minimum is closed
 form; for boxes and cylinders the SDF along the segment is convex, and a golden-section search finds it. The
 gradient with respect to joint k follows from the envelope theorem: n . dp/dq_k at the closest point p, with n the
-SDF gradient there, and dp/dq_k = axis_k x (p - anchor_k) for a hinge, axis_k for a slide.
+SDF gradient there (where two pieces of the SDF cross at the minimum, the blend of their normals that is level
+along the segment), and dp/dq_k = axis_k x (p - anchor_k) for a hinge, axis_k for a slide.
 
 The search costs 44 SDF values per box, cylinder or mesh; one value at the segment's midpoint bounds the result
 (``obstacle_bound``), so the nearest-obstacle search and the optimiser's penalty skip the obstacles that cannot
@@ -27,13 +28,17 @@ FAR = wp.constant(1.0e10)
 # [m] An obstacle is skipped only where its distance bound clears the one it must beat by this much, far more
 # than float32 rounding and the golden-section search's bracket, so that skipping never changes a result.
 BOUND_SLACK = wp.constant(1.0e-3)
+# [m] Offset along the segment at which the SDF's one-sided normals are read on either side of its minimum: far
+# above the golden-section bracket (about 4e-9 of the segment) and float32 rounding, far below any obstacle feature.
+KINK_STEP = wp.constant(1.0e-5)
 
 
 @wp.struct
 class SegmentHit:
     dist: float      # distance from the segment (radius 0) to the obstacle's surface, negative inside
     point: wp.vec3   # closest point on the segment, world frame
-    normal: wp.vec3  # unit outward normal of the obstacle at that point (gradient of its SDF), world frame
+    normal: wp.vec3  # gradient of dist with respect to that point, world frame: the obstacle's unit outward
+    #                  normal there, or where two pieces of its SDF cross at the minimum, their (shorter) blend
 
 
 @wp.func
@@ -177,6 +182,16 @@ def _local_sdf(p: wp.vec3, otype: int, size: wp.vec3, planes: wp.array(dtype=wp.
     return sdf_cylinder(p, size[0], size[1])
 
 
+@wp.func
+def _local_sdf_grad(p: wp.vec3, otype: int, size: wp.vec3, planes: wp.array(dtype=wp.vec4), pstart: int,
+                    pend: int) -> wp.vec3:
+    if otype == OBS_BOX:
+        return sdf_box_grad(p, size)
+    if otype == OBS_MESH:
+        return sdf_polytope_grad(p, planes, pstart, pend)
+    return sdf_cylinder_grad(p, size[0], size[1])
+
+
 @wp.struct
 class ObstacleBound:
     low: float       # the segment's signed distance to the obstacle is at least this
@@ -215,8 +230,13 @@ def segment_obstacle(
     planes: wp.array(dtype=wp.vec4),
     pstart: int,
     pend: int,
+    exact_creases: int,
 ) -> SegmentHit:
-    """Closest approach of segment a-b (world) to one obstacle primitive (or convex mesh, by its face planes)."""
+    """Closest approach of segment a-b (world) to one obstacle primitive (or convex mesh, by its face planes).
+
+    With ``exact_creases`` 0 the normal is the SDF's at the closest point even where two of its pieces cross
+    there: not the distance's gradient, but a direction out of the obstacle that never vanishes (see
+    ``world_distance_device``)."""
     la = wp.quat_rotate_inv(oquat, a - opos)
     lb = wp.quat_rotate_inv(oquat, b - opos)
     hit = SegmentHit()
@@ -268,18 +288,32 @@ def segment_obstacle(
         # The minimum of a convex function on [0, 1] may sit at an end the bracket approaches only slowly.
         fa = _local_sdf(la, otype, size, planes, pstart, pend)
         fb = _local_sdf(lb, otype, size, planes, pstart, pend)
+        interior = int(1)
         if fa < dist:
             lp = la
             dist = fa
+            interior = 0
         if fb < dist:
             lp = lb
             dist = fb
-        if otype == OBS_BOX:
-            ln = sdf_box_grad(lp, size)
-        elif otype == OBS_MESH:
-            ln = sdf_polytope_grad(lp, planes, pstart, pend)
-        else:
-            ln = sdf_cylinder_grad(lp, size[0], size[1])
+            interior = 0
+        ln = _local_sdf_grad(lp, otype, size, planes, pstart, pend)
+        # Inside a box or cylinder, and anywhere for a mesh's face planes, the SDF is a maximum of smooth pieces,
+        # and the minimum over the segment often sits where two of them cross, with one slope down and one up
+        # along the segment. There the distance's gradient is not either piece's normal but the combination
+        # lam n- + (1 - lam) n+ whose slope along the segment is zero (the envelope theorem for min over t of
+        # max(f-, f+)). At a smooth minimum the same rule gives the normal there, to second order in the step.
+        u = lb - la
+        length = wp.length(u)
+        if exact_creases != 0 and interior == 1 and length > 1.0e-6:
+            step = KINK_STEP / length
+            gm = _local_sdf_grad(la + u * wp.max(t - step, 0.0), otype, size, planes, pstart, pend)
+            gp = _local_sdf_grad(la + u * wp.min(t + step, 1.0), otype, size, planes, pstart, pend)
+            sm = wp.dot(gm, u)
+            sp = wp.dot(gp, u)
+            if sm < 0.0 and sp > 0.0:
+                lam = sp / (sp - sm)
+                ln = gm * lam + gp * (1.0 - lam)
     hit.dist = dist
     hit.point = opos + wp.quat_rotate(oquat, lp)
     hit.normal = wp.quat_rotate(oquat, ln)
@@ -318,6 +352,7 @@ def world_distance_kernel(
     compute_grad: int,
     grad_below: float,
     exact_below: float,
+    exact_creases: int,
     # Data out:
     dist_out: wp.array2d(dtype=float),
     obstacle_out: wp.array2d(dtype=int),
@@ -349,7 +384,7 @@ def world_distance_kernel(
         if bound.bounded != 0 and bound.low - BOUND_SLACK > wp.min(high, best.dist):
             continue
         hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
-                               obs_plane_start[o], obs_plane_start[o + 1])
+                               obs_plane_start[o], obs_plane_start[o + 1], exact_creases)
         if hit.dist < best.dist:
             best = hit
             best_o = o - obs_start[s]

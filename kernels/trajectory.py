@@ -89,7 +89,7 @@ def wrench_kernel(
             if bound.bounded != 0 and bound.low - BOUND_SLACK > margin + capsule_radius[k]:
                 continue
             hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
-                                   obs_plane_start[o], obs_plane_start[o + 1])
+                                   obs_plane_start[o], obs_plane_start[o + 1], 1)
             d = hit.dist - capsule_radius[k]
             if d < margin:
                 pen += (margin - d) * (margin - d)

@@ -117,6 +117,179 @@ def test_world_distance_gradient_matches_finite_differences(device, robot):
     assert np.abs(g).max() > 0.1
 
 
+def _sdf64(o, p, planes):
+    """Float64 signed distance of local points p (..., 3) to a box, a cylinder or a mesh's face planes."""
+    if o.type == "box":
+        d = np.abs(p) - o.size
+        return np.linalg.norm(np.maximum(d, 0), axis=-1) + np.minimum(d.max(-1), 0)
+    if o.type == "cylinder":
+        dr = np.linalg.norm(p[..., :2], axis=-1) - o.size[0]
+        dz = np.abs(p[..., 2]) - o.size[1]
+        return np.hypot(np.maximum(dr, 0), np.maximum(dz, 0)) + np.minimum(np.maximum(dr, dz), 0)
+    return (p @ planes[:, :3].T - planes[:, 3]).max(-1)
+
+
+def _segment_distance64(o, planes, a, b):
+    """min over t in [0, 1] of the SDF along local segments a-b (S, 3): a scan, then golden sections in float64
+    (the SDF is convex along a line), to far below the finite-difference step."""
+    t = np.linspace(0, 1, 201)
+    f = _sdf64(o, a[:, None] + t[None, :, None] * (b - a)[:, None], planes)
+    k = f.argmin(axis=1)
+    lo, hi = t[np.maximum(k - 1, 0)], t[np.minimum(k + 1, 200)]
+    g = (np.sqrt(5) - 1) / 2
+    at = lambda x: _sdf64(o, a + x[:, None] * (b - a), planes)
+    for _ in range(80):
+        x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        left = at(x1) < at(x2)
+        hi, lo = np.where(left, x2, hi), np.where(left, lo, x1)
+    return np.minimum(at(0.5 * (lo + hi)), f.min(axis=1))
+
+
+def test_world_distance_gradient_where_the_sdf_has_a_crease(robot):
+    """Capsules whose axes run through boxes, cylinders and convex meshes: there the SDF is a maximum of smooth
+    pieces, and the closest point along the axis often sits where two cross (and for a mesh's face planes, outside
+    too). The gradient is compared with float64 central differences of a float64 reference distance built on
+    MuJoCo's capsule ends."""
+    import trimesh
+
+    from camp_warp.geometry import quat_to_mat
+
+    rng = np.random.default_rng(21)
+    q = random_q(robot, 12, seed=22)
+    caps = (robot.capsule_body, robot.capsule_p0, robot.capsule_p1)
+    e0, e1 = world_capsules_mujoco(caps, robot.model, qpos_from_q(robot, q))
+    obstacles = []
+    for k in range(9):                      # centred near capsule axes, so that many axes pass inside
+        i, c = rng.integers(len(q)), rng.integers(robot.ncapsule)
+        pos = 0.5 * (e0[i, c] + e1[i, c]) + rng.normal(0, 0.03, 3)
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        kind = ("box", "cylinder", "mesh")[k % 3]
+        if kind == "mesh":
+            hull = trimesh.convex.convex_hull(rng.uniform(-0.06, 0.06, (14, 3)))
+            obstacles.append(Obstacle("mesh", pos, quat, np.zeros(3), f"m{k}", vertices=hull.vertices,
+                                      faces=hull.faces))
+        else:
+            size = rng.uniform(0.02, 0.08, 3) if kind == "box" else np.r_[rng.uniform(0.02, 0.06, 2), 0]
+            obstacles.append(Obstacle(kind, pos, quat, size, f"o{k}"))
+    hulls = [trimesh.Trimesh(o.vertices, o.faces).convex_hull if o.type == "mesh" else None for o in obstacles]
+    planes = [None if m is None else np.c_[m.face_normals, np.einsum("ij,ij->i", m.face_normals,
+                                                                     m.vertices[m.faces[:, 0]])] for m in hulls]
+    scene = Scene("test", 0, robot, tuple(obstacles), np.zeros(22), np.zeros(22), np.zeros(22))
+    d, g = cw.world_distance(scene, q, device="cpu", grad=True)
+
+    def reference(qs):            # (len(qs), ncapsule) float64: min over the obstacles, minus the radius
+        a, b = world_capsules_mujoco(caps, robot.model, qpos_from_q(robot, qs))
+        out = np.full(a.shape[:2], np.inf)
+        for o, pl in zip(obstacles, planes):
+            rot = quat_to_mat(o.quat)
+            la, lb = ((a - o.pos) @ rot).reshape(-1, 3), ((b - o.pos) @ rot).reshape(-1, 3)
+            out = np.minimum(out, _segment_distance64(o, pl, la, lb).reshape(out.shape))
+        return out - robot.capsule_radius
+
+    base = reference(q)
+    np.testing.assert_allclose(d, base, atol=2e-6)
+    h = 1e-6
+    fd = np.zeros_like(g, dtype=float)
+    crease = np.zeros(base.shape, bool)       # the nearest obstacle or the minimiser's crease moves within +-h
+    for k in range(robot.n):
+        step = np.zeros(robot.n)
+        step[k] = h
+        up, down = reference(q + step), reference(q - step)
+        fd[..., k] = (up - down) / (2 * h)
+        crease |= np.abs(up + down - 2 * base) > 1e-9
+    rows = (base < 0.02) & ~crease
+    inside = rows & (base + robot.capsule_radius < 0)
+    assert rows.sum() > 60 and inside.sum() > 20
+    err = np.abs(g - fd).max(axis=2)[rows]
+    assert err.max() < 2e-3, f"{(err > 2e-3).sum()} of {rows.sum()} capsule rows off, worst {err.max():.3g}"
+    assert np.abs(fd[rows]).max() > 0.3
+
+
+# Slide joints, two joints on one body, joint anchors off the body origin and nonzero reference positions: none of
+# which the default or Menagerie robots have.
+SLIDE_ROBOT = """<mujoco><worldbody>
+ <body name="base" pos="0 0 0.1">
+  <joint name="x" type="slide" axis="1 0 0" range="-0.5 0.5" ref="0.1"/>
+  <geom name="g_base" type="capsule" fromto="0 0 0 0 0 0.2" size="0.03"/>
+  <body name="carriage" pos="0 0 0.2" quat="0.9 0.1 0.2 0.3">
+   <joint name="y" type="slide" axis="0 1 0.3" pos="0.05 0 0" range="-0.4 0.4"/>
+   <joint name="rz" type="hinge" axis="0 0 1" pos="0.02 0.03 0" range="-3 3" ref="0.3"/>
+   <geom name="g_car" type="capsule" fromto="0 0 0 0.3 0 0" size="0.025"/>
+   <body name="link" pos="0.3 0 0">
+    <joint name="ry" type="hinge" axis="0 1 0" pos="0 0 0.01" range="-2 2"/>
+    <geom name="g_link" type="capsule" fromto="0 0 0 0 0 0.25" size="0.02"/>
+    <body name="palm" pos="0 0 0.25">
+     <joint name="pz" type="slide" axis="0.2 0 1" range="-0.05 0.05" ref="0.01"/>
+     <geom name="g_palm" type="capsule" fromto="-0.04 0 0 0.04 0 0" size="0.015"/>
+     <body name="f1" pos="0.03 0 0.02">
+      <joint name="f1a" type="hinge" axis="0 1 0" pos="0 0 0.005" range="-1.5 1.5"/>
+      <joint name="f1s" type="slide" axis="0 0 1" range="-0.02 0.02" ref="0.005"/>
+      <geom name="g_f1" type="capsule" fromto="0 0 0 0 0 0.06" size="0.008"/>
+     </body>
+     <body name="f2" pos="-0.03 0 0.02">
+      <joint name="f2a" type="hinge" axis="0 1 0" range="-1.5 1.5" ref="-0.2"/>
+      <geom name="g_f2" type="capsule" fromto="0 0 0 0 0 0.06" size="0.008"/>
+     </body>
+    </body>
+   </body>
+  </body>
+ </body></worldbody></mujoco>"""
+
+
+def test_slide_joints_and_offset_anchors_match_mujoco():
+    """FK (bodies, joint anchors and axes, capsule ends) against MuJoCo, and the world and self distance gradients
+    against float64 central differences of distances on MuJoCo's capsule ends, on a robot with slide joints."""
+    from camp_warp.geometry import point_segment
+
+    r = cw.load_robot(SLIDE_ROBOT, arm_joints=["x", "y", "rz", "ry"], hand_joints=["pz", "f1a", "f1s", "f2a"])
+    assert (r.model.jnt_type == mujoco.mjtJoint.mjJNT_SLIDE).sum() == 4 and np.abs(r.model.qpos0).max() > 0
+    q = np.random.default_rng(30).uniform(r.lower, r.upper, (64, r.n))
+    fk = cw.forward_kinematics(r, q, device="cpu")
+    kin = kinematics_numpy(r, q, "cpu")
+    m, data = r.model, mujoco.MjData(r.model)
+    joints = [m.joint(name).id for name in r.joint_names]
+    for i, qp in enumerate(qpos_from_q(r, q)):
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(m, data)
+        np.testing.assert_allclose(fk["xpos"][i], data.xpos, atol=1e-5)
+        assert _quat_close(fk["xquat"][i], data.xquat, 1e-5)
+        np.testing.assert_allclose(kin["janchor"][i], data.xanchor[joints], atol=1e-5)
+        np.testing.assert_allclose(kin["jaxis"][i], data.xaxis[joints], atol=1e-5)
+    caps = (r.capsule_body, r.capsule_p0, r.capsule_p1)
+    w0, w1 = world_capsules_mujoco(caps, m, qpos_from_q(r, q))
+    np.testing.assert_allclose(fk["capsule_p0"], w0, atol=1e-5)
+    np.testing.assert_allclose(fk["capsule_p1"], w1, atol=1e-5)
+
+    spheres = [(np.array([0.15, 0.05, 0.45]), 0.06), (np.array([-0.1, -0.2, 0.3]), 0.08),
+               (np.array([0.3, 0.2, 0.2]), 0.05)]
+    scene = Scene("t", 0, r, tuple(Obstacle("sphere", c, np.array([1.0, 0, 0, 0]), np.array([rad, 0, 0]))
+                                   for c, rad in spheres), np.zeros(r.n), np.zeros(r.n), np.zeros(r.n))
+    a, b = r.self_pairs[:, 0], r.self_pairs[:, 1]
+
+    def world(qs):
+        e0, e1 = world_capsules_mujoco(caps, m, qpos_from_q(r, qs))
+        return np.min([point_segment(c, e0, e1) - rad for c, rad in spheres], axis=0) - r.capsule_radius
+
+    def own(qs):
+        e0, e1 = world_capsules_mujoco(caps, m, qpos_from_q(r, qs))
+        return segment_segment(e0[:, a], e1[:, a], e0[:, b], e1[:, b])[2] - r.capsule_radius[a] - r.capsule_radius[b]
+
+    qs, h = q[:24], 1e-6
+    for ours, reference in ((cw.world_distance(scene, qs, device="cpu", grad=True), world),
+                            (cw.self_distance(r, qs, device="cpu", grad=True), own)):
+        d, g = ours
+        base = reference(qs)
+        np.testing.assert_allclose(d, base, atol=2e-6)
+        fd = np.stack([(reference(qs + h * e) - reference(qs - h * e)) / (2 * h) for e in np.eye(r.n)], axis=-1)
+        smooth = np.all(np.abs([reference(qs + h * e) + reference(qs - h * e) - 2 * base for e in np.eye(r.n)])
+                        < 1e-9, axis=0)
+        assert smooth.mean() > 0.9
+        np.testing.assert_allclose(g[smooth], fd[smooth], atol=2e-3)
+        slide = m.jnt_type[joints] == mujoco.mjtJoint.mjJNT_SLIDE
+        assert np.abs(fd[smooth][..., slide]).max() > 0.5        # the slide joints' columns are exercised
+
+
 @pytest.mark.parametrize("device", DEVICES)
 @pytest.mark.parametrize("which", ["default", "menagerie"])
 def test_self_distance_matches_float64_reference(device, which, robot, request):

@@ -103,6 +103,36 @@ def test_decode_kernel_matches_numpy(device, robot):
 
 
 @pytest.mark.parametrize("device", devices())
+def test_decode_kernel_clamps_to_the_joint_limits(device, robot):
+    """Weights far from the encoding push waypoints past the limits: the raw waypoints are the float64 decode,
+    and the waypoints are those clamped to the limits."""
+    sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
+    wide = (w + np.random.default_rng(5).normal(0, 3.0, w.shape)).astype(np.float32)
+    opt.w.assign(wide)
+    q = opt.decoded()
+    raw = decode(wide.astype(float), traj[:, 0], traj[:, -1], basis)
+    outside = (raw < robot.lower) | (raw > robot.upper)
+    assert outside.sum() > 200
+    np.testing.assert_allclose(opt.q_raw.numpy(), raw, atol=2e-5)
+    np.testing.assert_allclose(q, np.clip(raw, robot.lower, robot.upper), atol=2e-5)
+
+
+def test_adam_steps_match_numpy(robot):
+    """Each iteration's Adam step (bias-corrected, beta 0.9 / 0.999, eps 1e-8) against float64 NumPy, fed the
+    kernel's own gradient at the same weights."""
+    sc, basis, traj, w0, w, sw, opt = _setup("cpu", robot)
+    m, v, ours = np.zeros_like(w), np.zeros_like(w), opt.weights()
+    for step in range(1, 6):
+        g = opt.gradient()
+        m = 0.9 * m + 0.1 * g
+        v = 0.999 * v + 0.001 * g ** 2
+        ours = ours - opt.lr * (m / (1 - 0.9 ** step)) / (np.sqrt(v / (1 - 0.999 ** step)) + 1e-8)
+        opt.run(1)
+        np.testing.assert_allclose(opt.weights(), ours, atol=2e-6)
+    assert np.abs(ours - w).max() > 4 * opt.lr      # five steps of about lr each moved the weights
+
+
+@pytest.mark.parametrize("device", devices())
 @pytest.mark.parametrize("representation", ["vmp", "joint"])
 def test_weight_gradient_matches_finite_differences(device, representation, robot):
     sc, basis, traj, w0, w, sw, opt = _setup(device, robot, representation, T=24 if representation == "joint" else 40)
