@@ -474,3 +474,30 @@ def test_bad_configurations(robot):
         cw.world_distance(Scene("t", 0, robot, (Obstacle("torus", np.zeros(3), np.array([1.0, 0, 0, 0]),
                                                           np.ones(3)),), np.zeros(22), np.zeros(22), np.zeros(22)),
                           np.zeros(22), device="cpu")
+
+
+@pytest.mark.parametrize("which", ["default", "slide"])
+def test_ik_point_jacobian_matches_mujoco(which, robot):
+    """The IK's dp/dq of points fixed in a body, from the kernels' joint anchors and axes, against mj_jac."""
+    from camp_warp.ik import _point_jacobian
+
+    r = robot if which == "default" else cw.load_robot(SLIDE_ROBOT, arm_joints=["x", "y", "rz", "ry"],
+                                                       hand_joints=["pz", "f1a", "f1s", "f2a"])
+    rng = np.random.default_rng(31)
+    q = random_q(r, 16, seed=32)
+    kin = kinematics_numpy(r, q, "cpu")
+    m, data = r.model, mujoco.MjData(r.model)
+    dofs = m.jnt_dofadr[[m.joint(name).id for name in r.joint_names]]
+    bodies = np.unique(r.capsule_body)
+    for body in bodies:
+        local = rng.normal(0, 0.05, 3)
+        p = kin["xpos"][:, body] + np.einsum("bij,j->bi", kin["xmat"][:, body], local)
+        ours = _point_jacobian(kin, r, int(body), p)
+        for i, qp in enumerate(qpos_from_q(r, q)):
+            data.qpos[:] = qp
+            mujoco.mj_kinematics(m, data)
+            mujoco.mj_comPos(m, data)
+            jacp = np.zeros((3, m.nv))
+            mujoco.mj_jac(m, data, jacp, None, data.xpos[body] + data.xmat[body].reshape(3, 3) @ local, int(body))
+            np.testing.assert_allclose(ours[i], jacp[:, dofs], atol=2e-5)
+    assert len(bodies) > 3
