@@ -30,7 +30,7 @@ FAR = wp.constant(1.0e10)
 BOUND_SLACK = wp.constant(1.0e-3)
 # [m] Offset along the segment at which the SDF's one-sided normals are read on either side of its minimum: far
 # above the golden-section bracket (about 4e-9 of the segment) and float32 rounding, far below any obstacle feature.
-KINK_STEP = wp.constant(1.0e-5)
+CREASE_STEP = wp.constant(1.0e-5)
 
 
 @wp.struct
@@ -306,7 +306,7 @@ def segment_obstacle(
         u = lb - la
         length = wp.length(u)
         if exact_creases != 0 and interior == 1 and length > 1.0e-6:
-            step = KINK_STEP / length
+            step = CREASE_STEP / length
             gm = _local_sdf_grad(la + u * wp.max(t - step, 0.0), otype, size, planes, pstart, pend)
             gp = _local_sdf_grad(la + u * wp.min(t + step, 1.0), otype, size, planes, pstart, pend)
             sm = wp.dot(gm, u)
