@@ -17,7 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from camp_warp import checks
-from camp_warp.collision import self_distance, world_distance
+from camp_warp.collision import self_distance
 from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.guides import layer_paths, plan_guides, scene_key, simplification_wall
@@ -71,22 +71,55 @@ def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
             if len(bad):
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is outside the joint limits at "
                                      f"{[robot.joint_names[i] for i in bad]}")
-            env = world_distance(s, q, device="cpu").min() if s.obstacles else np.inf
-            own = self_distance(robot, q, device="cpu").min() if robot.npair else np.inf
+            env, own, env_where, own_where = _closest_contacts(s, q)
             if env <= 0 or own <= 0:
+                where = "; ".join(w for d, w in ((env, env_where), (own, own_where)) if d <= 0)
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is in collision on the robot's capsule "
-                                     f"model (environment {env * 1000:.1f} mm, self {own * 1000:.1f} mm)")
+                                     f"model (environment {env * 1000:.1f} mm, self {own * 1000:.1f} mm; {where})")
             if env <= options.clearance or own <= options.clearance:
+                where = "; ".join(w for d, w in ((env, env_where), (own, own_where)) if d <= options.clearance)
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} keeps {min(env, own) * 1000:.2f} mm "
-                                     f"(environment {env * 1000:.2f} mm, self {own * 1000:.2f} mm), not more than "
-                                     f"PlanOptions.clearance ({options.clearance * 1000:.2f} mm), so no trajectory "
-                                     f"from it can pass the exact check; lower the clearance or move the {label}")
+                                     f"(environment {env * 1000:.2f} mm, self {own * 1000:.2f} mm; {where}), not "
+                                     f"more than PlanOptions.clearance ({options.clearance * 1000:.2f} mm), so no "
+                                     f"trajectory from it can pass the exact check; lower the clearance or move the "
+                                     f"{label}")
         need = np.abs(np.asarray(s.q_goal, float) - np.asarray(s.q_start, float)) / robot.velocity_limit
         j = int(np.argmax(need))
         if need[j] > options.duration * (1 + 1e-9):
             raise PlanInputError(f"{s.task} seed {s.seed}: within PlanOptions.duration ({options.duration:g} s) "
                                  f"joint {robot.joint_names[j]!r} cannot move from start to goal under its velocity "
                                  f"limit ({robot.velocity_limit[j]:g}); that takes at least {need[j]:.4g} s")
+
+
+def _closest_contacts(scene: Scene, q: np.ndarray) -> tuple[float, float, str, str]:
+    """The smallest obstacle and self distances of ``q`` on the capsule model, and in words which capsule and
+    obstacle, and which two capsules, they are between: what a message about a start or goal in collision names."""
+    import warp as wp
+
+    from camp_warp.collision import forward_kinematics_device, world_distance_device
+
+    robot = scene.robot
+    env, own, env_where, own_where = np.inf, np.inf, "", ""
+    if scene.obstacles:
+        ra = put_robot(robot, "cpu")
+        kin = forward_kinematics_device(ra, wp.array(np.asarray(q, np.float32)[None], dtype=float, device="cpu"),
+                                        robot.ncapsule)
+        d, nearest, _ = world_distance_device(ra, put_obstacles([scene.obstacles], "cpu"),
+                                              wp.zeros(1, dtype=int, device="cpu"), kin, robot.ncapsule, False)
+        d, nearest = d.numpy()[0], nearest.numpy()[0]
+        c = int(np.argmin(d))
+        env = float(d[c])
+        o = int(nearest[c])
+        ob = scene.obstacles[o]
+        env_where = (f"capsule {robot.capsule_name(c)} nearest obstacle {o} "
+                     f"({ob.type}{' ' + repr(ob.name) if ob.name else ''})")
+    if robot.npair:
+        ds = self_distance(robot, q, device="cpu")
+        k = int(np.argmin(ds))
+        own = float(ds[k])
+        a, b = robot.self_pairs[k]
+        own_where = f"capsules {robot.capsule_name(a)} and {robot.capsule_name(b)} nearest each other"
+    return env, own, env_where, own_where
 
 
 def _quality(q: np.ndarray) -> np.ndarray:

@@ -424,6 +424,13 @@ def test_skipped_obstacles_change_no_distance(robot):
     g_alone = np.stack([a[1] for a in alone])
     np.testing.assert_array_equal(g, np.take_along_axis(g_alone, nearest[None, ..., None], axis=0)[0])
     assert len(np.unique(nearest)) > 8 and (d < 0).any()     # many obstacles are someone's nearest; some overlap
+    # The kernel's own record of the nearest obstacle (what a message about a start in collision names).
+    from camp_warp.collision import forward_kinematics_device, world_distance_device
+    ra = put_robot(robot, "cpu")
+    kin = forward_kinematics_device(ra, wp.array(q.astype(np.float32), dtype=float, device="cpu"), robot.ncapsule)
+    _, found, _ = world_distance_device(ra, put_obstacles([obstacles], "cpu"), wp.zeros(len(q), dtype=int,
+                                        device="cpu"), kin, robot.ncapsule, False)
+    np.testing.assert_array_equal(found.numpy(), nearest)
 
 
 def test_distances_and_gradients_below_a_margin(robot):

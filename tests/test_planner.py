@@ -375,8 +375,15 @@ def test_bad_plan_inputs(robot):
     sc = cached_scene("wall_traversal", 0)
     crossed = sc.q_start.copy()
     crossed[10], crossed[13] = 0.35, -0.26   # index and middle finger abducted into each other
-    with pytest.raises(cw.CampError, match="start is in collision"):
+    with pytest.raises(cw.CampError, match=r"start is in collision .*self -\d.*capsules index_proximal_col\[\d+\] "
+                       r"and middle_proximal_col\[\d+\] nearest each other\)$"):
         cw.plan(dataclasses.replace(sc, q_start=crossed), SMALL, device="cpu")
+    # A start in an obstacle names the capsule and the obstacle: a small ball around the thumb's tip.
+    tip = site_positions(robot, sc.q_start, ["thumb_tip"], device="cpu")[0]
+    ball = Obstacle("sphere", tip, np.array([1.0, 0, 0, 0]), np.array([0.004, 0, 0]), "probe")
+    with pytest.raises(cw.CampError, match=r"start is in collision .*environment -\d.*capsule thumb\w*\[\d+\] nearest "
+                       r"obstacle 4 \(sphere 'probe'\)\)$"):
+        cw.plan(dataclasses.replace(sc, obstacles=sc.obstacles + (ball,)), SMALL, device="cpu")
     outside = sc.q_goal.copy()
     outside[12] = robot.upper[12] + 0.2
     with pytest.raises(cw.CampError, match="goal is outside the joint limits.*index_pip"):
