@@ -62,8 +62,10 @@ def _save(args, result, scene) -> None:
     from camp_warp.export import save_trajectory
 
     out = Path(args.out)
-    if out.suffix.lower() == ".npy":
-        np.save(out, result.trajectory)
+    if out.suffix.lower() == ".npy":   # through a file object: np.save would add ".npy" to a name ending ".NPY"
+        from camp_warp.export import write_atomically
+
+        write_atomically(out, lambda f: np.save(f, result.trajectory), binary=True)
     else:
         save_trajectory(out, result.trajectory, scene.robot, duration=None, scene=scene)
     print(f"trajectory ({result.trajectory.shape[0]} x {result.trajectory.shape[1]}) saved to {out}")
@@ -145,6 +147,7 @@ def _plan(args) -> int:
 
 
 def _load_any(path: str, robot):
+    """The trajectory file's positions (an .npy array), or its ``Trajectory`` with time stamps (the other formats)."""
     from camp_warp.errors import InputError
     from camp_warp.export import load_trajectory
 
@@ -155,7 +158,7 @@ def _load_any(path: str, robot):
             return np.load(path, allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:   # not an .npy file, truncated, or pickled objects
             raise InputError(f"trajectory file {path}: not a NumPy array file ({e})") from e
-    return load_trajectory(path, robot=robot).positions
+    return load_trajectory(path, robot=robot)
 
 
 def _validate(args) -> int:
@@ -169,7 +172,10 @@ def _validate(args) -> int:
           f"{rep.n_checked} configurations checked)")
     print(f"collision free: {rep.collision_free} (environment {rep.env_collision_free}, self "
           f"{rep.self_collision_free}); min distance {rep.min_distance * 1000:.1f} mm")
-    print(f"within limits: {rep.within_limits}; reaches the goal: {rep.reaches_goal}")
+    speed = {True: "within", False: "exceeded", None: "not checked (an .npy file has no time stamps: give "
+             "--duration)"}[rep.velocity_ok]
+    print(f"within limits: {rep.within_limits} (joint limits {rep.joint_limits_ok}, velocity limits {speed}); "
+          f"reaches the goal: {rep.reaches_goal}")
     if rep.first_bad_geoms:
         print(f"first collision: {rep.first_bad_geoms[0]} with {rep.first_bad_geoms[1]} after waypoint "
               f"{rep.first_bad_waypoint}")
@@ -183,6 +189,7 @@ def _render(args) -> int:
     device = resolve_device(args.device)   # the traces' kinematics; the frames are MuJoCo's OpenGL renderer
     scene = _scene(args)
     q = _load_any(args.trajectory, scene.robot)
+    q = getattr(q, "positions", q)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     made = [plot_traces(scene, q, out / "traces.png", device=device)]
@@ -247,7 +254,9 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
     common(val)
     val.add_argument("--clearance", type=float, default=0.0, help="required clearance [m] (default 0)")
-    val.add_argument("--duration", type=float, default=None, help="duration [s] for the velocity limits")
+    val.add_argument("--duration", type=float, default=None,
+                     help="check the velocity limits with the waypoints spread evenly over this many seconds "
+                          "(default: the file's time stamps; an .npy file has none)")
 
     ren = sub.add_parser("render", help="PNG frames, a GIF and a trace plot of a trajectory")
     ren.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")

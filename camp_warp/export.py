@@ -18,9 +18,12 @@ import csv
 import io
 import json
 import math
+import os
+import uuid
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Callable
 
 import mujoco
 import numpy as np
@@ -61,6 +64,26 @@ def _suffix(path: Path) -> str:
         raise InputError(f"{path}: unknown trajectory format {path.suffix or '(no suffix)'!r}; "
                          f"use one of {', '.join(FORMATS)}")
     return suffix
+
+
+def write_atomically(path, write: Callable[[IO], None], binary: bool = False) -> None:
+    """Writes a file through ``write(f)`` into a new file beside ``path``, then renames it over ``path``: an
+    existing file is replaced whole or not at all (a full disk or an exception in ``write`` leaves it as it was).
+    Missing folders are made. An OSError (no permission, a folder at ``path``, a full disk) becomes an InputError
+    that names the path."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:12]}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            with open(tmp, "xb") if binary else open(tmp, "x", encoding="utf-8", newline="") as f:
+                write(f)
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+    except OSError as e:
+        raise InputError(f"{path}: could not write the file: {e.strerror or e}") from e
 
 
 def _units(robot: Robot) -> list[str]:
@@ -143,42 +166,46 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
         task=None if scene is None else str(scene.task),
         seed=None if scene is None else int(scene.seed),
     )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    {".npz": _write_npz, ".csv": _write_csv, ".json": _write_json}[suffix](path, out)
+    if suffix == ".csv" and out.task is not None and len(out.task.splitlines()) > 1:
+        raise InputError(f"{path}: the task name {out.task!r} has a line break, which a CSV comment line cannot "
+                         f"hold; write .json or .npz")
+    if suffix == ".npz" and out.seed is not None and not -2 ** 63 <= out.seed < 2 ** 63:
+        raise InputError(f"{path}: the seed {out.seed} does not fit the .npz file's 64-bit integer; write .json")
+    write_atomically(path, lambda f: _WRITERS[suffix](f, out), binary=suffix == ".npz")
     return out
 
 
-def _write_npz(path: Path, t: Trajectory) -> None:
+def _write_npz(f: IO, t: Trajectory) -> None:
     arrays = {"joint_names": np.array(t.joint_names, dtype=str), "time": t.time, "positions": t.positions}
     if t.task is not None:
         arrays["task"] = np.array(t.task, dtype=str)
     if t.seed is not None:
         arrays["seed"] = np.array(t.seed, dtype=np.int64)
-    with open(path, "wb") as f:   # a file object, so that NumPy does not append a second suffix
-        np.savez(f, **arrays)
+    np.savez(f, **arrays)   # to a file object, so that NumPy appends no second suffix
 
 
-def _write_csv(path: Path, t: Trajectory) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as f:
-        if t.task is not None:
-            f.write(f"# task: {t.task}\n")
-        if t.seed is not None:
-            f.write(f"# seed: {t.seed}\n")
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(("time",) + t.joint_names)
-        for ti, row in zip(t.time.tolist(), t.positions.tolist()):
-            w.writerow([repr(ti)] + [repr(x) for x in row])
+def _write_csv(f: IO, t: Trajectory) -> None:
+    if t.task is not None:
+        f.write(f"# task: {t.task}\n")
+    if t.seed is not None:
+        f.write(f"# seed: {t.seed}\n")
+    w = csv.writer(f, lineterminator="\n")
+    w.writerow(("time",) + t.joint_names)
+    for ti, row in zip(t.time.tolist(), t.positions.tolist()):
+        w.writerow([repr(ti)] + [repr(x) for x in row])
 
 
-def _write_json(path: Path, t: Trajectory) -> None:
+def _write_json(f: IO, t: Trajectory) -> None:
     doc = {"joint_names": list(t.joint_names), "time": t.time.tolist(), "positions": t.positions.tolist()}
     if t.task is not None:
         doc["task"] = t.task
     if t.seed is not None:
         doc["seed"] = t.seed
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
-        f.write("\n")
+    json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
+    f.write("\n")
+
+
+_WRITERS = {".npz": _write_npz, ".csv": _write_csv, ".json": _write_json}
 
 
 def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
@@ -207,7 +234,10 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
 
 def _read_npz(path: Path):
     try:
-        with np.load(path, allow_pickle=False) as z:
+        z = np.load(path, allow_pickle=False)
+        if not isinstance(z, np.lib.npyio.NpzFile):   # an .npy array (or text) under an .npz name
+            raise ValueError(f"it holds a single {type(z).__name__}, not an archive of named arrays")
+        with z:
             data = {k: z[k] for k in z.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
         raise InputError(f"{path}: not a readable .npz file of plain arrays: {e}") from e
@@ -241,8 +271,8 @@ def _read_csv(path: Path):
     body_start = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
     for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N"
         key, sep, value = line[1:].partition(":")
-        if sep and key.strip() in ("task", "seed"):
-            meta[key.strip()] = value.strip()
+        if sep and key.strip() in ("task", "seed"):   # "# task: NAME": NAME as written, spaces and all
+            meta[key.strip()] = value[1:] if value.startswith(" ") else value
     rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
             if r]
     if not rows:
@@ -315,8 +345,12 @@ def _read_json(path: Path):
         raise InputError(f"{path}: 'task' must be a string; got {task!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
         raise InputError(f"{path}: 'seed' must be an integer; got {seed!r}")
-    return (names, np.array(time, dtype=np.float64),
-            np.array(positions, dtype=np.float64).reshape(len(positions), len(names)), task, seed)
+    try:
+        time = np.array(time, dtype=np.float64)
+        positions = np.array(positions, dtype=np.float64).reshape(len(positions), len(names))
+    except OverflowError:
+        raise InputError(f"{path}: a time stamp or position is an integer too large for a float") from None
+    return names, time, positions, task, seed
 
 
 def _is_number(x) -> bool:

@@ -6,9 +6,10 @@ Example (TOML; JSON takes the same keys)::
     seed = 0
 
     [robot]                        # optional: the default robot when absent
-    mjcf = "ur5e_allegro.xml"      # relative to this file
-    arm_joints = ["shoulder_pan_joint", ...]
+    mjcf = "ur5e_allegro.xml"      # relative to this file; without it, the default robot's model
+    arm_joints = ["shoulder_pan_joint", ...]   # q's order (required with mjcf)
     hand_joints = ["ffj0", ...]
+    velocity_limit = 3.14          # optional: one value or one per joint [rad/s or m/s]
 
     [start]
     q = [0.0, ...]                 # all joints, in the robot's order, or:
@@ -25,6 +26,7 @@ Example (TOML; JSON takes the same keys)::
     pos = [0.6, 0.0, 0.2]
     size = [0.1, 0.2, 0.01]        # as camp_warp.Obstacle documents per type
     quat = [1, 0, 0, 0]            # optional
+    rgba = [0.9, 0.5, 0.6, 0.6]    # optional: the colour in renders
 
     [[obstacles]]
     type = "mesh"
@@ -36,6 +38,7 @@ Example (TOML; JSON takes the same keys)::
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +46,7 @@ import numpy as np
 
 from camp_warp import checks
 from camp_warp.errors import InputError, JointNameError
+from camp_warp.export import write_atomically
 from camp_warp.io import check_obstacle
 from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
 
@@ -95,10 +99,34 @@ def _robot(spec: dict | None, base: Path) -> Robot:
     unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit"}
     if unknown:
         raise InputError(f"[robot]: unknown keys {sorted(unknown)}")
-    if "mjcf" not in spec:
-        raise InputError("[robot] needs mjcf = \"path/to/model.xml\" (leave [robot] out for the default robot)")
-    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"),
-                      spec.get("velocity_limit"))
+    for key in ("arm_joints", "hand_joints"):
+        if key in spec and not (isinstance(spec[key], list) and all(isinstance(n, str) for n in spec[key])):
+            raise InputError(f"[robot] {key} must be a list of joint names, got {spec[key]!r}")
+    limit = spec.get("velocity_limit")
+    if limit is not None:
+        limit = float(_numbers("[robot] velocity_limit", [limit])[0]) if np.ndim(limit) == 0 else \
+            _numbers("[robot] velocity_limit", limit)
+    if "mjcf" not in spec:   # the default robot, with its joints chosen or ordered as the file says
+        return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit)
+    if not isinstance(spec["mjcf"], str):
+        raise InputError(f"[robot] mjcf must be a path, got {spec['mjcf']!r}")
+    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"), limit)
+
+
+def _joint_order(spec) -> tuple[str, ...] | None:
+    """The joint order a file's [robot] records (arm joints, then hand joints), or None where it lists none."""
+    if not isinstance(spec, dict) or "arm_joints" not in spec or "hand_joints" not in spec:
+        return None
+    return tuple(spec["arm_joints"]) + tuple(spec["hand_joints"])
+
+
+def _is_default_order(robot: Robot, group: str) -> bool:
+    """Whether ``robot`` is the default model with the default joints of ``group`` ("arm" or "hand") in their
+    default order: where the default robot's named postures and home arm apply."""
+    from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
+
+    names = robot.arm_joint_names if group == "arm" else robot.hand_joint_names
+    return robot.source == "default" and tuple(names) == tuple(ARM_JOINTS if group == "arm" else hand_joint_names())
 
 
 # What a primitive's size lists in a file: these numbers alone, or three as save_scene writes them (the entries a
@@ -112,18 +140,24 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
         raise InputError(f"obstacle {i} must be a table ([[obstacles]] with type = ...), got {spec!r}")
     where = f"obstacle {i} ({spec.get('name', spec.get('type', '?'))})"
     kind = spec.get("type")
-    allowed = {"type", "name", "pos", "quat"} | ({"file", "scale"} if kind == "mesh" else {"size"})
+    if not isinstance(kind, str):
+        raise InputError(f"{where}: type must be one of {OBSTACLE_TYPES}, got {kind!r}")
+    allowed = {"type", "name", "pos", "quat", "rgba"} | ({"file", "scale"} if kind == "mesh" else {"size"})
     unknown = set(spec) - allowed
     if unknown:
         raise InputError(f"{where}: unknown keys {sorted(unknown)}; a {kind} takes {sorted(allowed)}")
     name = str(spec.get("name", f"{kind}_{i}"))
     pos = _numbers(f"{where} pos", spec.get("pos", [0, 0, 0]), 3)
     quat = _numbers(f"{where} quat", spec.get("quat", [1, 0, 0, 0]), 4)
+    rgba = tuple(float(x) for x in _numbers(f"{where} rgba", spec["rgba"], 4)) if "rgba" in spec else \
+        Obstacle.rgba
+    if not all(0 <= x <= 1 for x in rgba):
+        raise InputError(f"{where}: rgba takes four numbers in [0, 1], got {spec['rgba']!r}")
     if kind == "mesh":
         import trimesh
 
-        if "file" not in spec:
-            raise InputError(f"{where}: a mesh needs file = \"part.stl\"")
+        if not isinstance(spec.get("file"), str):
+            raise InputError(f"{where}: a mesh needs file = \"part.stl\", got {spec.get('file')!r}")
         file = base / spec["file"]
         if not file.is_file():
             raise InputError(f"{where}: mesh file {file} does not exist")
@@ -133,7 +167,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
             raise InputError(f"{where}: trimesh could not read {file}: {e}") from e
         scale = checks.real(f"{where} scale", spec.get("scale", 1.0), strict=True)
         v = np.asarray(mesh.vertices, float) * scale
-        o = Obstacle("mesh", pos, quat, np.zeros(3), name, vertices=v, faces=np.asarray(mesh.faces, int))
+        o = Obstacle("mesh", pos, quat, np.zeros(3), name, rgba, vertices=v, faces=np.asarray(mesh.faces, int))
     elif kind in SIZES:
         n, what = SIZES[kind]
         given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
@@ -141,7 +175,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
             raise InputError(f"{where}: a {kind}'s size gives {what} ({n} numbers), got {spec['size']!r}")
         size = np.zeros(3)
         size[: len(given)] = given
-        o = Obstacle(str(kind), pos, quat, size, name)
+        o = Obstacle(kind, pos, quat, size, name, rgba)
     else:
         raise InputError(f"{where}: type {kind!r} is not supported; supported: {OBSTACLE_TYPES}")
     check_obstacle(o)
@@ -153,8 +187,9 @@ def _posture(robot: Robot, where: str, spec: dict, key: str, n: int, default) ->
     if isinstance(value, str):
         from camp_warp.scenes.tasks import POSTURES
 
-        if robot.source != "default":
-            raise InputError(f"{where}: posture names ({value!r}) are the default robot's; give {n} numbers")
+        if not _is_default_order(robot, "hand"):
+            raise InputError(f"{where}: posture names ({value!r}) are for the default robot's hand joints in their "
+                             f"default order; give {n} numbers")
         if value not in POSTURES:
             raise InputError(f"{where}: unknown posture {value!r}; known: {sorted(POSTURES)}")
         return np.asarray(POSTURES[value], float)
@@ -174,8 +209,9 @@ def _configuration(robot: Robot, name: str, spec: dict, obstacles, task: str, se
     if "q" in spec:
         q = _numbers(f"[{name}] q", spec["q"], robot.n)
     else:
-        arm_default = HOME_ARM if robot.source == "default" else 0.5 * (robot.lower + robot.upper)[: robot.n_arm]
-        hand_default = "relaxed" if robot.source == "default" else 0.5 * (robot.lower + robot.upper)[robot.n_arm:]
+        middle = 0.5 * (robot.lower + robot.upper)
+        arm_default = HOME_ARM if _is_default_order(robot, "arm") else middle[: robot.n_arm]
+        hand_default = "relaxed" if _is_default_order(robot, "hand") else middle[robot.n_arm:]
         q = np.r_[_numbers(f"[{name}] arm", spec.get("arm", arm_default), robot.n_arm),
                   _posture(robot, f"[{name}]", spec, "hand", robot.n_hand, hand_default)]
     targets = spec.get("targets")
@@ -215,11 +251,12 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     """Reads a scene file (.toml or .json); relative mesh and MJCF paths are relative to the file.
 
     Args:
-        robot: use this robot instead of the file's [robot] (for planning many files in one batch).
+        robot: use this robot instead of the file's [robot] (for planning many files in one batch); where the file
+            records its joints, the robot must have the same joints in the same order.
 
     Raises:
         InputError: a missing or malformed file, a bad obstacle, unreachable targets.
-        JointNameError, RobotModelError: from loading the robot.
+        JointNameError, RobotModelError: from loading the robot, or a ``robot`` whose joints are not the file's.
     """
     path = Path(path)
     data = _read(path)
@@ -227,7 +264,14 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     if unknown:
         raise InputError(f"scene file {path}: unknown keys {sorted(unknown)}")
     base = path.parent
-    robot = robot or _robot(data.get("robot"), base)
+    if robot is None:
+        robot = _robot(data.get("robot"), base)
+    else:
+        recorded = _joint_order(data.get("robot"))
+        if recorded is not None and recorded != tuple(robot.joint_names):
+            raise JointNameError(f"scene file {path}: its joint values are for the joints {list(recorded)}, in this "
+                                 f"order; the robot given has {list(robot.joint_names)}. Load it without robot= "
+                                 f"(the file's robot) or with a robot of the file's joints and order")
     task = str(data.get("name", path.stem))
     seed = checks.seed(data.get("seed", 0), f"scene file {path}: seed")
     listed = data.get("obstacles", [])
@@ -241,10 +285,12 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
 
 
 def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
-    """Writes a scene as JSON (start and goal as joint values; mesh obstacles inline is not supported).
+    """Writes a scene as JSON: the robot's joint order and velocity limits, start and goal as joint values, and
+    the obstacles (mesh obstacles are not written inline: save the mesh to a file and refer to it in a scene file).
 
     Args:
-        mjcf: the robot's MJCF path to record, for robots other than the default.
+        mjcf: for a robot other than the default, its MJCF path as opened from the current folder (default: the
+            file the robot was loaded from); it is recorded relative to the scene file's folder.
     """
     path = Path(path)
     if path.suffix.lower() != ".json":
@@ -254,14 +300,27 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
         if o.type == "mesh":
             raise InputError(f"obstacle {o.name!r} is a mesh: save it to a file and refer to it with file = ...")
         obstacles.append({"type": o.type, "name": o.name, "pos": list(map(float, o.pos)),
-                          "quat": list(map(float, o.quat)), "size": list(map(float, o.size))})
-    data: dict[str, Any] = {"name": scene.task, "seed": int(scene.seed)}
-    if scene.robot.source != "default":
+                          "quat": list(map(float, o.quat)), "size": list(map(float, o.size)),
+                          "rgba": list(map(float, o.rgba))})
+    robot = scene.robot
+    spec: dict[str, Any] = {}
+    if robot.source != "default":
+        if mjcf is None and Path(robot.source).is_file():
+            mjcf = robot.source
         if mjcf is None:
-            raise InputError("a scene of a robot other than the default needs mjcf= (the model's path)")
-        data["robot"] = {"mjcf": mjcf, "arm_joints": list(scene.robot.joint_names[: scene.robot.n_arm]),
-                         "hand_joints": list(scene.robot.joint_names[scene.robot.n_arm:])}
-    data["start"] = {"q": list(map(float, scene.q_start))}
-    data["goal"] = {"q": list(map(float, scene.q_goal))}
-    data["obstacles"] = obstacles
-    path.write_text(json.dumps(data, indent=2))
+            raise InputError(f"this robot was loaded from {robot.source}, not a file: pass mjcf= (the path of an "
+                             f"MJCF file of it) so that the scene file can name its model")
+        if not Path(mjcf).is_file():
+            raise InputError(f"mjcf={mjcf!r}: no such file (give the path as opened from the current folder)")
+        spec["mjcf"] = Path(os.path.relpath(Path(mjcf).resolve(), path.parent.resolve())).as_posix()
+    spec["arm_joints"] = list(robot.arm_joint_names)
+    spec["hand_joints"] = list(robot.hand_joint_names)
+    spec["velocity_limit"] = list(map(float, robot.velocity_limit))
+    for label, q in (("start", scene.q_start), ("goal", scene.q_goal)):
+        if not np.all(np.isfinite(q)):
+            raise InputError(f"the scene's {label} holds a non-finite value, which a scene file cannot hold")
+    data: dict[str, Any] = {"name": scene.task, "seed": int(scene.seed), "robot": spec,
+                            "start": {"q": list(map(float, scene.q_start))},
+                            "goal": {"q": list(map(float, scene.q_goal))}, "obstacles": obstacles}
+    text = json.dumps(data, indent=2, allow_nan=False) + "\n"
+    write_atomically(path, lambda f: f.write(text))

@@ -157,7 +157,9 @@ class ValidationOptions:
     max_step: float = 0.002        # [m] no robot point moves more than this between checked configurations
     clearance: float = 0.0         # [m] required distance; a distance <= clearance is a collision
     margin: float = 0.02           # [m] geom margin: distances up to this are measured exactly
-    duration: float | None = None  # [s] trajectory duration for the velocity check; None skips it
+    # [s] trajectory duration for the velocity check, over uniformly spaced waypoints; None: a Trajectory's own time
+    # stamps (as load_trajectory returns it), and no velocity check for a plain array
+    duration: float | None = None
     goal_tolerance: float = 1e-3   # [rad or m] start and end must equal the scene's within this
     max_configurations: int = 2_000_000  # densification refuses to produce more than this per call
 
@@ -184,9 +186,9 @@ class ValidationReport:
     first_bad_index: int | None    # index of the first colliding configuration in the densified sequence
     first_bad_waypoint: int | None  # the waypoint that starts the segment holding it
     first_bad_geoms: tuple[str, str] | None
-    within_limits: bool            # joint limits, and velocity limits when a duration is given
+    within_limits: bool            # joint limits, and velocity limits when a duration or time stamps are given
     joint_limits_ok: bool
-    velocity_ok: bool | None       # None when no duration was given
+    velocity_ok: bool | None       # None when neither a duration nor time stamps were given
     reaches_goal: bool             # starts at q_start and ends at q_goal
     n_checked: int                 # configurations checked
     backend: str                   # "mujoco" (CPU) or "mujoco_warp"

@@ -135,13 +135,16 @@ def validation_model(scene: Scene, margin: float) -> _ValidationModel:
     return out
 
 
-def _check_trajectory(robot: Robot, trajectory) -> np.ndarray:
+def _check_trajectory(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray | None]:
+    """The positions (T, n) in the robot's order, and the time stamps (T,) of a ``Trajectory`` (None for an array)."""
+    time = None
     if isinstance(trajectory, Trajectory):   # as load_trajectory returns it: its positions, in the robot's order
+        time = np.asarray(trajectory.time, np.float64)
         trajectory = in_robot_order(trajectory, robot).positions
     traj = check_q(robot, trajectory, "trajectory")
     if traj.ndim != 2 or traj.shape[0] < 2:
         raise InputError(f"a trajectory has shape (T >= 2, {robot.n}); got {traj.shape}")
-    return traj
+    return traj, time
 
 
 # Pairs that MuJoCo (and MuJoCo-Warp) collide with closed-form primitives; the rest go through the general
@@ -282,7 +285,8 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
 
     Args:
         items: pairs of a scene and a trajectory (T, n) for that scene's robot, or a ``Trajectory`` (as
-            ``load_trajectory`` returns; its columns are matched to the robot's joints by name).
+            ``load_trajectory`` returns; its columns are matched to the robot's joints by name, and its time stamps
+            are checked against the velocity limits unless ``options.duration`` retimes it).
         options: densification, clearance, margin, duration and goal tolerance.
         device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
     """
@@ -295,9 +299,9 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         if not (isinstance(item, (tuple, list)) and len(item) == 2 and isinstance(item[0], Scene)):
             raise InputError(f"items[{i}] is not a (Scene, trajectory) pair; got {type(item).__name__}")
         scene, trajectory = item
-        traj = _check_trajectory(scene.robot, trajectory)
+        traj, time = _check_trajectory(scene.robot, trajectory)
         configs, seg = densify(scene.robot, traj, options.max_step, options.max_configurations)
-        prepared.append((scene, traj, configs, seg))
+        prepared.append((scene, traj, time, configs, seg))
     # Group by scene object: one model, one batch.
     groups: dict[int, list[int]] = {}
     for i, (scene, *_rest) in enumerate(prepared):
@@ -306,9 +310,9 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
     for idx in groups.values():
         scene = prepared[idx[0]][0]
         vm = validation_model(scene, options.margin)
-        qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][2]) for i in idx])
+        qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][3]) for i in idx])
         out = _per_configuration(vm, qpos, device, options.margin)
-        bounds = np.cumsum([0] + [len(prepared[i][2]) for i in idx])
+        bounds = np.cumsum([0] + [len(prepared[i][3]) for i in idx])
         for k, i in enumerate(idx):
             measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)
     backend = "mujoco" if device == "cpu" else "mujoco_warp"
@@ -316,7 +320,7 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
 
 
 def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationReport:
-    scene, traj, configs, seg = prep
+    scene, traj, time, configs, seg = prep
     vm, env, own, pair_env, pair_self = meas
     robot = scene.robot
     env_bad = env <= options.clearance
@@ -331,9 +335,9 @@ def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationR
     min_self = float(min(np.min(own), options.margin))
     joint_ok = bool(np.all(traj >= robot.lower - 1e-9) and np.all(traj <= robot.upper + 1e-9))
     velocity_ok = None
-    if options.duration is not None:
-        dt = options.duration / (len(traj) - 1)
-        velocity_ok = bool(np.all(np.abs(np.diff(traj, axis=0)) / dt <= robot.velocity_limit + 1e-9))
+    if options.duration is not None or time is not None:   # a given duration retimes the waypoints uniformly
+        dt = np.diff(time) if options.duration is None else np.full(len(traj) - 1, options.duration / (len(traj) - 1))
+        velocity_ok = bool(np.all(np.abs(np.diff(traj, axis=0)) / dt[:, None] <= robot.velocity_limit + 1e-9))
     reaches = bool(np.all(np.abs(traj[0] - scene.q_start) <= options.goal_tolerance)
                    and np.all(np.abs(traj[-1] - scene.q_goal) <= options.goal_tolerance))
     return ValidationReport(

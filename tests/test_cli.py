@@ -106,6 +106,48 @@ def test_files_and_arguments_that_are_not_usable_end_with_a_message(tmp_path):
     assert "Traceback" not in out.stderr
 
 
+def test_validate_checks_the_time_stamps_of_the_file(tmp_path):
+    """A file that moves a joint 0.3 rad in 1 ms breaks the 3.14 rad/s limit: INVALID, unless --duration retimes
+    it; the same waypoints a second apart are VALID."""
+    import json
+
+    from camp_warp.scenes.tasks import HOME_ARM, POSTURES
+
+    robot = cw.load_robot()
+    qs = np.r_[HOME_ARM, POSTURES["relaxed"]]
+    qg = qs.copy()
+    qg[0] += 0.3
+    (tmp_path / "free.json").write_text(json.dumps({"name": "free", "start": {"q": qs.tolist()},
+                                                    "goal": {"q": qg.tolist()}}))
+    for name, end in (("fast", 0.001), ("slow", 1.0)):
+        (tmp_path / f"{name}.json").write_text(json.dumps({"joint_names": list(robot.joint_names),
+                                                           "time": [0.0, end], "positions": [qs.tolist(), qg.tolist()]}))
+    verdicts = {}
+    for name, extra in (("fast", []), ("fast", ["--duration", "1"]), ("slow", [])):
+        out = run("validate", str(tmp_path / f"{name}.json"), "--scene", str(tmp_path / "free.json"), "--device",
+                  "cpu", *extra)
+        verdicts[name, tuple(extra)] = (out.returncode, out.stdout)
+    code, text = verdicts["fast", ()]
+    assert code == 1 and text.startswith("INVALID") and "velocity limits exceeded" in text, text
+    for key in (("fast", ("--duration", "1")), ("slow", ())):
+        code, text = verdicts[key]
+        assert code == 0 and text.startswith("VALID") and "velocity limits within" in text, text
+
+
+def test_npy_output_is_written_as_named(tmp_path):
+    """``--out`` names the file written, whatever the suffix's case, in folders made as needed."""
+    from types import SimpleNamespace
+
+    from camp_warp.cli import _save
+
+    scene = cached_scene("wall_traversal", 0)
+    q = np.linspace(scene.q_start, scene.q_goal, 5)
+    for out in (tmp_path / "t.NPY", tmp_path / "new" / "t.npy"):
+        _save(SimpleNamespace(out=str(out)), SimpleNamespace(trajectory=q), scene)
+        np.testing.assert_array_equal(np.load(out), q)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["new", "t.NPY"]
+
+
 def test_a_plan_whose_start_is_its_goal_prints_no_length():
     """Eq. (14) is undefined there; the summary says so instead of failing after the plan succeeded."""
     import io

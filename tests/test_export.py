@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -147,6 +148,8 @@ _BAD_TEXT = {
     "broken.json": ('{"joint_names": [', "not valid JSON"),
     "rows_vs_time.json": ('{"joint_names": ["a"], "time": [0, 1], "positions": [[1]]}', "shape"),
     "not_a_zip.npz": ("hello", "not a readable .npz"),
+    "huge_integer.json": ('{"joint_names": ["a"], "time": [0, 1' + "0" * 400 + '], "positions": [[1], [2]]}',
+                          "too large for a float"),
 }
 
 
@@ -169,6 +172,52 @@ def test_bad_npz_files(tmp_path, arrays, match):
     with pytest.raises(cw.InputError, match=match) as e:
         load_trajectory(tmp_path / "bad.npz")
     assert "bad.npz" in str(e.value)
+
+
+def test_an_npy_array_under_an_npz_name_is_refused(tmp_path):
+    with open(tmp_path / "a.npz", "wb") as f:
+        np.save(f, np.zeros((3, 22)))
+    with pytest.raises(cw.InputError, match=r"a\.npz: not a readable \.npz .*single ndarray, not an archive"):
+        load_trajectory(tmp_path / "a.npz")
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_a_failed_write_leaves_the_old_file_whole(tmp_path, robot, scene, suffix, monkeypatch):
+    """Writes go to a new file renamed over the old one: a writer that fails half way (a full disk) leaves the old
+    file as it was and no temporary file behind; an OSError is an InputError naming the path."""
+    from camp_warp import export
+
+    q = random_q(robot, 6, 3)
+    path = tmp_path / f"t{suffix}"
+    save_trajectory(path, q, robot, scene=scene)
+    before = path.read_bytes()
+    writer = export._WRITERS[suffix]
+
+    def half_then_fail(f, t):
+        writer(f, t)
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setitem(export._WRITERS, suffix, half_then_fail)
+    with pytest.raises(cw.InputError, match=f"t\\{suffix}: could not write the file: No space left on device"):
+        save_trajectory(path, q[::-1], robot, scene=scene)
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+    (tmp_path / f"d{suffix}").mkdir()
+    monkeypatch.setitem(export._WRITERS, suffix, writer)
+    with pytest.raises(cw.InputError, match="could not write the file: Is a directory"):
+        save_trajectory(tmp_path / f"d{suffix}", q, robot)
+    save_trajectory(tmp_path / "new" / "deeper" / f"t{suffix}", q, robot)   # missing folders are made
+    np.testing.assert_array_equal(load_trajectory(tmp_path / "new" / "deeper" / f"t{suffix}").positions, q)
+
+
+def test_task_names_round_trip_or_are_refused(tmp_path, robot, scene):
+    q = random_q(robot, 4, 4)
+    for suffix in FORMATS:
+        save_trajectory(tmp_path / f"p{suffix}", q, robot, scene=dataclasses.replace(scene, task="  two  words "))
+        assert load_trajectory(tmp_path / f"p{suffix}").task == "  two  words "
+    with pytest.raises(cw.InputError, match="line break.*write .json or .npz"):
+        save_trajectory(tmp_path / "n.csv", q, robot, scene=dataclasses.replace(scene, task="a\nb"))
+    save_trajectory(tmp_path / "n.json", q, robot, scene=dataclasses.replace(scene, task="a\nb"))
+    assert load_trajectory(tmp_path / "n.json").task == "a\nb"
 
 
 def test_missing_file(tmp_path):

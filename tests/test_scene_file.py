@@ -77,6 +77,12 @@ pos = [0.0, -0.6, 0.05]
     ('start = 3\n[goal]\n', "start must be a table"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "block.stl"\nscale = 0\n', "scale must be a finite"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "block.stl"\nscale = "big"\n', "scale must be"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = ["box"]\nsize = [1, 1, 1]\n', "type must be one of"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = 3\n', "a mesh needs file = \"part.stl\", got 3"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [1, 1, 1]\nrgba = [1, 0, 0, 2]\n', "rgba takes four"),
+    ('[robot]\nmjcf = 3\n[start]\n[goal]\n', "mjcf must be a path, got 3"),
+    ('[robot]\narm_joints = "elbow"\n[start]\n[goal]\n', "arm_joints must be a list of joint names"),
+    ('[robot]\nvelocity_limit = "fast"\n[start]\n[goal]\n', "velocity_limit: expected"),
 ])
 def test_bad_files_say_what_is_wrong(tmp_path, body, message):
     trimesh.creation.box(extents=(0.1, 0.1, 0.1)).export(tmp_path / "block.stl")
@@ -120,3 +126,52 @@ def test_sizes_as_save_scene_writes_them_load_back(tmp_path):
         np.testing.assert_array_equal(o.pos, p)
     (tmp_path / "r.toml").write_text("[robot]\n[start]\n[goal]\n")
     assert load_scene(tmp_path / "r.toml").robot.n == 22
+
+
+def test_a_reordered_robot_round_trips_with_its_joints_limits_and_colours(tmp_path):
+    """save_scene records the joint order and velocity limits, so a scene of the default model with its arm
+    joints reversed and its own limits loads back as it was; a robot= of another joint order is refused, and the
+    default robot's named postures (in its own order) are refused for it."""
+    from camp_warp.robots.default_robot import ARM_JOINTS
+
+    robot = cw.load_robot(None, arm_joints=list(ARM_JOINTS)[::-1], velocity_limit=np.linspace(1, 2, 22))
+    q = np.r_[np.linspace(0.1, 0.6, 6), np.zeros(16)]
+    ball = cw.Obstacle("sphere", np.array([0.0, -2.0, 0.5]), np.array([1.0, 0, 0, 0]), np.array([0.1, 0, 0]),
+                       "ball", (0.1, 0.2, 0.3, 0.4))
+    save_scene(cw.Scene("t", 1, robot, (ball,), q, q[::-1].copy(), q), tmp_path / "s.json")
+    back = load_scene(tmp_path / "s.json")
+    assert back.robot.joint_names == robot.joint_names
+    np.testing.assert_array_equal(back.robot.velocity_limit, robot.velocity_limit)
+    np.testing.assert_array_equal(back.q_start, q)
+    np.testing.assert_array_equal(back.q_goal, q[::-1])
+    assert back.obstacles[0].rgba == (0.1, 0.2, 0.3, 0.4)
+    with pytest.raises(cw.JointNameError, match=r"joints \['wrist_3', .*in this order; the robot given has "
+                                                r"\['shoulder_pan'"):
+        load_scene(tmp_path / "s.json", robot=cw.load_robot())
+    (tmp_path / "p.toml").write_text(f'[robot]\narm_joints = {list(ARM_JOINTS)}\nhand_joints = '
+                                     f'{list(robot.hand_joint_names)[::-1]}\n[start]\n[goal]\nhand = "open"\n')
+    with pytest.raises(cw.InputError, match="posture names .* default order"):
+        load_scene(tmp_path / "p.toml")
+
+
+def test_an_mjcf_robot_is_found_from_the_scene_file(tmp_path, monkeypatch):
+    """The MJCF path given to save_scene (as opened from the current folder, or the file the robot came from) is
+    recorded relative to the scene file, so the scene loads from any folder."""
+    from camp_warp.robot import default_robot_path
+
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "arm.xml").write_text(open(default_robot_path()).read())
+    monkeypatch.chdir(tmp_path)
+    base = cached_scene("wall_traversal", 0)
+    robot = cw.load_robot("models/arm.xml", arm_joints=base.robot.arm_joint_names,
+                          hand_joints=base.robot.hand_joint_names)
+    scene = dataclasses.replace(base, robot=robot)
+    save_scene(scene, tmp_path / "scenes" / "a.json", mjcf="models/arm.xml")
+    save_scene(scene, tmp_path / "scenes" / "b.json")
+    monkeypatch.chdir(tmp_path / "scenes")
+    for name in ("a.json", "b.json"):
+        back = load_scene(name)
+        assert back.robot.source.endswith("arm.xml") and back.robot.joint_names == robot.joint_names
+        np.testing.assert_array_equal(back.q_goal, scene.q_goal)
+    with pytest.raises(cw.InputError, match="no such file"):
+        save_scene(scene, tmp_path / "c.json", mjcf="models/none.xml")
