@@ -80,9 +80,14 @@ def _read(path: Path) -> dict[str, Any]:
 
 
 def _numbers(where: str, value, n: int | None = None) -> np.ndarray:
+    """A list of numbers from a file (not strings or booleans, which NumPy would turn into numbers), or one of the
+    defaults, which are arrays."""
+    if not isinstance(value, np.ndarray) and not (
+            isinstance(value, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)):
+        raise InputError(f"{where}: expected {n if n is not None else 'a list of'} numbers, got {value!r}")
     try:
         a = np.asarray(value, float)
-    except (TypeError, ValueError) as e:
+    except (TypeError, ValueError, OverflowError) as e:
         raise InputError(f"{where}: expected numbers, got {value!r}") from e
     if a.ndim != 1 or (n is not None and len(a) != n) or not np.all(np.isfinite(a)):
         raise InputError(f"{where}: expected {n if n is not None else 'a list of'} finite numbers, got {value!r}")
@@ -206,6 +211,8 @@ def _configuration(robot: Robot, name: str, spec: dict, obstacles, task: str, se
     unknown = set(spec) - {"q", "arm", "hand", "targets"}
     if unknown:
         raise InputError(f"[{name}]: unknown keys {sorted(unknown)}")
+    if "q" in spec and ("arm" in spec or "hand" in spec):
+        raise InputError(f"[{name}]: give q (all joints) or arm and hand, not both")
     if "q" in spec:
         q = _numbers(f"[{name}] q", spec["q"], robot.n)
     else:

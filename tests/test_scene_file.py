@@ -81,6 +81,9 @@ pos = [0.0, -0.6, 0.05]
     ('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = 3\n', "a mesh needs file = \"part.stl\", got 3"),
     ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [1, 1, 1]\nrgba = [1, 0, 0, 2]\n', "rgba takes four"),
     ('[robot]\nmjcf = 3\n[start]\n[goal]\n', "mjcf must be a path, got 3"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\npos = ["0.6", 0, 1]\nsize = [1, 1, 1]\n', "pos: expected 3 numbers"),
+    ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [true, true, true]\n', "size: expected a list of numbers"),
+    ('[start]\nq = [0.0]\narm = [0, 0, 0, 0, 0, 0]\n[goal]\n', "or arm and hand, not both"),
     ('[robot]\narm_joints = "elbow"\n[start]\n[goal]\n', "arm_joints must be a list of joint names"),
     ('[robot]\nvelocity_limit = "fast"\n[start]\n[goal]\n', "velocity_limit: expected"),
 ])
