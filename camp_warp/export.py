@@ -263,7 +263,7 @@ def _read_npz(path: Path):
 
 def _read_csv(path: Path):
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")   # -sig: a byte-order mark, as spreadsheets write one, is dropped
     except UnicodeDecodeError as e:
         raise InputError(f"{path}: not a UTF-8 text file: {e}") from e
     meta: dict[str, str] = {}

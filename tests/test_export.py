@@ -174,6 +174,13 @@ def test_bad_npz_files(tmp_path, arrays, match):
     assert "bad.npz" in str(e.value)
 
 
+def test_a_csv_with_a_byte_order_mark_loads(tmp_path, robot):
+    q = random_q(robot, 3, 5)
+    save_trajectory(tmp_path / "t.csv", q, robot)
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "t.csv").read_bytes())
+    np.testing.assert_array_equal(load_trajectory(tmp_path / "bom.csv").positions, q)
+
+
 def test_an_npy_array_under_an_npz_name_is_refused(tmp_path):
     with open(tmp_path / "a.npz", "wb") as f:
         np.save(f, np.zeros((3, 22)))
