@@ -120,8 +120,8 @@ def test_validate_checks_the_time_stamps_of_the_file(tmp_path):
     (tmp_path / "free.json").write_text(json.dumps({"name": "free", "start": {"q": qs.tolist()},
                                                     "goal": {"q": qg.tolist()}}))
     for name, end in (("fast", 0.001), ("slow", 1.0)):
-        (tmp_path / f"{name}.json").write_text(json.dumps({"joint_names": list(robot.joint_names),
-                                                           "time": [0.0, end], "positions": [qs.tolist(), qg.tolist()]}))
+        doc = {"joint_names": list(robot.joint_names), "time": [0.0, end], "positions": [qs.tolist(), qg.tolist()]}
+        (tmp_path / f"{name}.json").write_text(json.dumps(doc))
     verdicts = {}
     for name, extra in (("fast", []), ("fast", ["--duration", "1"]), ("slow", [])):
         out = run("validate", str(tmp_path / f"{name}.json"), "--scene", str(tmp_path / "free.json"), "--device",
