@@ -127,6 +127,9 @@ def test_rrt_connect_in_worker_processes(controls, control_results):
                                    BaselineOptions(rrt_time_limit=20.0))
     assert all(r.success for r in timed)
     assert timed[0].stage_times["rrt"] < 20.0
+    # The shared flags reach the workers: once one instance has a path the others stop, so few of the four find
+    # one (each alone would, within seconds, on these easy scenes).
+    assert all(r.counts["n_found"] < 4 for r in timed), [r.counts for r in timed]
 
 
 def test_rrt_instance_stops_once_another_has_a_path(controls):
@@ -194,10 +197,20 @@ def test_resample_polyline_keeps_vertices_and_a_uniform_velocity_ratio():
     np.testing.assert_array_equal(q[-1], v[-1])
     for x in v:   # every vertex is a waypoint: the trajectory is the polyline
         assert np.min(np.abs(q - x).max(axis=1)) < 1e-12
+    # Each step's duration at the velocity limits is nearly the same (whole intervals per segment: up to 14 %
+    # apart here; 68 % if the limits were ignored, 51 % with as many intervals on every segment).
     ratio = (np.abs(np.diff(q, axis=0)) / limit).max(axis=1)
-    assert ratio.max() < 1.6 * np.median(ratio)
-    dense = resample_polyline(np.cumsum(rng.uniform(0.1, 0.5, (60, 4)), axis=0), 20, limit)
+    assert ratio.max() < 1.2 * ratio.min()
+    # More vertices than waypoints: samples on the polyline, equally spaced in its duration at the limits.
+    v = np.cumsum(rng.uniform(0.1, 0.5, (60, 4)), axis=0)            # increasing in every joint
+    dense = resample_polyline(v, 20, limit)
     assert dense.shape == (20, 4)
+    np.testing.assert_array_equal(dense[[0, -1]], v[[0, -1]])
+    s = np.r_[0.0, np.cumsum(np.max(np.diff(v, axis=0) / limit, axis=1))]   # duration from the start
+    at = np.interp(dense[:, 0], v[:, 0], s)                                  # where each waypoint lies along it
+    for j in range(1, 4):                                                    # on the polyline in every joint
+        np.testing.assert_allclose(dense[:, j], np.interp(at, s, v[:, j]), atol=1e-12)
+    np.testing.assert_allclose(np.diff(at), s[-1] / 19, rtol=1e-9)
 
 
 def test_obstacle_sdf_matches_closed_forms():

@@ -367,8 +367,9 @@ def test_throughput_reports_each_batch_size(tmp_path):
 
 
 def _trial(seed, success, pt, ntl=None, n_valid_initial=8):
+    # A batch of 4 that took 3 pt + 4 s: its time per scene (0.75 pt + 1 s) is not the trial's P.T.
     return {"task": "t", "method": "m", "seed": seed, "success": success, "planning_time": pt,
-            "batch_time": 2 * pt, "batch_size": 2, "ntl": ntl, "counts": {"n_valid_initial": n_valid_initial},
+            "batch_time": 3 * pt + 4.0, "batch_size": 4, "ntl": ntl, "counts": {"n_valid_initial": n_valid_initial},
             "failure_stage": None if success else "arm guides"}
 
 
@@ -378,7 +379,7 @@ def test_summary_groups_trials_for_mean_and_std():
     c = tables.summarise(trials, group=2)
     assert c.n == 4 and c.sr == 75.0 and c.sr_std == pytest.approx(25.0)        # groups: 50 %, 100 %
     assert c.pt == 2.0 and c.pt_std == pytest.approx(0.0)                        # groups: 2.0, 2.0
-    assert c.per_scene == pytest.approx(2.0) and c.ntl == pytest.approx(1.4)
+    assert c.per_scene == pytest.approx(0.75 * 2.0 + 1.0) and c.ntl == pytest.approx(1.4)
     assert c.low_initial == 1 and c.low_counted == 4 and c.failures == {"arm guides": 1}
     late = dict(_trial(4, False, 9.0, n_valid_initial=0), failure="time limit: 1 s passed during the hand search",
                 failure_stage="time limit")

@@ -62,8 +62,11 @@ def test_vmp_endpoints_are_exact_and_encoding_fits(robot):
     fit = decode(w, traj[:, 0], traj[:, -1], basis)
     # A random 7-knot polyline (corners of up to 2 rad) is fitted closely; the error sits at its corners.
     assert np.sqrt(np.mean((fit - traj) ** 2)) < 0.03 and np.abs(fit - traj).max() < 0.15
-    assert basis.matrices[0, :, :30].shape == (200, 30) and basis.n_basis.tolist() == [30, 20]
-    assert 30 * 6 + 20 * 16 == 500
+    # 30 arm and 20 hand basis functions: 30 * 6 + 20 * 16 = 500 weights, the hand's zero-padded to 30.
+    assert basis.matrices.shape == (2, 200, 30) and basis.n_basis.tolist() == [30, 20]
+    assert basis.joint_basis.tolist() == [0] * 6 + [1] * 16 and basis.n_basis[basis.joint_basis].sum() == 500
+    assert not basis.matrices[1, :, 20:].any() and basis.matrices[1, :, :20].any(axis=0).all()
+    assert w.shape == (3, 30, 22) and not w[:, 20:, 6:].any()       # the padding carries no weight
 
 
 @pytest.mark.parametrize("representation", ["vmp", "joint"])
@@ -115,6 +118,36 @@ def test_decode_kernel_clamps_to_the_joint_limits(device, robot):
     assert outside.sum() > 200
     np.testing.assert_allclose(opt.q_raw.numpy(), raw, atol=2e-5)
     np.testing.assert_allclose(q, np.clip(raw, robot.lower, robot.upper), atol=2e-5)
+
+
+@pytest.mark.parametrize("device", devices())
+def test_joint_limit_term_and_its_gradient_on_the_raw_waypoints(device, robot):
+    """Past the limits, the limit term is limit * sum of squared excesses of the raw (unclamped) waypoints, and its
+    weight gradient is that of the float64 reference along random directions (only the limit weight on, and a
+    duration long enough that the velocity bound never binds)."""
+    sc, basis, traj, w0, _, _, _ = _setup(device, robot)
+    sw = StageWeights(quality=0.0, collision=0.0, limit=20.0, arm_anchor=0.0, hand_anchor=0.0)
+    opt = TrajectoryOptimizer(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device), basis,
+                              np.zeros(2, int), traj[:, 0], traj[:, -1], w0, [sw, sw], MARGIN, duration=1e4,
+                              learning_rate=0.01)
+    rng = np.random.default_rng(6)
+    rows = (np.arange(w0.shape[1])[:, None] < basis.n_basis[basis.joint_basis][None, :])[None]
+    w = (w0 + rng.normal(0, 1.5, w0.shape) * rows).astype(np.float32).astype(float)
+    opt.w.assign(w.astype(np.float32))
+
+    def excess(weights):
+        raw = decode(weights, traj[:, 0], traj[:, -1], basis)
+        return 20.0 * (np.maximum(raw - robot.upper, 0) ** 2 + np.maximum(robot.lower - raw, 0) ** 2).sum(axis=(1, 2))
+
+    raw = decode(w, traj[:, 0], traj[:, -1], basis)
+    assert ((raw < robot.lower) | (raw > robot.upper)).sum() > 100
+    np.testing.assert_allclose(opt.objective(), excess(w), rtol=1e-4)
+    g = opt.gradient()
+    for _ in range(4):
+        u = rng.normal(size=w.shape) * rows
+        h = 1e-5
+        fd = (excess(w + h * u).sum() - excess(w - h * u).sum()) / (2 * h)
+        assert float(np.sum(g * u)) == pytest.approx(fd, rel=1e-3)
 
 
 def test_adam_steps_match_numpy(robot):

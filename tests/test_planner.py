@@ -262,6 +262,10 @@ def test_layers_crowd_where_the_clearance_is_small():
     gaps = np.linalg.norm(np.diff(fwd, axis=0), axis=1)
     assert gaps[-3:].mean() < 0.6 * gaps[:3].mean()                # denser where the clearance is small
     assert gaps.min() >= 0.5 * total / 19 / 20 - 1e-9             # the arc-length share keeps every gap open
+    # The reversed guide reads its own clearance row: dense near its start, as when it is layered alone.
+    back = np.linalg.norm(np.diff(both[1], axis=0), axis=1)
+    assert back[:3].mean() < 0.6 * back[-3:].mean()
+    np.testing.assert_array_equal(both[1], layer_paths([path[::-1].copy()], tight_near_the_end, 20)[0])
     uniform = layer_paths([path], lambda qa: np.full(len(qa), 0.05), 20)[0]
     np.testing.assert_allclose(uniform, layer_path(path, 20), atol=1e-2)
 
@@ -484,9 +488,9 @@ def test_launches_per_stage_do_not_grow_with_the_batch():
     a = cw.plan_batch(one, SMALL, device="cpu")[0]
     b = cw.plan_batch(four, SMALL, device="cpu")
     assert a.success and all(r.success for r in b)
-    stages = ("hand_search", "arm_relaxation", "coarse", "ranking", "fine")
-    assert all(a.launches.get(s, 0) > 0 for s in ("hand_search", "coarse", "fine"))
-    assert {s: a.launches.get(s, 0) for s in stages} == {s: b[0].launches.get(s, 0) for s in stages}
+    after = {s: n for s, n in a.launches.items() if s != "guides"}
+    assert all(after.get(s, 0) > 0 for s in ("layering", "hand_search", "shortcut", "coarse", "ranking", "fine"))
+    assert after == {s: n for s, n in b[0].launches.items() if s != "guides"}
 
 
 def test_time_limit_stops_the_plan_with_a_named_failure():

@@ -269,5 +269,7 @@ def test_mjcf_text_loads_as_its_file_does(robot):
 def test_qpos_mapping(menagerie_robot):
     q = random_q(menagerie_robot, 3, 0)
     qp = qpos_from_q(menagerie_robot, q)
-    assert qp.shape == (3, menagerie_robot.model.nq)
-    assert np.allclose(qp[:, menagerie_robot.qpos_adr], q)
+    model = menagerie_robot.model
+    assert qp.shape == (3, model.nq)
+    for i, name in enumerate(menagerie_robot.joint_names):   # each value at its joint's address in MuJoCo's qpos
+        np.testing.assert_array_equal(qp[:, model.jnt_qposadr[model.joint(name).id]], q[:, i])
