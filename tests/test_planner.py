@@ -327,11 +327,11 @@ def test_plan_wall_traversal_passes_the_exact_check():
 def test_plan_batch_equals_planning_alone():
     scenes = [cached_scene("wall_traversal", s) for s in (11, 12)]
     together = cw.plan_batch(scenes, SMALL, device="cpu")
+    assert all(r.success for r in together), [r.failure for r in together]
     for sc, r in zip(scenes, together):
         alone = cw.plan(sc, SMALL, device="cpu")
-        assert alone.success == r.success and alone.counts == r.counts
-        if r.success:
-            np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
+        assert alone.success and alone.counts == r.counts
+        np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
 
 
 def test_finger_axis_is_the_straight_fingers_direction(robot):

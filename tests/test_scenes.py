@@ -130,7 +130,8 @@ def test_mjcf_joint_names_and_static_obstacles():
     assert all(m.geom_bodyid[g] == 0 and m.geom_contype[g] and m.geom_conaffinity[g] for g in obs)
 
 
-def test_world_distance_of_scene_matches_mujoco_at_start():
+def test_world_distance_of_scene_matches_mujoco_at_the_witness():
+    """In the slot, where the hand passes closest to the walls."""
     sc = scene("narrow_passage_traversal", 2)
     ours = cw.world_distance(sc, sc.witness, device="cpu").min()
     env, _ = MujocoChecker(sc).clearance(sc.witness)
