@@ -367,8 +367,9 @@ def _checked(path: Path, names, time, positions, task, seed) -> Trajectory:
         raise InputError(f"{path}: joint names repeat: {dup}")
     time = np.asarray(time, dtype=np.float64)
     positions = np.asarray(positions, dtype=np.float64)
-    if time.ndim != 1 or time.shape[0] < 1:
-        raise InputError(f"{path}: time must have shape (T >= 1,); got {time.shape}")
+    if time.ndim != 1 or time.shape[0] < 2:
+        raise InputError(f"{path}: a trajectory has at least two waypoints, so time must have shape (T >= 2,); got "
+                         f"{time.shape}")
     if positions.shape != (time.shape[0], len(names)):
         raise InputError(f"{path}: positions have shape {positions.shape}; expected ({time.shape[0]}, "
                          f"{len(names)}) for {time.shape[0]} time stamps and {len(names)} joints")
