@@ -12,12 +12,10 @@ import multiprocessing as mp
 import os
 import traceback
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import replace
 
 from camp_warp.device import init_warp, resolve_device
 from camp_warp.errors import CampError, InputError
-from camp_warp.guides import MAIN_GUARD_HINT
 from camp_warp.types import PlanOptions, PlanResult, Scene
 
 
@@ -69,10 +67,27 @@ def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str,
         return None, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
 
 
+def _child(conn, *job) -> None:
+    """A device's worker process: says it has started (its arguments unpickled), then sends its shard's outcome."""
+    conn.send(("started", None))
+    conn.send(("done", _worker(*job)))
+    conn.close()
+
+
+SHARD_HINT = ("The device workers are started with 'spawn', which imports the main script again: in a script, call "
+              "plan_batch(..., devices=...) under `if __name__ == \"__main__\":`.")
+
+
 def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, devices, baseline=None
                  ) -> list[PlanResult]:
-    """``plan_batch`` of ``scenes`` with the scenes split over ``devices`` (see ``resolve_devices``)."""
+    """``plan_batch`` of ``scenes`` with the scenes split over ``devices`` (see ``resolve_devices``).
+
+    One process per device: a process that dies while planning (killed, out of memory, a crash in a library)
+    fails its own scenes only; one that dies before it starts (a script that plans at import) raises, with the
+    fix. An interrupt (Ctrl-C) stops every worker at once.
+    """
     import warp as wp
+    from multiprocessing.connection import wait
 
     from camp_warp.planner import _check_inputs, plan_batch
 
@@ -83,19 +98,51 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     if len(parts) == 1:
         return plan_batch(scenes, options, method, device=names[0], baseline=baseline)
     if getattr(mp.current_process(), "_inheriting", False):
-        raise CampError(MAIN_GUARD_HINT)
+        raise CampError(SHARD_HINT)
     if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches
         options = replace(options, guide_processes=max(1, (os.cpu_count() or 1) // len(parts)))
     deterministic = wp.config.deterministic or None
-    with ProcessPoolExecutor(len(parts), mp_context=mp.get_context("spawn")) as pool:
-        jobs = [pool.submit(_worker, names[k], [scenes[i] for i in part], options, method, baseline, deterministic)
-                for k, part in enumerate(parts)]
-        outcomes = []
-        for job in jobs:
-            try:
-                outcomes.append(job.result())
-            except Exception as e:   # the worker process itself died
-                outcomes.append((None, f"the worker process failed: {type(e).__name__}: {e}"))
+    ctx = mp.get_context("spawn")
+    workers = []   # (process, receiving end) per shard
+    outcomes: list = [None] * len(parts)
+    started = [False] * len(parts)
+    try:
+        for k, part in enumerate(parts):
+            receive, send = ctx.Pipe(duplex=False)
+            proc = ctx.Process(target=_child, args=(send, names[k], [scenes[i] for i in part], options, method,
+                                                    baseline, deterministic), name=f"camp-warp {names[k]}")
+            proc.start()
+            send.close()
+            workers.append((proc, receive))
+        pending = {workers[k][1]: k for k in range(len(parts))}
+        while pending:
+            for conn in wait(list(pending)):
+                k = pending[conn]
+                try:
+                    tag, payload = conn.recv()
+                except EOFError:   # the process ended without a result
+                    proc = workers[k][0]
+                    proc.join()
+                    if not started[k]:
+                        raise CampError(f"the worker process for device {names[k]} died while starting (exit code "
+                                        f"{proc.exitcode}). {SHARD_HINT}") from None
+                    outcomes[k] = (None, f"the worker process died (exit code {proc.exitcode})")
+                    del pending[conn]
+                    continue
+                if tag == "started":
+                    started[k] = True
+                else:
+                    outcomes[k] = payload
+                    del pending[conn]
+    finally:   # after the results, or on an error or interrupt: no worker outlives the call
+        done = all(o is not None for o in outcomes)
+        for proc, conn in workers:
+            if done:
+                proc.join(timeout=10.0)   # it has sent its result and is exiting
+            if proc.is_alive():
+                proc.terminate()
+                proc.join()
+            conn.close()
     return collect(len(scenes), parts, names, outcomes)
 
 

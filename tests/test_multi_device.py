@@ -74,3 +74,42 @@ def test_bad_input_is_raised_before_any_worker_starts(robot):
         cw.plan_batch([], SMALL, devices=["cpu", "cpu"])
     with pytest.raises(cw.InputError, match="devices must be 'all', a device name or a list of names.*got 3"):
         cw.plan_batch([scene], SMALL, devices=3)
+
+
+class _ExitInWorker:
+    """Unpickles as itself in the calling process; in a device worker it ends the process, at once (``when`` =
+    "start") or when the worker calls plan_batch (a stand-in for a crash or an out-of-memory kill while planning)."""
+
+    def __init__(self, when):
+        self.when = when
+
+    def __reduce__(self):
+        return (_exit_in_worker, (self.when,))
+
+
+def _exit_in_worker(when):
+    import multiprocessing
+    import os
+
+    if multiprocessing.current_process().name != "MainProcess":
+        if when == "start":
+            os._exit(3)
+        import camp_warp.planner
+
+        camp_warp.planner.plan_batch = lambda *args, **kwargs: os._exit(3)
+    return _ExitInWorker(when)
+
+
+def test_a_worker_that_dies_fails_its_own_scenes_only(robot):
+    """Each device has its own process: one that dies while planning fails its scenes and no others; one that
+    dies before it starts (as a script that plans at import does) raises, and says how to fix a script."""
+    import dataclasses
+
+    good = cw.make_scene("wall_traversal", 10, robot=robot)
+    doomed = dataclasses.replace(good, info={"probe": _ExitInWorker("planning")})
+    out = cw.plan_batch([doomed, good], SMALL, devices=["cpu", "cpu"])
+    assert not out[0].success and out[0].failure == "device cpu: the worker process died (exit code 3)"
+    assert out[1].success
+    early = dataclasses.replace(good, info={"probe": _ExitInWorker("start")})
+    with pytest.raises(cw.CampError, match=r"died while starting \(exit code 3\).*if __name__ == \"__main__\""):
+        cw.plan_batch([good, early], SMALL, devices=["cpu", "cpu"])
