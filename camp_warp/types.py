@@ -86,7 +86,7 @@ class Robot:
 OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane", "mesh")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)   # arrays: == is identity, as for Scene and Robot (compare fields to compare)
 class Obstacle:
     """A static primitive obstacle.
 
@@ -282,7 +282,7 @@ class PlanOptions:
                              f"({ValidationOptions.margin} m), got {self.clearance}")
 
 
-@dataclass
+@dataclass(eq=False)   # holds arrays: == is identity (compare fields, e.g. the trajectories, to compare results)
 class PlanResult:
     """The outcome of planning one scene."""
 

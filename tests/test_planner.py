@@ -471,6 +471,18 @@ def test_settings_of_the_wrong_type_are_named_not_read_as_defaults(call, message
         call(cached_scene("wall_traversal", 0))
 
 
+def test_results_and_obstacles_compare_and_hash_without_errors():
+    """They hold arrays, so == is identity (a field-wise == would raise NumPy's ambiguous truth value): a result
+    can be looked up in a list, an obstacle used in a set."""
+    import copy
+    import pickle
+
+    r = cw.PlanResult(True, np.zeros((100, 22)), 1.0, {}, None)
+    assert r == r and (r == pickle.loads(pickle.dumps(r))) is False and r in [copy.deepcopy(r), r]
+    o = cw.Obstacle("box", np.zeros(3), np.array([1.0, 0, 0, 0]), np.ones(3))
+    assert len({o, copy.deepcopy(o), o}) == 2 and (o == copy.deepcopy(o)) is False
+
+
 def test_plan_options_accept_numpy_scalars_and_store_builtins():
     o = cw.PlanOptions(n_guides=np.int64(4), learning_rate=np.float32(0.02), arm_relaxation=np.bool_(False),
                        time_limit=float("inf"), duration=5)
