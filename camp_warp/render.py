@@ -59,9 +59,10 @@ sys.exit(_render_job(sys.argv[1]))
 
 def _joint_path(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray]:
     """Positions (T, n) in the robot's joint order and times (T,) of an array or a ``Trajectory``."""
-    if isinstance(trajectory, Trajectory):
-        trajectory = in_robot_order(trajectory, robot)
-        return trajectory.positions, np.asarray(trajectory.time, float)
+    time = None
+    if isinstance(trajectory, Trajectory):   # built by load_trajectory, or by hand: checked as an array is
+        time = trajectory.time
+        trajectory = in_robot_order(trajectory, robot).positions
     try:
         q = np.asarray(trajectory, dtype=np.float64)
     except (TypeError, ValueError) as e:
@@ -72,7 +73,17 @@ def _joint_path(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(f"a trajectory has shape (T, {robot.n}) for this robot's {robot.n} joints; got {q.shape}")
     if not np.all(np.isfinite(q)):
         raise InputError("the trajectory holds a non-finite value")
-    return q, np.arange(q.shape[0], dtype=float)
+    if time is None:
+        return q, np.arange(q.shape[0], dtype=float)
+    try:
+        time = np.asarray(time, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise InputError(f"the trajectory's time stamps must be numbers: {e}") from e
+    if time.shape != (q.shape[0],):
+        raise InputError(f"the trajectory has {q.shape[0]} waypoints but time stamps of shape {time.shape}")
+    if not np.all(np.isfinite(time)) or np.any(np.diff(time) <= 0):
+        raise InputError("the trajectory's time stamps must be finite and strictly increasing")
+    return q, time
 
 
 def _resample(q: np.ndarray, time: np.ndarray, count: int) -> np.ndarray:
@@ -343,7 +354,8 @@ def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: i
             ``elevation`` that overrides the default view (MuJoCo's free-camera conventions, degrees).
 
     Returns:
-        The paths of the PNG files, in time order.
+        The paths of the PNG files, in time order. Frames that an earlier call wrote to ``out_dir``
+        (``frame_<number>.png``) are removed first, so the folder holds this trajectory's frames only.
 
     Raises:
         CampError: no OpenGL backend works (the message says how to set ``MUJOCO_GL``).
@@ -354,6 +366,9 @@ def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: i
     frames = _frames(scene, trajectory, n_frames, width, height, camera)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    for old in out_dir.glob("frame_*.png"):   # an earlier call's frames: the folder shows this trajectory only
+        if old.stem[len("frame_"):].isdigit():
+            old.unlink()
     digits = max(3, len(str(len(frames) - 1)))
     paths = []
     for i, frame in enumerate(frames):
@@ -443,6 +458,11 @@ def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
+    path = Path(path)
+    formats = FigureCanvasAgg(Figure()).get_supported_filetypes()
+    if path.is_dir() or path.suffix.lower().lstrip(".") not in formats:
+        raise InputError(f"plot_traces writes an image file named with its format's suffix, one of "
+                         f"{', '.join('.' + f for f in sorted(formats))}; got {str(path)!r}")
     robot = scene.robot
     q, time = _joint_path(robot, trajectory)
     dense = _resample(q, time, _count("n_samples", n_samples))
@@ -503,7 +523,6 @@ def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int
     base = kin["xpos"][0, robot.model.jnt_bodyid[robot.joint_ids[0]]]
     obstacles = np.array([o.pos for o in scene.obstacles if o.type != "plane"], float).reshape(-1, 3)
     ax.view_init(elev=_ELEVATION, azim=_side_azimuth(base, obstacles) + 180.0)
-    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path)
     return path

@@ -47,6 +47,11 @@ def test_frames_are_pngs_of_the_requested_size(tmp_path, scene, line, gl):
             assert_not_blank(im)
             images.append(np.asarray(im.convert("RGB")))
     assert not np.array_equal(images[0], images[-1])   # the arm moved
+    # Again into the same folder with fewer frames: the earlier call's frames go, other files stay.
+    (tmp_path / "frames" / "notes.txt").write_text("kept")
+    again = render_frames(scene, line, tmp_path / "frames", n_frames=2, width=96, height=72)
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_000.png", "frame_001.png", "notes.txt"]
+    assert [p.name for p in again] == ["frame_000.png", "frame_001.png"]
 
 
 def test_camera_mapping_changes_the_view(tmp_path, scene, line, gl):
@@ -87,3 +92,24 @@ def test_trace_plot_is_a_non_blank_png(tmp_path, scene, line):
         with Image.open(path) as im:
             assert im.size == (400, 320)
             assert_not_blank(im, min_colours=50)
+
+
+def test_bad_trajectories_and_paths_are_refused_before_drawing(tmp_path, scene, line):
+    """A Trajectory is checked as an array is (NaN, time stamps that do not increase or do not match), and a trace
+    plot needs a file name whose suffix names its format: the file written is the one returned."""
+    names = scene.robot.joint_names
+    bad = line.copy()
+    bad[3, 5] = np.nan
+    for trajectory, message in [
+            (cw.Trajectory(names, np.arange(30.0), bad), "non-finite"),
+            (cw.Trajectory(names, np.arange(30.0)[::-1].copy(), line), "strictly increasing"),
+            (cw.Trajectory(names, np.arange(29.0), line), "30 waypoints but time stamps of shape")]:
+        with pytest.raises(cw.InputError, match=message):
+            plot_traces(scene, trajectory, tmp_path / "t.png")
+        with pytest.raises(cw.InputError, match=message):
+            render_frames(scene, trajectory, tmp_path / "frames")
+    (tmp_path / "folder").mkdir()
+    for path in (tmp_path / "nosuffix", tmp_path / "t.xyz", tmp_path / "folder"):
+        with pytest.raises(cw.InputError, match="named with its format's suffix"):
+            plot_traces(scene, line, path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder"]
