@@ -195,3 +195,26 @@ def test_plan_from_a_scene_file(tmp_path):
               "--out", str(tmp_path / "t.csv"), "--quiet", *TINY)
     assert out.returncode == 0, out.stdout + out.stderr
     assert cw.load_trajectory(tmp_path / "t.csv").task == "my_wall"
+
+
+def test_set_reads_each_field_by_its_declared_type():
+    """``--set`` parses by the field's type, not by its current value: optional integers take Python's integer
+    forms and "none", and a field that holds a value can be set back to None."""
+    from camp_warp.baselines import BaselineOptions
+    from camp_warp.settings import replace_from_strings
+
+    o = replace_from_strings(cw.PlanOptions(), ["guide_iterations=+3_000", "seed=7", "arm_relaxation=false",
+                                                "time_limit=inf", "learning_rate=2e-2", "representation=joint"])
+    assert (o.guide_iterations, o.seed, o.arm_relaxation, o.time_limit, o.learning_rate, o.representation) == \
+        (3000, 7, False, float("inf"), 0.02, "joint")
+    assert replace_from_strings(cw.PlanOptions(guide_iterations=3000), ["guide_iterations=None"]).guide_iterations \
+        is None
+    assert replace_from_strings(BaselineOptions(arm_time_limit=5.0), ["arm_time_limit=none"]).arm_time_limit is None
+    assert replace_from_strings(BaselineOptions(), ["arm_time_limit=2"]).arm_time_limit == 2.0
+    for item, message in [("guide_iterations=--5", r"'--5' is not a valid None or int"),
+                          ("seed=1.5", "not a valid int"), ("arm_relaxation=maybe", "not a valid bool"),
+                          ("n_guides=None", "not a valid int"), ("nope=1", "key one of")]:
+        with pytest.raises(cw.InputError, match=message):
+            replace_from_strings(cw.PlanOptions(), [item])
+    with pytest.raises(cw.InputError, match="preshapes is a tuple.*cannot set"):
+        replace_from_strings(BaselineOptions(), ["preshapes=open"])
