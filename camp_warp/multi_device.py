@@ -34,6 +34,9 @@ def resolve_devices(devices: str | Sequence[str]) -> list[str]:
     elif not isinstance(devices, (list, tuple)):
         raise InputError(f"devices must be 'all', a device name or a list of names such as ['cuda:0', 'cuda:1']; "
                          f"got {devices!r}")
+    bad = [d for d in devices if not isinstance(d, str)]
+    if bad:
+        raise InputError(f"devices lists device names such as 'cuda:0'; got {bad[0]!r} among them")
     out = [resolve_device(d) for d in devices]
     if not out:
         raise InputError("devices is empty: name at least one device, or pass devices='all'")

@@ -198,7 +198,17 @@ def _camera(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, camera, width
         unknown = set(camera) - set(_VIEW_KEYS)
         if unknown:
             raise InputError(f"unknown camera keys {sorted(unknown)}; a camera mapping takes {list(_VIEW_KEYS)}")
-        view.update({k: (list(map(float, v)) if k == "lookat" else float(v)) for k, v in camera.items()})
+        for k, v in camera.items():
+            try:
+                value = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError):
+                value = np.array(np.nan)
+            if value.shape != ((3,) if k == "lookat" else ()) or not np.all(np.isfinite(value)):
+                raise InputError(f"camera {k!r} takes {'three numbers (a point)' if k == 'lookat' else 'a number'}; "
+                                 f"got {v!r}")
+            view[k] = value.tolist()
+        if view["distance"] <= 0:
+            raise InputError(f"camera 'distance' must be > 0; got {view['distance']!r}")
         return view
     raise InputError(f"camera must be None, a camera name, a mujoco.MjvCamera or a mapping with keys "
                      f"{list(_VIEW_KEYS)}; got {type(camera).__name__}")
@@ -390,8 +400,10 @@ def render_animation(scene: Scene, trajectory, path, n_frames: int = 40, width: 
     """
     from PIL import Image
 
-    if not (isinstance(fps, (int, float)) and fps > 0):
-        raise InputError(f"fps must be a number > 0; got {fps!r}")
+    # A GIF stores each frame's delay in hundredths of a second, as a 16-bit number, and viewers slow delays
+    # under 2/100 s: 0.002 to 50 frames per second.
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) or not 0.002 <= fps <= 50:
+        raise InputError(f"fps must be a number from 0.002 to 50 (a GIF's frame delays); got {fps!r}")
     frames = _frames(scene, trajectory, n_frames, width, height, camera)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

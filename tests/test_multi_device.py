@@ -30,6 +30,8 @@ def test_device_lists():
     assert resolve_devices("cpu") == ["cpu"]
     with pytest.raises(cw.InputError, match="empty"):
         resolve_devices([])
+    with pytest.raises(cw.InputError, match="got None among them"):
+        resolve_devices(["cpu", None])
     with pytest.raises(cw.DeviceError, match="unknown device"):
         resolve_devices(["cpu", "cuda:7"])
     with pytest.raises(cw.InputError):

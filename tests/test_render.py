@@ -76,6 +76,15 @@ def test_unknown_camera_is_rejected_before_rendering(tmp_path, scene, line):
         render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24, camera="nowhere")
     with pytest.raises(cw.InputError, match="unknown camera keys"):
         render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24, camera={"zoom": 2})
+    for camera, message in [({"lookat": [0, 0]}, "'lookat' takes three numbers"),
+                            ({"distance": "far"}, "'distance' takes a number"),
+                            ({"azimuth": float("nan")}, "'azimuth' takes a number"),
+                            ({"distance": -1.0}, "'distance' must be > 0")]:
+        with pytest.raises(cw.InputError, match=message):
+            render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24, camera=camera)
+    for fps in (True, 1e-4, 0, 200, "10"):
+        with pytest.raises(cw.InputError, match="fps must be a number from 0.002 to 50"):
+            render_animation(scene, line, tmp_path / "a.gif", n_frames=2, width=32, height=24, fps=fps)
 
 
 def test_failed_backend_says_how_to_set_mujoco_gl(tmp_path, scene, line, monkeypatch):
