@@ -189,7 +189,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         baseline: ``BaselineOptions`` for the baselines (their own budgets and settings).
         devices: instead of ``device``, several devices: ``"all"`` (every visible GPU) or a list of names. The
             scenes are split into contiguous shards, one worker process per device (``camp_warp.multi_device``);
-            each scene's result is the one a single device gives it.
+            each scene's result is the one a single device gives it, except where ``options.time_limit`` binds:
+            it bounds each device's shard, so a batch that runs out of time on one device may not on several.
 
     Returns:
         One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
