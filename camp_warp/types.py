@@ -276,6 +276,10 @@ class PlanOptions:
             **dict.fromkeys(("hand_shortcut", "arm_relaxation"), checks.flag),
             "representation": partial(checks.choice, choices=("vmp", "joint")),
             "optimization": partial(checks.choice, choices=("coarse_to_fine", "fine_only"))})
+        if self.fine_candidates > self.max_candidates:
+            raise InputError(f"PlanOptions.fine_candidates ({self.fine_candidates}) is the number of the "
+                             f"max_candidates ({self.max_candidates}) per scene kept for the fine stage, so it "
+                             f"cannot exceed it")
         # The exact check that ends a plan measures distances up to ValidationOptions' margin.
         if self.clearance >= ValidationOptions.margin:
             raise InputError(f"PlanOptions.clearance must be below the exact check's margin "

@@ -450,6 +450,7 @@ def test_bad_plan_inputs(robot):
     ({"representation": "spline"}, r"representation must be one of \('vmp', 'joint'\)"),
     ({"optimization": "fine"}, r"optimization must be one of"),
     ({"clearance": 0.05}, r"clearance must be below the exact check's margin"),
+    ({"fine_candidates": 9}, r"fine_candidates \(9\) .*max_candidates \(8\) .*cannot exceed it"),
 ])
 def test_plan_options_reject_values_they_cannot_plan_with(change, message):
     with pytest.raises(cw.InputError, match=message):
