@@ -59,21 +59,22 @@ if [[ $what == baselines ]]; then
     --reuse "$results/table2_camp.json" --out "$results/table2" || status=1
 fi
 if [[ $what == throughput ]]; then
-  python3 benchmarks/throughput.py --device cuda:0 --sizes ${SIZES:-1 10 100} --out "$results/throughput" || status=1
+  python3 benchmarks/throughput.py --device cuda:0 --set time_limit=1200 --sizes ${SIZES:-1 10 100} \
+    --out "$results/throughput" || status=1
 fi
 if [[ $what == cells ]]; then
   t0=$SECONDS
   budget=${BUDGET:-3600}
   b=benchmarks
-  reuse=()                                  # CAMP's rows of Tables I and II, where this card has them
-  [[ -f $results/table2_camp.json ]] && reuse=(--reuse "$results/table2_camp.json")
   for cell in "$@"; do
     IFS=: read -r kind a1 a2 <<<"$cell"
+    reuse=()                                # CAMP's rows of Tables I and II, where this card has them (by now)
+    [[ -f $results/table2_camp.json ]] && reuse=(--reuse "$results/table2_camp.json")
     case $kind in
       table1) est=$([[ ,$a2, == *,p_then_a_then_h,* ]] && echo 240 || echo 60)
               cmd=($b/table1_cooperation.py "${common[@]}" --tasks ${a1//,/ } --methods ${a2//,/ } "${reuse[@]}"
                    --out "$results/table1") ;;
-      table2) est=$([[ ,$a2, == *,rrt_connect,* ]] && echo 120 || echo 150)
+      table2) est=$([[ ${a2%%,*} == rrt_connect ]] && echo 120 || echo 150)   # the first method's first batch
               cmd=($b/table2_planners.py "${common[@]}" --tasks ${a1//,/ } --methods ${a2//,/ } --method-batch-size
                    rrt_connect=1 "${reuse[@]}" --out "$results/table2") ;;
       camp|retimed) est=120; log=table2_camp$([[ $kind == retimed ]] && echo _retimed)

@@ -560,6 +560,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
          low_initial: bool = False, argv=None) -> str:
     """Parses the arguments, runs what the log lacks, writes OUT.json, OUT.md and OUT.png; returns the table."""
     args = parser(name, doc, tasks, methods).parse_args(argv)
+    args.tasks, args.methods = list(dict.fromkeys(args.tasks)), list(dict.fromkeys(args.methods))   # once each
     if args.trials < 1 or args.batch_size < 1 or args.group < 1:
         raise SystemExit("--trials, --batch-size and --group must be at least 1")
     if args.host_rows and not args.report_only:

@@ -47,6 +47,9 @@ def main(argv=None) -> str:
                    help="plan nothing: write the table of the batches OUT.json holds, with its settings (--device, "
                         "--devices and --set are the log's)")
     a = p.parse_args(argv)
+    a.tasks = list(dict.fromkeys(a.tasks))                   # each planned once
+    if a.sizes is not None:
+        a.sizes = list(dict.fromkeys(a.sizes))
     if a.sizes is not None and min(a.sizes) < 1:
         raise SystemExit("--sizes must be at least 1")
     from tqdm import tqdm

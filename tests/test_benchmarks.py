@@ -447,6 +447,34 @@ def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
     assert "plain MuJoCo:" in run.stderr and "2 trajectories through 2 scenes" in run.stderr
 
 
+def test_run_gpu_cells_reuse_the_camp_rows_a_cell_before_them_wrote(tmp_path):
+    """A stand-in python3 records each command and writes its --out log: the Table I and III cells after the CAMP
+    cell take CAMP's rows from it (not planned again), the one before it cannot; throughput keeps its 1200 s
+    limit; a Table II cell whose first method is not RRT-Connect needs the larger first-batch estimate."""
+    stub = tmp_path / "bin" / "python3"
+    stub.parent.mkdir()
+    calls = tmp_path / "calls.log"
+    stub.write_text(f"""#!/usr/bin/env bash
+echo "$*" >> {calls}
+prev=""; for a in "$@"; do [[ $prev == --out ]] && echo '{{}}' > "$a.json"; prev=$a; done
+""")
+    stub.chmod(0o755)
+    env = {**os.environ, "PATH": f"{stub.parent}:{os.environ['PATH']}", "RESULTS_DIR": str(tmp_path / "res"),
+           "BUDGET": "400", "DEVICE": "cpu"}
+    run = subprocess.run(["bash", str(BENCH / "run_gpu.sh"), "cells", "table1:wall_traversal:camp",
+                          "camp:wall_traversal", "table1:wall_traversal:camp", "table3:camp",
+                          "throughput:1:wall_traversal"], capture_output=True, text=True, timeout=120, env=env)
+    assert run.returncode == 0, run.stdout + run.stderr
+    lines = calls.read_text().splitlines()
+    assert [("--reuse" in line) for line in lines] == [False, False, True, True, False]
+    assert "--set time_limit=1200" in lines[4]
+    short = subprocess.run(["bash", str(BENCH / "run_gpu.sh"), "cells", "table2:wall_traversal:chomp,rrt_connect",
+                            "table2:wall_traversal:rrt_connect,chomp"], capture_output=True, text=True, timeout=120,
+                           env={**env, "BUDGET": "130"})
+    assert "== table2:wall_traversal:chomp,rrt_connect: not started (0 s used, about 150 s needed" in short.stdout
+    assert "== table2:wall_traversal:rrt_connect,chomp: exit 0" in short.stdout
+
+
 def test_run_gpu_cells_start_only_what_fits_the_window(tmp_path):
     """``run_gpu.sh cells`` plans the cells whose first batch fits BUDGET, skips the rest and names unknown
     cells; a cell of several tasks plans them all in one process."""
