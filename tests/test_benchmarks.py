@@ -189,6 +189,13 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
     assert rows["CAMP"][2:5] == ["0", "stale (2 left out)", "93.0"]
     assert rows["A->H"][2] == "1" and len(rows["A->H"]) == len(rows["CAMP"])
     assert rows["A->H"][5].endswith(" ‡") and "simplification of the searches' paths in 1 of the 1 trials" in md
+    # A task or method named twice is one row (and would be planned once).
+    twice = script("table1_cooperation", "--trials", "2", "--tasks", "narrow_passage_traversal",
+                   "narrow_passage_traversal", "--methods", "a_then_h", "a_then_h", "--no-plot", "--report-only",
+                   "--out", str(tmp_path / "t1"))
+    assert twice.returncode == 0, twice.stderr[-3000:]
+    assert [r.split(" | ")[1] for r in (tmp_path / "t1.md").read_text().splitlines()
+            if r.startswith("| Narrow Passage")] == ["A->H"]
     missing = script("table1_cooperation", "--report-only", "--out", str(tmp_path / "none"))
     assert missing.returncode != 0 and "does not exist" in missing.stderr
     other = script("table3_ablation", "--report-only", "--out", str(tmp_path / "t1"))
