@@ -172,6 +172,17 @@ def setup_hash(scene) -> str:
     return hashlib.sha256(np.round(q.astype(float), 9).tobytes()).hexdigest()
 
 
+def scenes_digest(scenes) -> str:
+    """sha256 (hex) over the ``obstacle_hash`` and ``setup_hash`` of a batch's scenes, in order: the scenes a
+    throughput record was planned on."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for scene in scenes:
+        h.update(f"{scene.obstacle_hash()} {setup_hash(scene)}\n".encode())
+    return h.hexdigest()
+
+
 class SceneHashes:
     """``Scene.obstacle_hash()`` (calling it) and ``setup_hash`` (``setup``) of the scenes ``make_scene`` builds now,
     built once per (task, seed)."""
@@ -197,20 +208,17 @@ def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]
     """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
 
     Every record keeps its scene's ``obstacle_hash`` under "scene", and newer ones its ``setup_hash`` under "setup"
-    (compared where present). Per task and method, one scene (the lowest seed among the records) is built again and
-    compared: a task generator that changed moves every seed's obstacles, so a mismatch makes all of that method's
-    records of the task stale (a method's trials are planned, or taken from another log, together). Records with no
-    hash (logged before hashes were kept) cannot be checked and count as stale too.
+    (compared where present). Every seed's scene is built again and compared (a generator that rejects and redraws
+    can move some seeds and keep others); one mismatch makes all of that method's records of the task stale, since
+    a method's trials are planned, or taken from another log, together. Records with no hash (logged before hashes
+    were kept) cannot be checked and count as stale too.
     """
     stale = [t for t in records if t["task"] in tasks and "scene" not in t]
     for task in tasks:
         for method in sorted({t["method"] for t in records if t["task"] == task}):
             mine = [t for t in records if t["task"] == task and t["method"] == method and "scene" in t]
-            if not mine:
-                continue
-            seed = min(t["seed"] for t in mine)
-            if any(t["scene"] != hashes(task, seed) or ("setup" in t and t["setup"] != hashes.setup(task, seed))
-                   for t in mine if t["seed"] == seed):
+            if any(t["scene"] != hashes(task, t["seed"])
+                   or ("setup" in t and t["setup"] != hashes.setup(task, t["seed"])) for t in mine):
                 stale += mine
     return stale
 

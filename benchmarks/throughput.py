@@ -82,6 +82,22 @@ def main(argv=None) -> str:
     def key(k):
         return "camp" if not a.devices else f"camp@{k}"
 
+    built: dict[str, list] = {}
+
+    def scenes_of(task: str, n: int) -> list:
+        """The scenes of seeds first_seed..first_seed+n-1, each built once per run."""
+        have = built.setdefault(task, [])
+        have += [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed + len(have), a.first_seed + n)]
+        return have[:n]
+
+    if not a.report_only:
+        # A batch planned on other versions of its scenes (or logged before the digest was kept) is planned again.
+        stale = [t for t in log.trials if t["task"] in a.tasks and t["scenes"] in a.sizes
+                 and t.get("scenes_digest") != tables.scenes_digest(scenes_of(t["task"], t["scenes"]))]
+        if stale:
+            print(f"{len(stale)} batch(es) of the log were planned on other versions of their scenes (or before "
+                  f"their digest was kept): planning them again", file=sys.stderr)
+            log.drop(stale)
     todo = [] if a.report_only else \
         [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
     total = len(a.tasks) * len(a.sizes) * len(counts)
@@ -92,7 +108,7 @@ def main(argv=None) -> str:
               dynamic_ncols=True) as bar:
         for task, n, k in todo:
             bar.set_postfix_str(f"{task}, {n} scenes" + (f", {k} device(s)" if a.devices else ""))
-            scenes = [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed, a.first_seed + n)]
+            scenes = scenes_of(task, n)
             t0 = time.perf_counter()
             if a.devices:
                 results = cw.plan_batch(scenes, options, devices=pool[:k])
@@ -105,7 +121,8 @@ def main(argv=None) -> str:
             log.add([{"task": task, "method": key(k), "seed": n, "scenes": n, "devices": k, "wall": wall,
                       "planning_time": pt, "successes": sum(r.success for r in results),
                       "stage_times": {k: float(v) for k, v in results[0].stage_times.items()},
-                      "launches": dict(results[0].launches), "card": card}])
+                      "launches": dict(results[0].launches), "card": card,
+                      "scenes_digest": tables.scenes_digest(scenes)}])
             bar.update()
     stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
     head = ["task", "scenes", "devices", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
@@ -118,7 +135,7 @@ def main(argv=None) -> str:
              + (" Written from the log as it stands (--report-only): sizes without a row are not planned."
                 if a.report_only else ""), "",
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    timed = 0
+    timed = unchecked = 0
     for task in a.tasks:
         for n in a.sizes:
             for k in counts:
@@ -129,8 +146,10 @@ def main(argv=None) -> str:
                 pt = r["planning_time"]
                 old = tables.simplification_timed(r)
                 timed += old
+                unchecked += "scenes_digest" not in r
                 lines.append("| " + " | ".join([
-                    tables.TASK_LABELS[task], str(n), str(k), f"{r['successes']} / {n}", f"{pt:.2f}" + " ‡" * old,
+                    tables.TASK_LABELS[task] + " §" * ("scenes_digest" not in r), str(n), str(k),
+                    f"{r['successes']} / {n}", f"{pt:.2f}" + " ‡" * old,
                     f"{n / pt:.3f}", f"{r['successes'] / pt:.3f}",
                     *[f"{r['stage_times'][s]:.2f}" if s in r["stage_times"] else "–" for s in stages]]) + " |")
     for n in a.sizes:
@@ -144,6 +163,9 @@ def main(argv=None) -> str:
     if timed:
         lines += ["", f"‡ Planned before path simplification was left out of P.T. (the paper's definition): this "
                       f"P.T. includes the arm guides' simplification."]
+    if unchecked:
+        lines += ["", "§ Logged before the batches kept their scenes' digest: not checked against the scenes the "
+                      "generator builds now (a run that plans, not --report-only, plans these batches again)."]
     table = "\n".join(lines) + "\n"
     Path(a.out).with_suffix(".md").write_text(table)
     print(table)

@@ -122,14 +122,17 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
                rec("multi_sphere_avoidance", "camp", 3, "0" * 64), rec("multi_sphere_avoidance", "chomp", 4, "1" * 64),
                rec("narrow_passage_traversal", "camp", 0, None), rec("wall_traversal", "rrt_connect", 2, "2" * 64),
                rec("wall_traversal", "a_then_h", 0, current[0], "3" * 64),
-               rec("wall_traversal", "p_then_a_then_h", 0, current[0], hashes.setup("wall_traversal", 0))]
+               rec("wall_traversal", "p_then_a_then_h", 0, current[0], hashes.setup("wall_traversal", 0)),
+               # Seed 0 matches, seed 1 does not: the method's records of the task go together.
+               rec("narrow_passage_traversal", "chomp", 0, hashes("narrow_passage_traversal", 0)),
+               rec("narrow_passage_traversal", "chomp", 1, current[1])]
     log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
     log.add([dict(r) for r in records])
     tasks = ["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"]
-    assert log.drop_stale_scenes(tasks, hashes) == 5
+    assert log.drop_stale_scenes(tasks, hashes) == 7
     # Wall traversal's CAMP, CHOMP and P->A->H hashes match the generator and stay; its RRT-Connect record, its A->H
-    # record (same obstacles, another start, goal or witness) and multi-sphere's lowest seed of each method do not,
-    # so those records go; the record with no hash cannot be checked and goes.
+    # record (same obstacles, another start, goal or witness), multi-sphere's records and narrow passage's CHOMP
+    # records (its seed 1 holds another scene) do not, so those go; the record with no hash cannot be checked and goes.
     assert sorted(log.key(t) for t in log.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "chomp", 1),
                                                       ("wall_traversal", "p_then_a_then_h", 0)]
     assert not log.done("multi_sphere_avoidance", "camp", 3) and log.done("wall_traversal", "chomp", 1)
@@ -367,6 +370,23 @@ def test_throughput_reports_each_batch_size(tmp_path):
     assert [line.split(" | ")[1] for line in md.splitlines() if line.startswith("| Wall Traversal")] == ["2"]
     other = script("throughput", "--report-only", "--out", str(tmp_path / "none"))
     assert other.returncode != 0 and "does not exist" in other.stderr
+    # A batch logged on another version of its scenes is planned again; one logged before the digest was kept is
+    # marked in a report and planned again by a run.
+    assert all(b["scenes_digest"] == tables.scenes_digest(
+        [cw.make_scene("wall_traversal", s) for s in range(b["scenes"])]) for b in batches)
+    data = json.loads(out.with_suffix(".json").read_text())
+    data["trials"][0]["scenes_digest"] = "0" * 64
+    del data["trials"][1]["scenes_digest"]
+    out.with_suffix(".json").write_text(json.dumps(data))
+    marked = script("throughput", "--report-only", "--quiet", "--out", str(out))
+    assert marked.returncode == 0, marked.stderr[-3000:]
+    rows = [line for line in out.with_suffix(".md").read_text().splitlines() if line.startswith("| Wall Traversal")]
+    assert [r.split(" | ")[0] for r in rows] == ["| Wall Traversal", "| Wall Traversal §"]
+    again = script("throughput", "--sizes", "1", "2", "--tasks", "wall_traversal", "--out", str(out), *TINY)
+    assert again.returncode == 0 and "2 batch(es) of the log were planned on other versions" in again.stderr
+    replanned = records(out.with_suffix(".json"))
+    assert [b["scenes"] for b in replanned] == [1, 2] and all("scenes_digest" in b for b in replanned)
+    assert replanned[0]["scenes_digest"] == batches[0]["scenes_digest"]
     # The batches hold the scenes of seeds 0 onwards: another first seed is another log, not a resume of this one.
     moved = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--first-seed", "3", "--out", str(out),
                    *TINY)
