@@ -37,6 +37,10 @@ _GL_HELP = (
 )
 _FLOOR = "camp_render_floor"
 _CONTEXT_FAILED = 3   # exit status of the rendering process when no OpenGL context could be made
+# A rendering process that has not finished after this (a driver that hangs making its context) is stopped and its
+# backend counts as one that cannot render: [s], and [s] more per frame.
+_PROCESS_SECONDS = 120.0
+_PROCESS_SECONDS_PER_FRAME = 1.0
 _VIEW_KEYS = ("lookat", "distance", "azimuth", "elevation")
 _SIDE_ANGLE = 60.0    # [deg] default views look this far off the line from the robot's base to the obstacles
 _ELEVATION = 25.0     # [deg] and from this far above the horizon
@@ -279,8 +283,12 @@ def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, cam
         mujoco.mj_saveModel(model, str(work / "model.mjb"), None)
         np.save(work / "qpos.npy", qpos)
         (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height}))
-        proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
-                              check=False)
+        limit = _PROCESS_SECONDS + _PROCESS_SECONDS_PER_FRAME * len(qpos)
+        try:
+            proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
+                                  check=False, timeout=limit)
+        except subprocess.TimeoutExpired:
+            raise _NoContext(f"the rendering process did not finish within {limit:g} s and was stopped") from None
         if proc.returncode == _CONTEXT_FAILED:
             raise _NoContext(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "no message")
         if proc.returncode != 0:

@@ -93,6 +93,18 @@ def test_failed_backend_says_how_to_set_mujoco_gl(tmp_path, scene, line, monkeyp
         render_frames(scene, line, tmp_path, n_frames=1, width=32, height=24)
 
 
+def test_a_rendering_process_that_hangs_is_stopped_and_its_backend_given_up(monkeypatch):
+    from camp_warp import render
+
+    monkeypatch.setattr(render, "_JOB", "import time; time.sleep(60)")     # as a driver stuck making its context
+    monkeypatch.setattr(render, "_PROCESS_SECONDS", 1.0)
+    monkeypatch.setattr(render, "_PROCESS_SECONDS_PER_FRAME", 0.5)
+    model = render.mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    view = {"lookat": [0, 0, 0], "distance": 1, "azimuth": 0, "elevation": 0}
+    with pytest.raises(render._NoContext, match="did not finish within 2 s and was stopped"):
+        render._render_elsewhere("osmesa", model, model.qpos0[None].repeat(2, 0), view, 8, 8)
+
+
 def test_trace_plot_is_a_non_blank_png(tmp_path, scene, line):
     timed = save_trajectory(tmp_path / "line.npz", line, scene.robot, scene=scene)
     for name, trajectory in [("array.png", line), ("timed.png", timed)]:
