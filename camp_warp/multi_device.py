@@ -57,13 +57,25 @@ def shards(n_scenes: int, n_devices: int) -> list[range]:
     return out
 
 
-def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, deterministic):
+def warp_settings() -> dict:
+    """This process's ``wp.config`` settings of plain values (deterministic mode, debug mode, kernel cache folder,
+    ...): what a device worker sets before its Warp starts, so that it plans as the calling process would."""
+    import enum
+
+    import warp as wp
+
+    plain = (bool, int, float, str, type(None), enum.Enum)
+    return {k: v for k, v in vars(wp.config).items()
+            if not k.startswith("_") and k != "version" and isinstance(v, plain)}
+
+
+def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, settings: dict):
     import warp as wp
 
     from camp_warp.planner import plan_batch
 
-    if deterministic is not None:
-        wp.config.deterministic = deterministic
+    for key, value in settings.items():
+        setattr(wp.config, key, value)
     try:
         return plan_batch(scenes, options, method, device=device, baseline=baseline), None
     except Exception as e:  # the error travels back as text: exceptions of other libraries may not pickle
@@ -104,7 +116,7 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
         raise CampError(SHARD_HINT)
     if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches
         options = replace(options, guide_processes=max(1, (os.cpu_count() or 1) // len(parts)))
-    deterministic = wp.config.deterministic or None
+    settings = warp_settings()
     ctx = mp.get_context("spawn")
     workers = []   # (process, receiving end) per shard
     outcomes: list = [None] * len(parts)
@@ -113,7 +125,7 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
         for k, part in enumerate(parts):
             receive, send = ctx.Pipe(duplex=False)
             proc = ctx.Process(target=_child, args=(send, names[k], [scenes[i] for i in part], options, method,
-                                                    baseline, deterministic), name=f"camp-warp {names[k]}")
+                                                    baseline, settings), name=f"camp-warp {names[k]}")
             proc.start()
             send.close()
             workers.append((proc, receive))

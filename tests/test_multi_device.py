@@ -115,3 +115,38 @@ def test_a_worker_that_dies_fails_its_own_scenes_only(robot):
     early = dataclasses.replace(good, info={"probe": _ExitInWorker("start")})
     with pytest.raises(cw.CampError, match=r"died while starting \(exit code 3\).*if __name__ == \"__main__\""):
         cw.plan_batch([good, early], SMALL, devices=["cpu", "cpu"])
+
+
+class _ReportWarpSettings:
+    """In a device worker, plan_batch is replaced by one that fails every scene with the worker's Warp settings."""
+
+    def __reduce__(self):
+        return (_report_warp_settings, ())
+
+
+def _report_warp_settings():
+    import multiprocessing
+
+    if multiprocessing.current_process().name != "MainProcess":
+        import warp as wp
+
+        import camp_warp.planner
+
+        def report(scenes, *args, **kwargs):
+            seen = f"max_unroll={wp.config.max_unroll} verify_fp={wp.config.verify_fp} quiet={wp.config.quiet}"
+            return [cw.PlanResult(False, None, 0.0, {}, seen) for _ in scenes]
+
+        camp_warp.planner.plan_batch = report
+    return _ReportWarpSettings()
+
+
+def test_device_workers_plan_with_the_warp_settings_of_the_caller(robot, monkeypatch):
+    import dataclasses
+
+    import warp as wp
+
+    monkeypatch.setattr(wp.config, "max_unroll", 7)
+    monkeypatch.setattr(wp.config, "quiet", False)
+    scene = dataclasses.replace(cw.make_scene("wall_traversal", 0, robot=robot), info={"probe": _ReportWarpSettings()})
+    out = cw.plan_batch([scene, scene], SMALL, devices=["cpu", "cpu"])
+    assert [r.failure for r in out] == ["max_unroll=7 verify_fp=False quiet=False"] * 2
