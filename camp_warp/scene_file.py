@@ -33,6 +33,12 @@ Example (TOML; JSON takes the same keys)::
     file = "bracket.stl"           # read by trimesh; must be convex (split non-convex parts)
     pos = [0.5, 0.2, 0.1]
     scale = 0.001                  # optional (mm -> m)
+
+    [witness]                      # optional (default: the start): a configuration at the task's key place, as
+    q = [...]                      #   [start]; save_scene writes it, planning does not read it
+
+    [info]                         # optional: notes on the scene (scene.info), kept as they are
+    source = "shelf survey 3"
 """
 
 from __future__ import annotations
@@ -267,7 +273,7 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     """
     path = Path(path)
     data = _read(path)
-    unknown = set(data) - {"name", "seed", "robot", "start", "goal", "obstacles"}
+    unknown = set(data) - {"name", "seed", "robot", "start", "goal", "witness", "obstacles", "info"}
     if unknown:
         raise InputError(f"scene file {path}: unknown keys {sorted(unknown)}")
     base = path.parent
@@ -288,12 +294,36 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     obstacles = tuple(_obstacle(i, o, base) for i, o in enumerate(listed))
     q_start = _configuration(robot, "start", data.get("start"), obstacles, task, seed)
     q_goal = _configuration(robot, "goal", data.get("goal"), obstacles, task, seed)
-    return Scene(task, seed, robot, obstacles, q_start, q_goal, q_start.copy(), {"file": str(path)})
+    witness = q_start.copy() if "witness" not in data else \
+        _configuration(robot, "witness", data["witness"], obstacles, task, seed)
+    info = data.get("info", {})
+    if not isinstance(info, dict):
+        raise InputError(f"scene file {path}: info must be a table of notes on the scene, got {type(info).__name__}")
+    return Scene(task, seed, robot, obstacles, q_start, q_goal, witness, {**info, "file": str(path)})
+
+
+def _plain(where: str, value):
+    """``value`` as JSON holds it (NumPy numbers and arrays as numbers and lists, tuples as lists)."""
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    elif isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        raise InputError(f"{where} is {value}, which a scene file cannot hold")
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [_plain(f"{where}[{i}]", v) for i, v in enumerate(value)]
+    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+        return {k: _plain(f"{where}[{k!r}]", v) for k, v in value.items()}
+    raise InputError(f"{where} holds a {type(value).__name__}, which a scene file cannot hold (numbers, strings, "
+                     f"lists and tables of them)")
 
 
 def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
-    """Writes a scene as JSON: the robot's joint order and velocity limits, start and goal as joint values, and
-    the obstacles (mesh obstacles are not written inline: save the mesh to a file and refer to it in a scene file).
+    """Writes a scene as JSON: the robot's joint order and velocity limits, start, goal and witness as joint values,
+    the obstacles (mesh obstacles are not written inline: save the mesh to a file and refer to it in a scene file)
+    and ``scene.info`` (numbers, strings, lists and tables of them; anything else is refused, not dropped).
 
     Args:
         mjcf: for a robot other than the default, its MJCF path as opened from the current folder (default: the
@@ -323,11 +353,16 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
     spec["arm_joints"] = list(robot.arm_joint_names)
     spec["hand_joints"] = list(robot.hand_joint_names)
     spec["velocity_limit"] = list(map(float, robot.velocity_limit))
-    for label, q in (("start", scene.q_start), ("goal", scene.q_goal)):
+    for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", scene.witness)):
         if not np.all(np.isfinite(q)):
             raise InputError(f"the scene's {label} holds a non-finite value, which a scene file cannot hold")
+    # "file" is where a loaded scene was read from; loading sets it again.
+    info = _plain("scene.info", {k: v for k, v in scene.info.items() if k != "file"})
     data: dict[str, Any] = {"name": scene.task, "seed": int(scene.seed), "robot": spec,
                             "start": {"q": list(map(float, scene.q_start))},
-                            "goal": {"q": list(map(float, scene.q_goal))}, "obstacles": obstacles}
+                            "goal": {"q": list(map(float, scene.q_goal))},
+                            "witness": {"q": list(map(float, scene.witness))}, "obstacles": obstacles}
+    if info:
+        data["info"] = info
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
     write_atomically(path, lambda f: f.write(text))

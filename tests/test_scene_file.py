@@ -1,6 +1,7 @@
 """Scenes from TOML and JSON files: obstacles, joint values, fingertip targets, and the errors on bad files."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -24,6 +25,28 @@ def test_json_round_trip_of_a_task_scene(tmp_path):
     # Same obstacles, same distances.
     np.testing.assert_allclose(cw.world_distance(back, scene.q_goal, device="cpu"),
                                cw.world_distance(scene, scene.q_goal, device="cpu"))
+    # The witness and the generator's notes come back too (tuples as lists), with the file it was read from.
+    np.testing.assert_array_equal(back.witness, scene.witness)
+    assert not np.array_equal(scene.witness, scene.q_start)
+    assert back.info == {**{k: list(v) if isinstance(v, tuple) else v for k, v in scene.info.items()},
+                         "file": str(tmp_path / "s.json")}
+    # Saved again, the loaded scene writes the same file: "file" is not a note of the scene.
+    save_scene(back, tmp_path / "again.json")
+    assert (tmp_path / "again.json").read_text() == (tmp_path / "s.json").read_text()
+
+
+def test_notes_a_scene_file_cannot_hold_are_refused_not_dropped(tmp_path):
+    scene = cached_scene("multi_sphere_avoidance", 3)
+    for info, message in (({"probe": object()}, r"scene.info\['probe'\] holds a object"),
+                          ({"depth": (0.1, float("nan"))}, r"scene.info\['depth'\]\[1\] is nan"),
+                          ({3: "x"}, r"scene.info holds a dict")):
+        with pytest.raises(cw.InputError, match=message):
+            save_scene(dataclasses.replace(scene, info=info), tmp_path / "s.json")
+        assert not (tmp_path / "s.json").exists()
+    (tmp_path / "bad.json").write_text(json.dumps({"start": {"q": scene.q_start.tolist()},
+                                                   "goal": {"q": scene.q_goal.tolist()}, "info": [1]}))
+    with pytest.raises(cw.InputError, match="info must be a table of notes on the scene, got list"):
+        load_scene(tmp_path / "bad.json")
 
 
 def test_fingertip_targets_and_a_mesh(tmp_path):
