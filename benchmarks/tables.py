@@ -527,8 +527,36 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
     if timed[0]:
         notes = [*notes, f"‡ P.T. includes the simplification of the searches' paths in {timed[0]} of the "
                          f"{timed[1]} trials of these cells, planned before it was left out (the paper's definition)."]
+    shown = [t for task in args.tasks for name in args.methods for t in log.cell(task, name, seeds)]
+    notes = [*notes, *provenance_notes(shown, log.config)]
     lines += [""] + [f"- {n}" for n in notes]
     return "\n".join(lines) + "\n"
+
+
+def provenance_notes(trials: list[dict], config: dict) -> list[str]:
+    """What the table's header does not say of its trials: which versions of the planner's code planned them, and
+    how many were planned in calls of another number of scenes than the header names (a resumed run plans what is
+    left of a batch; ``--reuse`` and ``--host-rows`` take trials from other logs)."""
+    from collections import Counter
+
+    if not trials:
+        return []
+    codes = Counter(t.get("code", "no hash recorded") for t in trials)
+    if set(codes) == {"no hash recorded"}:
+        out = ["The log records no version of the planner's code for its trials (logged before code hashes were "
+               "kept)."]
+    elif len(codes) == 1:
+        out = [f"Every trial shown was planned by the same version of the planner's code ({next(iter(codes))})."]
+    else:
+        out = [f"The trials shown were planned by {len(codes)} versions of the planner's code (code hash: trials): "
+               + ", ".join(f"{c}: {n}" for c, n in sorted(codes.items(), key=lambda kv: (-kv[1], kv[0]))) + "."]
+    other = Counter(t["batch_size"] for t in trials
+                    if t.get("batch_size") is not None and t["batch_size"] != batch_size(config, t["method"]))
+    if other:
+        out.append(f"{sum(other.values())} of the {len(trials)} trials shown were planned in calls of another number "
+                   f"of scenes than the header names (scenes per call: trials): "
+                   + ", ".join(f"{k}: {n}" for k, n in sorted(other.items())) + ".")
+    return out
 
 
 def bar_plot(path: Path, title: str, args, log: TrialLog, paper: dict) -> None:

@@ -98,6 +98,7 @@ def main(argv=None) -> str:
             print(f"{len(stale)} batch(es) of the log were planned on other versions of their scenes (or before "
                   f"their digest was kept): planning them again", file=sys.stderr)
             log.drop(stale)
+    code = tables.code_hash()
     todo = [] if a.report_only else \
         [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
     total = len(a.tasks) * len(a.sizes) * len(counts)
@@ -121,7 +122,7 @@ def main(argv=None) -> str:
             log.add([{"task": task, "method": key(k), "seed": n, "scenes": n, "devices": k, "wall": wall,
                       "planning_time": pt, "successes": sum(r.success for r in results),
                       "stage_times": {k: float(v) for k, v in results[0].stage_times.items()},
-                      "launches": dict(results[0].launches), "card": card,
+                      "launches": dict(results[0].launches), "card": card, "code": code,
                       "scenes_digest": tables.scenes_digest(scenes)}])
             bar.update()
     stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
@@ -163,6 +164,8 @@ def main(argv=None) -> str:
     if timed:
         lines += ["", f"‡ Planned before path simplification was left out of P.T. (the paper's definition): this "
                       f"P.T. includes the arm guides' simplification."]
+    shown = [t for t in log.trials if t["task"] in a.tasks and t["seed"] in a.sizes and t["method"] in map(key, counts)]
+    lines += [""] + [f"- {n}" for n in tables.provenance_notes(shown, config)]
     if unchecked:
         lines += ["", "§ Logged before the batches kept their scenes' digest: not checked against the scenes the "
                       "generator builds now (a run that plans, not --report-only, plans these batches again)."]

@@ -61,6 +61,7 @@ def test_table1_runs_and_prints_the_paper_beside_ours(table1):
     for r, m in zip(rows, ("a_then_h", "p_then_a_then_h", "camp")):
         mine = [t for t in trials if t["method"] == m]
         assert r.split(" | ")[3] == f"{100 * np.mean([t['success'] for t in mine]):.1f}"
+    assert f"- Every trial shown was planned by the same version of the planner's code ({tables.code_hash()})." in md
     img = Image.open(out.with_suffix(".png"))
     assert img.size[0] > 200 and img.size[1] > 200
     assert len(set(np.asarray(img.convert("L")).ravel().tolist())) > 10   # not blank
@@ -355,6 +356,8 @@ def test_throughput_reports_each_batch_size(tmp_path):
     md = out.with_suffix(".md").read_text()
     row = next(line for line in md.splitlines() if line.startswith("| Wall Traversal | 2 | 1 |"))
     assert row.split(" | ")[5] == f"{2 / batches[1]['planning_time']:.3f}"      # plans per second
+    assert all(b["code"] == tables.code_hash() for b in batches)
+    assert f"- Every trial shown was planned by the same version of the planner's code ({tables.code_hash()})." in md
     # --report-only: the table of a log from another machine, with its device, planning nothing.
     data = json.loads(out.with_suffix(".json").read_text())
     data["config"]["device"] = "cuda:0 (NVIDIA H200)"
@@ -431,6 +434,30 @@ def test_code_hash_names_the_source_files_and_their_text(tmp_path):
     assert second != first
     (tmp_path / "pkg" / "sub" / "b.py").rename(tmp_path / "pkg" / "b.py")   # the same text under another path
     assert tables.code_hash(tmp_path / "pkg") not in (first, second)
+
+
+def test_provenance_notes_name_code_versions_and_other_batch_sizes():
+    config = {"batch_size": 20, "method_batch_size": {"rrt_connect": 1}}
+
+    def trial(method, code, size):
+        out = {"method": method, "batch_size": size}
+        if code is not None:
+            out["code"] = code
+        return out
+
+    assert tables.provenance_notes([], config) == []
+    same = [trial("camp", "aaa", 20), trial("rrt_connect", "aaa", 1)]
+    assert tables.provenance_notes(same, config) == [
+        "Every trial shown was planned by the same version of the planner's code (aaa)."]
+    assert tables.provenance_notes([trial("camp", None, 20)], config) == [
+        "The log records no version of the planner's code for its trials (logged before code hashes were kept)."]
+    mixed = [trial("camp", "bbb", 20), trial("camp", "aaa", 7), trial("camp", "bbb", 7), trial("chomp", None, 20),
+             trial("rrt_connect", "bbb", 20)]
+    assert tables.provenance_notes(mixed, config) == [
+        "The trials shown were planned by 3 versions of the planner's code (code hash: trials): bbb: 3, aaa: 1, "
+        "no hash recorded: 1.",
+        "3 of the 5 trials shown were planned in calls of another number of scenes than the header names (scenes "
+        "per call: trials): 7: 2, 20: 1."]
 
 
 def test_summary_takes_the_pt_spread_over_batches_when_groups_share_one():
