@@ -87,11 +87,20 @@ def main():
         if len(set(changes.values())) > 1:
             raise SystemExit("the logs were planned with different PlanOptions changes: "
                              + "; ".join(f"{p}: {c}" for p, c in changes.items()))
-        unique = {}                            # a trial that --reuse copied into several logs counts once
+        # A trial that --reuse copied into several logs counts once; a scene planned again in another log (another
+        # record) counts with the trial of the first log given, and the run says how many were set aside.
+        unique, copies, replanned = {}, 0, 0
         for t in trials:
-            unique.setdefault((t["task"], t["seed"]), t)
-        if len(unique) < len(trials):
-            print(f"{len(trials) - len(unique)} trials held by more than one log counted once", file=sys.stderr)
+            first = unique.setdefault((t["task"], t["seed"]), t)
+            if first is not t:
+                same = json.dumps(first, sort_keys=True) == json.dumps(t, sort_keys=True)
+                copies += same
+                replanned += not same
+        if copies:
+            print(f"{copies} trials held by more than one log (copies) counted once", file=sys.stderr)
+        if replanned:
+            print(f"{replanned} scenes were planned in more than one log: each counts with its trial in the first log "
+                  f"given, the later logs' trials of it are not counted", file=sys.stderr)
         trials = list(unique.values())
         if left_out:
             print(f"{left_out} trials planned on other versions of their scenes left out", file=sys.stderr)

@@ -273,6 +273,16 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
                    "--out", str(tmp_path / "twice"))
     assert twice.returncode == 0 and "counted once" in twice.stderr, twice.stderr[-3000:]
     assert (tmp_path / "twice.md").read_text().splitlines()[2:] == (tmp_path / "ct.md").read_text().splitlines()[2:]
+    # A scene planned again in another log: the first log's trial counts, and the run says so.
+    data = json.loads(out.with_suffix(".json").read_text())
+    for t in data["trials"]:
+        t["planning_time"] += 100.0
+    (tmp_path / "again.json").write_text(json.dumps(data))
+    again = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), str(tmp_path / "again.json"),
+                   "--out", str(tmp_path / "again"))
+    assert again.returncode == 0 and "2 scenes were planned in more than one log" in again.stderr
+    assert "copies" not in again.stderr
+    assert (tmp_path / "again.md").read_text().splitlines()[2:] == (tmp_path / "ct.md").read_text().splitlines()[2:]
     data = json.loads(out.with_suffix(".json").read_text())
     for t in data["trials"]:
         t["scene"] = "0" * 64                                # as if planned on another version of the scenes
