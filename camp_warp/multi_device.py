@@ -65,8 +65,15 @@ def warp_settings() -> dict:
     import warp as wp
 
     plain = (bool, int, float, str, type(None), enum.Enum)
-    return {k: v for k, v in vars(wp.config).items()
-            if not k.startswith("_") and k != "version" and isinstance(v, plain)}
+    out = {k: os.fspath(v) if isinstance(v, os.PathLike) else v for k, v in vars(wp.config).items()
+           if not k.startswith("_") and k != "version"}
+    out = {k: v for k, v in out.items() if isinstance(v, plain)}
+    # Once Warp has started it holds the resolved kernel cache folder, which ends in its version; set before the
+    # worker's Warp starts, the folder is taken as the base and the version added again: pass the base.
+    folder = out.get("kernel_cache_dir")
+    if folder and os.path.basename(os.path.normpath(folder)) == wp.config.version:
+        out["kernel_cache_dir"] = os.path.dirname(os.path.normpath(folder))
+    return out
 
 
 def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, settings: dict):

@@ -24,7 +24,7 @@ from camp_warp.guides import layer_paths, plan_guides, scene_key, simplification
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble, shortcut_hands
 from camp_warp.io import check_q, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
-from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
+from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions, check_basis
 from camp_warp.validation import validate_batch
 from camp_warp.vmp import encode, make_basis, resample
 
@@ -204,6 +204,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         checks.settings("baseline", baseline, BaselineOptions)
     if method not in METHODS:
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
+    if method == "camp":
+        check_basis(options)
     if devices is not None:
         if device is not None:
             raise PlanInputError("give device or devices, not both")

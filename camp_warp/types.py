@@ -280,16 +280,22 @@ class PlanOptions:
             raise InputError(f"PlanOptions.fine_candidates ({self.fine_candidates}) is the number of the "
                              f"max_candidates ({self.max_candidates}) per scene kept for the fine stage, so it "
                              f"cannot exceed it")
-        # A VMP basis function vanishes at both ends, so the T - 2 interior waypoints are all a weight can move.
-        for name in ("arm_basis", "hand_basis"):
-            if self.representation == "vmp" and getattr(self, name) > self.n_waypoints - 2:
-                raise InputError(f"PlanOptions.{name} ({getattr(self, name)}) is more basis functions than the "
-                                 f"{self.n_waypoints - 2} interior waypoints of n_waypoints={self.n_waypoints} can "
-                                 f"tell apart: lower it or raise n_waypoints")
         # The exact check that ends a plan measures distances up to ValidationOptions' margin.
         if self.clearance >= ValidationOptions.margin:
             raise InputError(f"PlanOptions.clearance must be below the exact check's margin "
                              f"({ValidationOptions.margin} m), got {self.clearance}")
+
+
+def check_basis(options: "PlanOptions") -> None:
+    """CAMP's VMP basis fits the interior waypoints: a basis function vanishes at both ends, so the T - 2 interior
+    waypoints are all a weight can move. (The baselines fit no basis, so PlanOptions itself accepts any sizes.)"""
+    if options.representation != "vmp":
+        return
+    for name in ("arm_basis", "hand_basis"):
+        if getattr(options, name) > options.n_waypoints - 2:
+            raise InputError(f"PlanOptions.{name} ({getattr(options, name)}) is more basis functions than the "
+                             f"{options.n_waypoints - 2} interior waypoints of n_waypoints={options.n_waypoints} can "
+                             f"tell apart: lower it or raise n_waypoints")
 
 
 @dataclass(eq=False)   # holds arrays: == is identity (compare fields, e.g. the trajectories, to compare results)

@@ -133,7 +133,10 @@ def _report_warp_settings():
         import camp_warp.planner
 
         def report(scenes, *args, **kwargs):
-            seen = f"max_unroll={wp.config.max_unroll} verify_fp={wp.config.verify_fp} quiet={wp.config.quiet}"
+            from camp_warp.device import init_warp
+
+            init_warp()
+            seen = f"max_unroll={wp.config.max_unroll} quiet={wp.config.quiet} cache={wp.config.kernel_cache_dir}"
             return [cw.PlanResult(False, None, 0.0, {}, seen) for _ in scenes]
 
         camp_warp.planner.plan_batch = report
@@ -149,4 +152,5 @@ def test_device_workers_plan_with_the_warp_settings_of_the_caller(robot, monkeyp
     monkeypatch.setattr(wp.config, "quiet", False)
     scene = dataclasses.replace(cw.make_scene("wall_traversal", 0, robot=robot), info={"probe": _ReportWarpSettings()})
     out = cw.plan_batch([scene, scene], SMALL, devices=["cpu", "cpu"])
-    assert [r.failure for r in out] == ["max_unroll=7 verify_fp=False quiet=False"] * 2
+    # The kernel cache too: a worker compiles nothing that the caller already has.
+    assert [r.failure for r in out] == [f"max_unroll=7 quiet=False cache={wp.config.kernel_cache_dir}"] * 2

@@ -451,8 +451,6 @@ def test_bad_plan_inputs(robot):
     ({"optimization": "fine"}, r"optimization must be one of"),
     ({"clearance": 0.05}, r"clearance must be below the exact check's margin"),
     ({"fine_candidates": 9}, r"fine_candidates \(9\) .*max_candidates \(8\) .*cannot exceed it"),
-    ({"n_waypoints": 20}, r"arm_basis \(30\) is more basis functions than the 18 interior waypoints"),
-    ({"n_waypoints": 20, "arm_basis": 10}, r"hand_basis \(20\) is more basis functions than the 18 interior"),
 ])
 def test_plan_options_reject_values_they_cannot_plan_with(change, message):
     with pytest.raises(cw.InputError, match=message):
@@ -461,10 +459,26 @@ def test_plan_options_reject_values_they_cannot_plan_with(change, message):
         dataclasses.replace(SMALL, **change)
 
 
+@pytest.mark.parametrize("change, message", [
+    ({"n_waypoints": 20}, r"arm_basis \(30\) is more basis functions than the 18 interior waypoints"),
+    ({"n_waypoints": 20, "arm_basis": 10}, r"hand_basis \(20\) is more basis functions than the 18 interior"),
+])
+def test_camp_refuses_a_basis_wider_than_the_interior_waypoints(change, message):
+    # PlanOptions takes them (the baselines fit no basis); CAMP refuses them before planning anything.
+    options = dataclasses.replace(SMALL, **change)
+    with pytest.raises(cw.InputError, match=message):
+        cw.plan_batch([cached_scene("wall_traversal", 0)], options, device="cpu")
+    with pytest.raises(cw.InputError, match=message):
+        cw.plan_batch([cached_scene("wall_traversal", 0)], options, devices=["cpu", "cpu"])
+
+
 def test_few_waypoints_are_fine_where_no_basis_is_fitted_to_them():
     # The joint-space representation has one weight per interior waypoint; a basis as wide as they are fits.
-    assert cw.PlanOptions(n_waypoints=20, representation="joint").n_waypoints == 20
-    assert cw.PlanOptions(n_waypoints=22, arm_basis=20, hand_basis=20).n_waypoints == 22
+    from camp_warp.types import check_basis
+
+    for options in (cw.PlanOptions(n_waypoints=20, representation="joint"),
+                    cw.PlanOptions(n_waypoints=22, arm_basis=20, hand_basis=20)):
+        assert check_basis(options) is None
 
 
 @pytest.mark.parametrize("call, message", [
