@@ -77,7 +77,7 @@ def main():
     out.parent.mkdir(parents=True, exist_ok=True)
     if a.from_log:
         trials, hashes, left_out, changes = [], tables.SceneHashes(cw.load_robot()), 0, {}
-        for path in a.from_log:                # each log checked on its own: their lowest seeds may differ
+        for path in a.from_log:                # each log checked on its own: a stale cell leaves that log only
             data = json.loads(Path(path).read_text())
             changes[path] = ", ".join(data.get("config", {}).get("set", [])) or "none"
             mine = [t for t in data["trials"] if t["method"] == "camp"]

@@ -185,15 +185,21 @@ def scenes_digest(scenes) -> str:
 
 class SceneHashes:
     """``Scene.obstacle_hash()`` (calling it) and ``setup_hash`` (``setup``) of the scenes ``make_scene`` builds now,
-    built once per (task, seed)."""
+    and the scenes themselves (``scene``, which a run then plans): each built once per (task, seed)."""
 
     def __init__(self, robot):
         self.robot = robot
+        self._scenes: dict[tuple[str, int], object] = {}
         self._hashes: dict[tuple[str, int], tuple[str, str]] = {}
+
+    def scene(self, task: str, seed: int):
+        if (task, seed) not in self._scenes:
+            self._scenes[(task, seed)] = cw.make_scene(task, seed, robot=self.robot)
+        return self._scenes[(task, seed)]
 
     def _both(self, task: str, seed: int) -> tuple[str, str]:
         if (task, seed) not in self._hashes:
-            scene = cw.make_scene(task, seed, robot=self.robot)
+            scene = self.scene(task, seed)
             self._hashes[(task, seed)] = scene.obstacle_hash(), setup_hash(scene)
         return self._hashes[(task, seed)]
 
@@ -204,21 +210,23 @@ class SceneHashes:
         return self._both(task, seed)[1]
 
 
-def stale_records(records: list[dict], tasks, hashes: SceneHashes) -> list[dict]:
+def stale_records(records: list[dict], tasks, hashes: SceneHashes, seeds=None) -> list[dict]:
     """The records of ``tasks`` planned on scenes other than those ``make_scene`` builds now.
 
     Every record keeps its scene's ``obstacle_hash`` under "scene", and newer ones its ``setup_hash`` under "setup"
-    (compared where present). Every seed's scene is built again and compared (a generator that rejects and redraws
-    can move some seeds and keep others); one mismatch makes all of that method's records of the task stale, since
-    a method's trials are planned, or taken from another log, together. Records with no hash (logged before hashes
-    were kept) cannot be checked and count as stale too.
+    (compared where present). The scene of every seed (of ``seeds`` where given: the table's) is built again and
+    compared, since a generator that rejects and redraws can move some seeds and keep others; one mismatch makes
+    all of that method's records of the task stale, since a method's trials are planned, or taken from another log,
+    together. Records with no hash (logged before hashes were kept) cannot be checked and count as stale too.
     """
+    checked = None if seeds is None else set(seeds)
     stale = [t for t in records if t["task"] in tasks and "scene" not in t]
     for task in tasks:
         for method in sorted({t["method"] for t in records if t["task"] == task}):
             mine = [t for t in records if t["task"] == task and t["method"] == method and "scene" in t]
             if any(t["scene"] != hashes(task, t["seed"])
-                   or ("setup" in t and t["setup"] != hashes.setup(task, t["seed"])) for t in mine):
+                   or ("setup" in t and t["setup"] != hashes.setup(task, t["seed"]))
+                   for t in mine if checked is None or t["seed"] in checked):
                 stale += mine
     return stale
 
@@ -337,10 +345,10 @@ class TrialLog:
         self._keys = {self.key(t) for t in self.trials}
         self.add([])
 
-    def drop_stale_scenes(self, tasks, hashes: SceneHashes) -> int:
+    def drop_stale_scenes(self, tasks, hashes: SceneHashes, seeds=None) -> int:
         """Drops the records of ``tasks`` planned on scenes other than those ``make_scene`` builds now (see
         ``stale_records``); returns how many."""
-        stale = stale_records(self.trials, tasks, hashes)
+        stale = stale_records(self.trials, tasks, hashes, seeds)
         if stale:
             self.drop(stale)
         return len(stale)
@@ -366,11 +374,13 @@ def _record(task, method, scene, result, batch_time, batch_size, card, code) -> 
     }
 
 
-def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptions, card: str) -> None:
-    """Plans every trial of the run that the log does not hold yet, batch by batch, with a progress bar."""
+def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptions, card: str,
+        hashes: SceneHashes | None = None) -> None:
+    """Plans every trial of the run that the log does not hold yet, batch by batch, with a progress bar; the
+    scenes come from ``hashes`` where given (those its checks built already)."""
     from tqdm import tqdm
 
-    robot = cw.load_robot()
+    hashes = hashes or SceneHashes(cw.load_robot())
     seeds = range(args.first_seed, args.first_seed + args.trials)
     todo = [(t, m, s) for t in args.tasks for m in args.methods for s in seeds if not log.done(t, m, s)]
     total = len(args.tasks) * len(args.methods) * args.trials
@@ -392,7 +402,7 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
             for i in range(0, len(cell_seeds), size):
                 chunk = cell_seeds[i: i + size]
                 bar.set_postfix_str(f"{task} {name} seeds {chunk[0]}-{chunk[-1]}")
-                scenes = [cw.make_scene(task, s, robot=robot) for s in chunk]
+                scenes = [hashes.scene(task, s) for s in chunk]
                 opts = replace(options, **dict(m.overrides))
                 t0 = time.perf_counter()
                 results = cw.plan_batch(scenes, opts, method=m.method, device=args.device, baseline=baseline)
@@ -619,14 +629,14 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     hashes = SceneHashes(cw.load_robot())
     left_out: Counter[tuple[str, str]] = Counter()
     if args.report_only:                       # leaves the log as it is: stale trials only stay out of the table
-        stale = stale_records(log.trials, args.tasks, hashes)
+        stale = stale_records(log.trials, args.tasks, hashes, seeds)
         left_out.update((t["task"], t["method"]) for t in stale)
         ids = {id(t) for t in stale}
         log.trials = [t for t in log.trials if id(t) not in ids]
         if stale:
             print(f"{len(stale)} logged trials were planned on other versions of their scenes: left out",
                   file=sys.stderr)
-    elif stale := log.drop_stale_scenes(args.tasks, hashes):
+    elif stale := log.drop_stale_scenes(args.tasks, hashes, seeds):
         print(f"{stale} logged trials were planned on other versions of their scenes: planning them again",
               file=sys.stderr)
     for path in args.reuse:
@@ -636,7 +646,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
         n = log.borrow(path, itertools.product(args.tasks, args.methods), seeds, hashes)
         print(f"took {n} trials from {path}", file=sys.stderr)
     if not args.report_only:
-        run(args, log, options, baseline, card)
+        run(args, log, options, baseline, card, hashes)
     else:
         notes = [f"Written from the log as it stands (--report-only): a cell with fewer than {args.trials} trials is "
                  f"incomplete; 'stale' marks trials planned on other versions of their scenes, left out.", *notes]

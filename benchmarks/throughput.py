@@ -42,6 +42,9 @@ def main(argv=None) -> str:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
     p.add_argument("--out", default=str(tables.RESULTS / "throughput"), help="writes OUT.json and OUT.md")
     p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
+    p.add_argument("--check-scenes", action="store_true",
+                   help="build the scenes of every logged batch and plan again those whose scenes changed (by "
+                        "default only batches of the tasks this run plans are checked, with the scenes it builds)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--report-only", action="store_true",
                    help="plan nothing: write the table of the batches OUT.json holds, with its settings (--device, "
@@ -90,17 +93,28 @@ def main(argv=None) -> str:
         have += [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed + len(have), a.first_seed + n)]
         return have[:n]
 
+    def left_to_plan():
+        return [] if a.report_only else \
+            [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
+
     if not a.report_only:
-        # A batch planned on other versions of its scenes (or logged before the digest was kept) is planned again.
-        stale = [t for t in log.trials if t["task"] in a.tasks and t["scenes"] in a.sizes
-                 and t.get("scenes_digest") != tables.scenes_digest(scenes_of(t["task"], t["scenes"]))]
-        if stale:
-            print(f"{len(stale)} batch(es) of the log were planned on other versions of their scenes (or before "
-                  f"their digest was kept): planning them again", file=sys.stderr)
-            log.drop(stale)
+        # A batch logged before the digest was kept is planned again. One whose digest differs from the scenes the
+        # generator builds now is planned again too: checked where the run builds those scenes anyway (a task it
+        # plans a batch of that size or larger of), or everywhere with --check-scenes (which builds them all).
+        mine = [t for t in log.trials if t["task"] in a.tasks and t["scenes"] in a.sizes
+                and t["method"] in {key(k) for k in counts}]
+        missing = [t for t in mine if "scenes_digest" not in t]
+        again = [(t, n) for t, n, _ in left_to_plan()] + [(t["task"], t["scenes"]) for t in missing]
+        largest = {task: max([n for t, n in again if t == task], default=0) for task in a.tasks}
+        differ = [t for t in mine if "scenes_digest" in t
+                  and (a.check_scenes or t["scenes"] <= largest[t["task"]])
+                  and t["scenes_digest"] != tables.scenes_digest(scenes_of(t["task"], t["scenes"]))]
+        if missing or differ:
+            print(f"{len(differ)} batch(es) of the log were planned on other versions of their scenes and "
+                  f"{len(missing)} logged before their digest was kept: planning them again", file=sys.stderr)
+            log.drop(missing + differ)
     code = tables.code_hash()
-    todo = [] if a.report_only else \
-        [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
+    todo = left_to_plan()
     total = len(a.tasks) * len(a.sizes) * len(counts)
     if todo:
         for device in pool[:max(counts)] if a.devices else [a.device]:

@@ -130,6 +130,10 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
     log = tables.TrialLog(tmp_path / "log.json", {"script": "t"})
     log.add([dict(r) for r in records])
     tasks = ["wall_traversal", "multi_sphere_avoidance", "narrow_passage_traversal"]
+    # Only the table's seeds are built and compared: narrow passage's seed 1 lies outside seeds 0-0.
+    narrow = [r for r in records if r["task"] == "narrow_passage_traversal"]
+    assert tables.stale_records(narrow, tasks, hashes, seeds=[0]) == [narrow[0]]      # the one without a hash
+    assert tables.stale_records(narrow, tasks, hashes) == narrow
     assert log.drop_stale_scenes(tasks, hashes) == 7
     # Wall traversal's CAMP, CHOMP and P->A->H hashes match the generator and stay; its RRT-Connect record, its A->H
     # record (same obstacles, another start, goal or witness), multi-sphere's records and narrow passage's CHOMP
@@ -396,10 +400,26 @@ def test_throughput_reports_each_batch_size(tmp_path):
     rows = [line for line in out.with_suffix(".md").read_text().splitlines() if line.startswith("| Wall Traversal")]
     assert [r.split(" | ")[0] for r in rows] == ["| Wall Traversal", "| Wall Traversal §"]
     again = script("throughput", "--sizes", "1", "2", "--tasks", "wall_traversal", "--out", str(out), *TINY)
-    assert again.returncode == 0 and "2 batch(es) of the log were planned on other versions" in again.stderr
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "1 batch(es) of the log were planned on other versions of their scenes and 1 logged before" in again.stderr
     replanned = records(out.with_suffix(".json"))
     assert [b["scenes"] for b in replanned] == [1, 2] and all("scenes_digest" in b for b in replanned)
     assert replanned[0]["scenes_digest"] == batches[0]["scenes_digest"]
+    # Where the run plans nothing of a task, its batches are checked only with --check-scenes; batches of another
+    # device count than the run's are left as they are.
+    data = json.loads(out.with_suffix(".json").read_text())
+    data["trials"][0]["scenes_digest"] = "0" * 64
+    data["trials"].append(dict(data["trials"][1], method="camp@2", devices=2, scenes_digest="1" * 64))
+    out.with_suffix(".json").write_text(json.dumps(data))
+    kept = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--out", str(out), *TINY)
+    assert kept.returncode == 0 and "planning them again" not in kept.stderr, kept.stderr[-3000:]
+    assert records(out.with_suffix(".json")) == data["trials"]
+    checked = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--check-scenes", "--out", str(out),
+                     *TINY)
+    assert checked.returncode == 0 and "1 batch(es) of the log were planned on other versions" in checked.stderr
+    after = records(out.with_suffix(".json"))
+    assert after[:2] == data["trials"][1:] and after[2]["scenes"] == 1
+    assert after[2]["scenes_digest"] == batches[0]["scenes_digest"]
     # The batches hold the scenes of seeds 0 onwards: another first seed is another log, not a resume of this one.
     moved = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--first-seed", "3", "--out", str(out),
                    *TINY)
