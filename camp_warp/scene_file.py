@@ -37,12 +37,13 @@ Example (TOML; JSON takes the same keys)::
     [witness]                      # optional (default: the start): a configuration at the task's key place, as
     q = [...]                      #   [start]; save_scene writes it, planning does not read it
 
-    [info]                         # optional: notes on the scene (scene.info), kept as they are
-    source = "shelf survey 3"
+    [info]                         # optional: notes on the scene (scene.info), kept as they are; "file" is
+    source = "shelf survey 3"      #   set on loading to the file's path
 """
 
 from __future__ import annotations
 
+import datetime
 import json
 import os
 from pathlib import Path
@@ -299,6 +300,9 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     info = data.get("info", {})
     if not isinstance(info, dict):
         raise InputError(f"scene file {path}: info must be a table of notes on the scene, got {type(info).__name__}")
+    if "file" in info:
+        raise InputError(f"scene file {path}: info.file is where a loaded scene was read from, set on loading; give "
+                         f"the note another name")
     return Scene(task, seed, robot, obstacles, q_start, q_goal, witness, {**info, "file": str(path)})
 
 
@@ -308,13 +312,19 @@ def _plain(where: str, value):
         value = value.tolist()
     elif isinstance(value, np.generic):
         value = value.item()
+    elif isinstance(value, (datetime.date, datetime.time)):   # TOML dates and times: JSON keeps their text
+        return value.isoformat()
     if isinstance(value, float) and not np.isfinite(value):
         raise InputError(f"{where} is {value}, which a scene file cannot hold")
     if value is None or isinstance(value, (bool, int, float, str)):
         return value
     if isinstance(value, (list, tuple)):
         return [_plain(f"{where}[{i}]", v) for i, v in enumerate(value)]
-    if isinstance(value, dict) and all(isinstance(k, str) for k in value):
+    if isinstance(value, dict):
+        for k in value:
+            if not isinstance(k, str):
+                raise InputError(f"{where} has the key {k!r} ({type(k).__name__}): a scene file's table keys are "
+                                 f"strings")
         return {k: _plain(f"{where}[{k!r}]", v) for k, v in value.items()}
     raise InputError(f"{where} holds a {type(value).__name__}, which a scene file cannot hold (numbers, strings, "
                      f"lists and tables of them)")
@@ -353,15 +363,19 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
     spec["arm_joints"] = list(robot.arm_joint_names)
     spec["hand_joints"] = list(robot.hand_joint_names)
     spec["velocity_limit"] = list(map(float, robot.velocity_limit))
-    for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", scene.witness)):
-        if not np.all(np.isfinite(q)):
+    # The witness is written where it is not the start, which a file without [witness] gives.
+    witness = None if scene.witness is None or np.array_equal(scene.witness, scene.q_start) else scene.witness
+    for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", witness)):
+        if q is not None and not np.all(np.isfinite(q)):
             raise InputError(f"the scene's {label} holds a non-finite value, which a scene file cannot hold")
     # "file" is where a loaded scene was read from; loading sets it again.
     info = _plain("scene.info", {k: v for k, v in scene.info.items() if k != "file"})
     data: dict[str, Any] = {"name": scene.task, "seed": int(scene.seed), "robot": spec,
                             "start": {"q": list(map(float, scene.q_start))},
-                            "goal": {"q": list(map(float, scene.q_goal))},
-                            "witness": {"q": list(map(float, scene.witness))}, "obstacles": obstacles}
+                            "goal": {"q": list(map(float, scene.q_goal))}}
+    if witness is not None:
+        data["witness"] = {"q": list(map(float, witness))}
+    data["obstacles"] = obstacles
     if info:
         data["info"] = info
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"

@@ -39,7 +39,8 @@ def test_notes_a_scene_file_cannot_hold_are_refused_not_dropped(tmp_path):
     scene = cached_scene("multi_sphere_avoidance", 3)
     for info, message in (({"probe": object()}, r"scene.info\['probe'\] holds a object"),
                           ({"depth": (0.1, float("nan"))}, r"scene.info\['depth'\]\[1\] is nan"),
-                          ({3: "x"}, r"scene.info holds a dict")):
+                          ({"tags": {3: "x"}}, r"scene.info\['tags'\] has the key 3 \(int\): a scene file's table "
+                                                r"keys are strings")):
         with pytest.raises(cw.InputError, match=message):
             save_scene(dataclasses.replace(scene, info=info), tmp_path / "s.json")
         assert not (tmp_path / "s.json").exists()
@@ -47,6 +48,33 @@ def test_notes_a_scene_file_cannot_hold_are_refused_not_dropped(tmp_path):
                                                    "goal": {"q": scene.q_goal.tolist()}, "info": [1]}))
     with pytest.raises(cw.InputError, match="info must be a table of notes on the scene, got list"):
         load_scene(tmp_path / "bad.json")
+    (tmp_path / "file.json").write_text(json.dumps({"start": {"q": scene.q_start.tolist()},
+                                                    "goal": {"q": scene.q_goal.tolist()}, "info": {"file": "x"}}))
+    with pytest.raises(cw.InputError, match="info.file is where a loaded scene was read from"):
+        load_scene(tmp_path / "file.json")
+
+
+def test_toml_notes_and_a_scene_without_its_own_witness_save_back(tmp_path):
+    scene = cached_scene("multi_sphere_avoidance", 3)
+    (tmp_path / "s.toml").write_text(f"""
+[start]
+q = {scene.q_start.tolist()}
+[goal]
+q = {scene.q_goal.tolist()}
+[info]
+surveyed = 2026-03-01
+by = {{ team = "cell 3", shift = 2 }}
+""")
+    loaded = load_scene(tmp_path / "s.toml")
+    np.testing.assert_array_equal(loaded.witness, loaded.q_start)       # no [witness]: the start
+    save_scene(loaded, tmp_path / "s.json")
+    written = json.loads((tmp_path / "s.json").read_text())
+    assert "witness" not in written                                      # nothing an older reader would refuse
+    assert written["info"] == {"surveyed": "2026-03-01", "by": {"team": "cell 3", "shift": 2}}
+    back = load_scene(tmp_path / "s.json")
+    np.testing.assert_array_equal(back.witness, back.q_start)
+    save_scene(dataclasses.replace(scene, witness=None), tmp_path / "none.json")
+    assert "witness" not in json.loads((tmp_path / "none.json").read_text())
 
 
 def test_fingertip_targets_and_a_mesh(tmp_path):
