@@ -545,8 +545,9 @@ def markdown(title: str, args, log: TrialLog, paper: dict, card: str, notes: lis
 
 def provenance_notes(trials: list[dict], config: dict) -> list[str]:
     """What the table's header does not say of its trials: which versions of the planner's code planned them, and
-    how many were planned in calls of another number of scenes than the header names (a resumed run plans what is
-    left of a batch; ``--reuse`` and ``--host-rows`` take trials from other logs)."""
+    how many were planned in calls of another number of scenes than the header names (a cell's last call where its
+    trials do not fill it; a resumed run plans what is left of a batch; ``--reuse`` and ``--host-rows`` take trials
+    from other logs)."""
     from collections import Counter
 
     if not trials:
@@ -564,7 +565,8 @@ def provenance_notes(trials: list[dict], config: dict) -> list[str]:
                     if t.get("batch_size") is not None and t["batch_size"] != batch_size(config, t["method"]))
     if other:
         out.append(f"{sum(other.values())} of the {len(trials)} trials shown were planned in calls of another number "
-                   f"of scenes than the header names (scenes per call: trials): "
+                   f"of scenes than the header names (a cell's last call where its trials do not fill one, a resumed "
+                   f"run, or trials of another log; scenes per call: trials): "
                    + ", ".join(f"{k}: {n}" for k, n in sorted(other.items())) + ".")
     return out
 

@@ -38,7 +38,7 @@ _GL_HELP = (
 _FLOOR = "camp_render_floor"
 _CONTEXT_FAILED = 3   # exit status of the rendering process when no OpenGL context could be made
 # A rendering process that has not finished after this (a driver that hangs making its context) is stopped and its
-# backend counts as one that cannot render: [s], and [s] more per frame.
+# backend counts as one that cannot render: [s], and [s] more per frame of 640 x 480 pixels (larger frames more).
 _PROCESS_SECONDS = 120.0
 _PROCESS_SECONDS_PER_FRAME = 1.0
 _VIEW_KEYS = ("lookat", "distance", "azimuth", "elevation")
@@ -283,7 +283,7 @@ def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, cam
         mujoco.mj_saveModel(model, str(work / "model.mjb"), None)
         np.save(work / "qpos.npy", qpos)
         (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height}))
-        limit = _PROCESS_SECONDS + _PROCESS_SECONDS_PER_FRAME * len(qpos)
+        limit = _PROCESS_SECONDS + _PROCESS_SECONDS_PER_FRAME * len(qpos) * max(1.0, width * height / (640 * 480))
         try:
             proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
                                   check=False, timeout=limit)

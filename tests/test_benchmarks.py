@@ -486,8 +486,9 @@ def test_provenance_notes_name_code_versions_and_other_batch_sizes():
     assert tables.provenance_notes(mixed, config) == [
         "The trials shown were planned by 3 versions of the planner's code (code hash: trials): bbb: 3, aaa: 1, "
         "no hash recorded: 1.",
-        "3 of the 5 trials shown were planned in calls of another number of scenes than the header names (scenes "
-        "per call: trials): 7: 2, 20: 1."]
+        "3 of the 5 trials shown were planned in calls of another number of scenes than the header names (a cell's "
+        "last call where its trials do not fill one, a resumed run, or trials of another log; scenes per call: "
+        "trials): 7: 2, 20: 1."]
 
 
 def test_summary_takes_the_pt_spread_over_batches_when_groups_share_one():
