@@ -23,6 +23,7 @@ import numpy as np
 import camp_warp as cw
 from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
+from camp_warp.types import check_basis
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -402,7 +403,9 @@ def run(args, log: TrialLog, options: cw.PlanOptions, baseline: cw.BaselineOptio
             for i in range(0, len(cell_seeds), size):
                 chunk = cell_seeds[i: i + size]
                 bar.set_postfix_str(f"{task} {name} seeds {chunk[0]}-{chunk[-1]}")
-                scenes = [hashes.scene(task, s) for s in chunk]
+                # Fresh copies of the checked scenes: nothing one method's planning or validation cached on a scene
+                # (its validation model, its device arrays) carries over to the next method's times.
+                scenes = [replace(hashes.scene(task, s)) for s in chunk]
                 opts = replace(options, **dict(m.overrides))
                 t0 = time.perf_counter()
                 results = cw.plan_batch(scenes, opts, method=m.method, device=args.device, baseline=baseline)
@@ -615,6 +618,9 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
         raise SystemExit("--host-rows composes the table of several logs: it goes with --report-only")
     options = replace_from_strings(cw.PlanOptions(), args.set)
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
+    for m in args.methods:                     # refused before any other method plans, not at CAMP's first batch
+        if METHODS[m].method == "camp":
+            check_basis(replace(options, **dict(METHODS[m].overrides)))
     out = Path(args.out)
     if args.report_only:
         config = logged_config(out.with_suffix(".json"), name, args)

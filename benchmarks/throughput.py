@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 
@@ -21,6 +22,7 @@ import camp_warp as cw
 from camp_warp.cli import run_script
 from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
+from camp_warp.types import check_basis
 
 import tables
 
@@ -43,8 +45,9 @@ def main(argv=None) -> str:
     p.add_argument("--out", default=str(tables.RESULTS / "throughput"), help="writes OUT.json and OUT.md")
     p.add_argument("--fresh", action="store_true", help="discard an existing OUT.json instead of resuming it")
     p.add_argument("--check-scenes", action="store_true",
-                   help="build the scenes of every logged batch and plan again those whose scenes changed (by "
-                        "default only batches of the tasks this run plans are checked, with the scenes it builds)")
+                   help="build the scenes of every logged batch of the run's tasks, sizes and device counts and "
+                        "plan again those whose scenes changed (by default a batch is compared where the run builds "
+                        "its scenes anyway)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--report-only", action="store_true",
                    help="plan nothing: write the table of the batches OUT.json holds, with its settings (--device, "
@@ -80,6 +83,7 @@ def main(argv=None) -> str:
         log = tables.TrialLog(path, config, fresh=a.fresh)
         a.sizes = a.sizes or [1, 10, 100]
     options = replace_from_strings(cw.PlanOptions(), a.set)
+    check_basis(options)                       # before the scenes are built and the kernels loaded
     counts = a.devices or [1]
     robot = cw.load_robot()
     def key(k):
@@ -97,18 +101,27 @@ def main(argv=None) -> str:
         return [] if a.report_only else \
             [(t, n, k) for t in a.tasks for n in a.sizes for k in counts if not log.done(t, key(k), n)]
 
+    compared: set[int] = set()                # ids of the logged records whose digest this run compared
+    planned: set[int] = set()                 # ids of the records this run planned
     if not a.report_only:
         # A batch logged before the digest was kept is planned again. One whose digest differs from the scenes the
-        # generator builds now is planned again too: checked where the run builds those scenes anyway (a task it
-        # plans a batch of that size or larger of), or everywhere with --check-scenes (which builds them all).
+        # generator builds now is planned again too: compared where the run builds those scenes anyway (a task it
+        # plans a batch of that size or larger of), for every batch of a task where one differs, and everywhere
+        # with --check-scenes (which builds them all).
         mine = [t for t in log.trials if t["task"] in a.tasks and t["scenes"] in a.sizes
                 and t["method"] in {key(k) for k in counts}]
         missing = [t for t in mine if "scenes_digest" not in t]
         again = [(t, n) for t, n, _ in left_to_plan()] + [(t["task"], t["scenes"]) for t in missing]
         largest = {task: max([n for t, n in again if t == task], default=0) for task in a.tasks}
-        differ = [t for t in mine if "scenes_digest" in t
-                  and (a.check_scenes or t["scenes"] <= largest[t["task"]])
-                  and t["scenes_digest"] != tables.scenes_digest(scenes_of(t["task"], t["scenes"]))]
+
+        def differs(t) -> bool:
+            compared.add(id(t))
+            return t["scenes_digest"] != tables.scenes_digest(scenes_of(t["task"], t["scenes"]))
+
+        digested = [t for t in mine if "scenes_digest" in t]
+        differ = [t for t in digested if (a.check_scenes or t["scenes"] <= largest[t["task"]]) and differs(t)]
+        changed = {t["task"] for t in differ}
+        differ += [t for t in digested if t["task"] in changed and id(t) not in compared and differs(t)]
         if missing or differ:
             print(f"{len(differ)} batch(es) of the log were planned on other versions of their scenes and "
                   f"{len(missing)} logged before their digest was kept: planning them again", file=sys.stderr)
@@ -123,7 +136,8 @@ def main(argv=None) -> str:
               dynamic_ncols=True) as bar:
         for task, n, k in todo:
             bar.set_postfix_str(f"{task}, {n} scenes" + (f", {k} device(s)" if a.devices else ""))
-            scenes = scenes_of(task, n)
+            # Fresh copies: nothing that planning or validation cached on a scene in an earlier batch carries over.
+            scenes = [replace(s) for s in scenes_of(task, n)]
             t0 = time.perf_counter()
             if a.devices:
                 results = cw.plan_batch(scenes, options, devices=pool[:k])
@@ -133,11 +147,13 @@ def main(argv=None) -> str:
             # Over several devices the shards plan at once: the batch's P.T. is its slowest shard's (worker start-up
             # and kernel loading excluded, as setup is from the paper's P.T.; the wall time includes them).
             pt = max(r.planning_time for r in results)
-            log.add([{"task": task, "method": key(k), "seed": n, "scenes": n, "devices": k, "wall": wall,
+            record = {"task": task, "method": key(k), "seed": n, "scenes": n, "devices": k, "wall": wall,
                       "planning_time": pt, "successes": sum(r.success for r in results),
                       "stage_times": {k: float(v) for k, v in results[0].stage_times.items()},
                       "launches": dict(results[0].launches), "card": card, "code": code,
-                      "scenes_digest": tables.scenes_digest(scenes)}])
+                      "scenes_digest": tables.scenes_digest(scenes)}
+            log.add([record])
+            planned.add(id(record))
             bar.update()
     stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
     head = ["task", "scenes", "devices", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
@@ -161,9 +177,11 @@ def main(argv=None) -> str:
                 pt = r["planning_time"]
                 old = tables.simplification_timed(r)
                 timed += old
-                unchecked += "scenes_digest" not in r
+                # Planned by this run, or logged and compared by it: the row is of the scenes built now.
+                fresh = "scenes_digest" in r and (id(r) in compared or id(r) in planned)
+                unchecked += not fresh
                 lines.append("| " + " | ".join([
-                    tables.TASK_LABELS[task] + " §" * ("scenes_digest" not in r), str(n), str(k),
+                    tables.TASK_LABELS[task] + " §" * (not fresh), str(n), str(k),
                     f"{r['successes']} / {n}", f"{pt:.2f}" + " ‡" * old,
                     f"{n / pt:.3f}", f"{r['successes'] / pt:.3f}",
                     *[f"{r['stage_times'][s]:.2f}" if s in r["stage_times"] else "–" for s in stages]]) + " |")
@@ -181,8 +199,10 @@ def main(argv=None) -> str:
     shown = [t for t in log.trials if t["task"] in a.tasks and t["seed"] in a.sizes and t["method"] in map(key, counts)]
     lines += [""] + [f"- {n}" for n in tables.provenance_notes(shown, config)]
     if unchecked:
-        lines += ["", "§ Logged before the batches kept their scenes' digest: not checked against the scenes the "
-                      "generator builds now (a run that plans, not --report-only, plans these batches again)."]
+        lines += ["", "§ The run that wrote this table did not compare the batch with the scenes the generator builds "
+                      "now: it was logged before batches kept their scenes' digest (a planning run plans it again), "
+                      "or that run planned nothing of its task (--check-scenes compares every batch, --report-only "
+                      "none)."]
     table = "\n".join(lines) + "\n"
     Path(a.out).with_suffix(".md").write_text(table)
     print(table)

@@ -37,8 +37,8 @@ Example (TOML; JSON takes the same keys)::
     [witness]                      # optional (default: the start): a configuration at the task's key place, as
     q = [...]                      #   [start]; save_scene writes it, planning does not read it
 
-    [info]                         # optional: notes on the scene (scene.info), kept as they are; "file" is
-    source = "shelf survey 3"      #   set on loading to the file's path
+    [info]                         # optional: notes on the scene (scene.info); "file" is set on loading to
+    source = "shelf survey 3"      #   the file's path, and save_scene writes dates as text
 """
 
 from __future__ import annotations

@@ -292,3 +292,12 @@ def test_plan_dispatches_to_the_baseline(method, controls, control_results):
     want = control_results[method][0]
     assert got.success == want.success
     np.testing.assert_array_equal(got.trajectory, want.trajectory)
+
+
+def test_baselines_take_fewer_waypoints_than_camps_basis_has_functions(controls):
+    """The basis sizes are CAMP's: a baseline plans 20 waypoints with the default 30 and 20 basis functions."""
+    options = dataclasses.replace(SMALL, n_waypoints=20)
+    r = cw.plan(controls[0], options, method="chomp", device="cpu", baseline=SMALL_BASELINE)
+    assert r.success and r.trajectory.shape == (20, controls[0].robot.n)
+    with pytest.raises(cw.InputError, match="arm_basis \\(30\\) is more basis functions"):
+        cw.plan(controls[0], options, device="cpu")

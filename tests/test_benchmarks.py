@@ -133,6 +133,7 @@ def test_trial_logs_leave_out_trials_planned_on_other_versions_of_their_scenes(r
     # Only the table's seeds are built and compared: narrow passage's seed 1 lies outside seeds 0-0.
     narrow = [r for r in records if r["task"] == "narrow_passage_traversal"]
     assert tables.stale_records(narrow, tasks, hashes, seeds=[0]) == [narrow[0]]      # the one without a hash
+    assert ("narrow_passage_traversal", 1) not in hashes._scenes                       # not built either
     assert tables.stale_records(narrow, tasks, hashes) == narrow
     assert log.drop_stale_scenes(tasks, hashes) == 7
     # Wall traversal's CAMP, CHOMP and P->A->H hashes match the generator and stay; its RRT-Connect record, its A->H
@@ -317,6 +318,11 @@ def test_table2_runs_every_planner(tmp_path):
     assert "98.50 ± 1.33" in md and "3.40 ± 1.13" in md     # the paper's CAMP wall-traversal cell, its digits
     assert "QRRT*" in md and "not run" in md
     assert out.with_suffix(".png").is_file()
+    # A basis CAMP cannot fit is refused before the baselines of the table plan anything.
+    wide = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--out", str(tmp_path / "wide"),
+                  *TINY, "--set", "n_waypoints=20")
+    assert wide.returncode == 2 and "arm_basis (30) is more basis functions" in wide.stderr
+    assert not (tmp_path / "wide.json").exists()
 
 
 def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path, capsys):
@@ -387,8 +393,8 @@ def test_throughput_reports_each_batch_size(tmp_path):
     assert [line.split(" | ")[1] for line in md.splitlines() if line.startswith("| Wall Traversal")] == ["2"]
     other = script("throughput", "--report-only", "--out", str(tmp_path / "none"))
     assert other.returncode != 0 and "does not exist" in other.stderr
-    # A batch logged on another version of its scenes is planned again; one logged before the digest was kept is
-    # marked in a report and planned again by a run.
+    # A batch logged on another version of its scenes is planned again, and so is one logged before the digest was
+    # kept; a report that compares nothing marks every row.
     assert all(b["scenes_digest"] == tables.scenes_digest(
         [cw.make_scene("wall_traversal", s) for s in range(b["scenes"])]) for b in batches)
     data = json.loads(out.with_suffix(".json").read_text())
@@ -398,7 +404,7 @@ def test_throughput_reports_each_batch_size(tmp_path):
     marked = script("throughput", "--report-only", "--quiet", "--out", str(out))
     assert marked.returncode == 0, marked.stderr[-3000:]
     rows = [line for line in out.with_suffix(".md").read_text().splitlines() if line.startswith("| Wall Traversal")]
-    assert [r.split(" | ")[0] for r in rows] == ["| Wall Traversal", "| Wall Traversal §"]
+    assert [r.split(" | ")[0] for r in rows] == ["| Wall Traversal §"] * 2                # --report-only compares none
     again = script("throughput", "--sizes", "1", "2", "--tasks", "wall_traversal", "--out", str(out), *TINY)
     assert again.returncode == 0, again.stderr[-3000:]
     assert "1 batch(es) of the log were planned on other versions of their scenes and 1 logged before" in again.stderr
@@ -414,12 +420,19 @@ def test_throughput_reports_each_batch_size(tmp_path):
     kept = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--out", str(out), *TINY)
     assert kept.returncode == 0 and "planning them again" not in kept.stderr, kept.stderr[-3000:]
     assert records(out.with_suffix(".json")) == data["trials"]
+    assert "| Wall Traversal § | 1 |" in out.with_suffix(".md").read_text()              # not compared by that run
     checked = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--check-scenes", "--out", str(out),
                      *TINY)
     assert checked.returncode == 0 and "1 batch(es) of the log were planned on other versions" in checked.stderr
     after = records(out.with_suffix(".json"))
     assert after[:2] == data["trials"][1:] and after[2]["scenes"] == 1
     assert after[2]["scenes_digest"] == batches[0]["scenes_digest"]
+    assert "| Wall Traversal | 1 |" in out.with_suffix(".md").read_text()                # planned by that run
+    # CAMP's basis is checked before anything is built or planned.
+    wide = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--out", str(tmp_path / "wide"), *TINY,
+                  "--set", "n_waypoints=20")
+    assert wide.returncode == 2 and "arm_basis (30) is more basis functions" in wide.stderr
+    assert not (tmp_path / "wide.json").exists()
     # The batches hold the scenes of seeds 0 onwards: another first seed is another log, not a resume of this one.
     moved = script("throughput", "--sizes", "1", "--tasks", "wall_traversal", "--first-seed", "3", "--out", str(out),
                    *TINY)
