@@ -12,7 +12,7 @@ near misses come back as contacts with their distance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import mujoco
@@ -88,6 +88,8 @@ class _ValidationModel:
     model: mujoco.MjModel
     robot_geom: np.ndarray      # (ngeom,) bool
     self_pair: dict             # frozenset(g1, g2) -> True for the explicit self pairs
+    # device -> the model on that device (MuJoCo-Warp), made once and freed with the scene that caches this object
+    device_models: dict = field(default_factory=dict)
 
 
 def validation_model(scene: Scene, margin: float) -> _ValidationModel:
@@ -203,21 +205,17 @@ def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
     return np.concatenate(worlds), np.concatenate(geoms), np.concatenate(dists)
 
 
-_MJW_CACHE: dict = {}
-
-
 def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: int = 32768):
     """The same contacts as ``_contacts_cpu``, with every configuration a world of one MuJoCo-Warp batch."""
     import mujoco_warp as mjw
     import warp as wp
 
     m = vm.model
-    key = (id(m), device)
     worlds, geoms, dists = [], [], []
     with wp.ScopedDevice(device):
-        if key not in _MJW_CACHE:
-            _MJW_CACHE[key] = (mjw.put_model(m), m)
-        mw, _ = _MJW_CACHE[key]
+        if device not in vm.device_models:
+            vm.device_models[device] = mjw.put_model(m)
+        mw = vm.device_models[device]
         per_world = 8
         for start in range(0, len(qpos), chunk):
             q = qpos[start: start + chunk]

@@ -238,6 +238,11 @@ def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
         ref = _per_configuration(vm, qpos, "cpu", margin, backend="mujoco")
         got = _per_configuration(vm, qpos, "cpu", margin, backend="mujoco_warp")
         assert np.isfinite(ref[0]).sum() >= 4 and (ref[0] < 0).any()   # near misses and penetrations both occur
+        # The device model is made once and kept with the validation model (freed with its scene).
+        assert list(vm.device_models) == ["cpu"]
+        made = vm.device_models["cpu"]
+        _per_configuration(vm, qpos[:2], "cpu", margin, backend="mujoco_warp")
+        assert vm.device_models["cpu"] is made
         for a, b in zip(ref[:2], got[:2]):
             np.testing.assert_array_equal(np.isfinite(a), np.isfinite(b))
             np.testing.assert_allclose(a[np.isfinite(a)], b[np.isfinite(b)], atol=1e-4)
