@@ -638,7 +638,7 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     left_out: Counter[tuple[str, str]] = Counter()
     if args.report_only:                       # leaves the log as it is: stale trials only stay out of the table
         stale = stale_records(log.trials, args.tasks, hashes, seeds)
-        left_out.update((t["task"], t["method"]) for t in stale)
+        left_out.update((t["task"], t["method"]) for t in stale if t["seed"] in seeds)   # of the table's trials
         ids = {id(t) for t in stale}
         log.trials = [t for t in log.trials if id(t) not in ids]
         if stale:

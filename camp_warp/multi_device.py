@@ -59,7 +59,8 @@ def shards(n_scenes: int, n_devices: int) -> list[range]:
 
 def warp_settings() -> dict:
     """This process's ``wp.config`` settings of plain values (deterministic mode, debug mode, kernel cache folder,
-    ...): what a device worker sets before its Warp starts, so that it plans as the calling process would."""
+    ...): what a device worker sets before its Warp starts, so that it plans as the calling process would. Called
+    after this process's Warp has started (``resolve_devices`` starts it), when the cache folder is the resolved one."""
     import enum
 
     import warp as wp

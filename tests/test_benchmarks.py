@@ -182,6 +182,8 @@ def test_report_only_writes_the_table_of_a_log_from_another_machine_and_plans_no
             t["scene"] = "0" * 64                                      # planned on another version of the scenes
         if t["method"] == "a_then_h":                                  # planned before simplification left P.T.
             assert t["stage_times"].pop("arm_simplify_wall") >= 0 and tables.simplification_timed(t)
+    # A CAMP trial outside the table's seeds goes with its stale cell but is not one of the table's left out.
+    data["trials"].append(dict(next(t for t in data["trials"] if t["method"] == "camp"), seed=7))
     log = tmp_path / "t1.json"
     log.write_text(json.dumps(data))
     before = log.read_bytes()
