@@ -89,13 +89,11 @@ def main(argv=None) -> str:
     def key(k):
         return "camp" if not a.devices else f"camp@{k}"
 
-    built: dict[str, list] = {}
+    hashes = tables.SceneHashes(robot)          # each scene built once per run
 
     def scenes_of(task: str, n: int) -> list:
-        """The scenes of seeds first_seed..first_seed+n-1, each built once per run."""
-        have = built.setdefault(task, [])
-        have += [cw.make_scene(task, s, robot=robot) for s in range(a.first_seed + len(have), a.first_seed + n)]
-        return have[:n]
+        """The scenes of seeds first_seed..first_seed+n-1."""
+        return [hashes.scene(task, s) for s in range(a.first_seed, a.first_seed + n)]
 
     def left_to_plan():
         return [] if a.report_only else \

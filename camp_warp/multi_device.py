@@ -67,8 +67,7 @@ def warp_settings() -> dict:
 
     plain = (bool, int, float, str, type(None), enum.Enum)
     out = {k: os.fspath(v) if isinstance(v, os.PathLike) else v for k, v in vars(wp.config).items()
-           if not k.startswith("_") and k != "version"}
-    out = {k: v for k, v in out.items() if isinstance(v, plain)}
+           if not k.startswith("_") and k != "version" and isinstance(v, (*plain, os.PathLike))}
     # Once Warp has started it holds the resolved kernel cache folder, which ends in its version; set before the
     # worker's Warp starts, the folder is taken as the base and the version added again: pass the base.
     folder = out.get("kernel_cache_dir")
