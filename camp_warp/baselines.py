@@ -339,6 +339,8 @@ def _pool(nproc: int, slots: int):
     if nproc in _POOLS and _POOLS[nproc][3] < slots:
         _POOLS.pop(nproc)[0].shutdown(wait=True)
     if nproc not in _POOLS:
+        for other in list(_POOLS):   # one pool at a time: idle pools of other sizes would keep their processes
+            _POOLS.pop(other)[0].shutdown(wait=True)
         ctx = mp.get_context("spawn")
         capacity = max(slots, 1024)
         flags, starts = ctx.RawArray("b", capacity), ctx.RawArray("d", capacity)

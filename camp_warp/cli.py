@@ -10,12 +10,17 @@ import argparse
 import logging
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 LOG = logging.getLogger("camp_warp")
+
+
+def _warn(text: str) -> None:
+    print(f"camp-warp: warning: {text}", file=sys.stderr, flush=True)
 
 
 def _say(args, text: str) -> None:
@@ -36,7 +41,11 @@ def _scene(args, robot=None):
         return load_scene(args.scene, robot=robot)
     if args.task is None:
         raise InputError("name a scene: --task TASK [--seed N] (tasks: " + ", ".join(cw.TASKS) + ") or --scene FILE")
-    return cw.make_scene(args.task, args.seed, robot=robot)
+    return cw.make_scene(args.task, _seed(args), robot=robot)
+
+
+def _seed(args) -> int:
+    return 0 if args.seed is None else args.seed
 
 
 def _options(args):
@@ -44,7 +53,7 @@ def _options(args):
     import camp_warp as cw
     from camp_warp.settings import replace_from_strings
 
-    return replace_from_strings(cw.PlanOptions(seed=args.seed), args.set or [])
+    return replace_from_strings(cw.PlanOptions(seed=_seed(args)), args.set or [])
 
 
 def _check_out(args) -> None:
@@ -56,6 +65,16 @@ def _check_out(args) -> None:
     if out.suffix.lower() not in (*FORMATS, ".npy"):
         raise InputError(f"--out {out}: unknown trajectory format {out.suffix or '(no suffix)'!r}; use one of "
                          f"{', '.join((*FORMATS, '.npy'))}")
+    if out.is_dir():
+        raise InputError(f"--out {out} is a folder; give the trajectory file's name")
+    # The file is written after the plan, and missing folders are made then: try the nearest folder that exists now,
+    # so that a plan is not thrown away for a place it cannot be saved.
+    folder = next(p for p in (out.absolute().parent, *out.absolute().parents) if p.exists())
+    try:
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as e:
+        raise InputError(f"--out {out}: cannot write in {folder}: {e.strerror or e}") from e
 
 
 def _save(args, result, scene) -> None:
@@ -163,10 +182,34 @@ def _load_any(path: str, robot):
 
 def _validate(args) -> int:
     import camp_warp as cw
+    from camp_warp.errors import InputError
 
-    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration)
-    scene = _scene(args)
-    q = _load_any(args.trajectory, scene.robot)
+    margin = {} if args.margin is None else {"margin": args.margin}
+    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration, **margin)
+    if args.scene is None and args.task is None:
+        # The scene the trajectory file records.
+        robot = cw.load_robot()
+        q = _load_any(args.trajectory, robot)
+        task, seed = getattr(q, "task", None), getattr(q, "seed", None)
+        if task is None:
+            raise InputError(f"{args.trajectory} records no scene: name one with --task TASK [--seed N] or "
+                             f"--scene FILE")
+        if task not in cw.TASKS:
+            raise InputError(f"{args.trajectory} was planned for {task!r}, which is not a built-in task: name its "
+                             f"scene file with --scene FILE")
+        if args.seed is not None and seed is not None and args.seed != seed:
+            _warn(f"{args.trajectory} was planned for {task} seed {seed}; checking it against seed {args.seed} "
+                  f"as asked")
+        if args.seed is not None:
+            seed = args.seed
+        scene = cw.make_scene(task, 0 if seed is None else seed, robot=robot)
+    else:
+        scene = _scene(args)
+        q = _load_any(args.trajectory, scene.robot)
+        task, seed = getattr(q, "task", None), getattr(q, "seed", None)
+        if task is not None and (task != scene.task or (seed is not None and seed != scene.seed)):
+            _warn(f"{args.trajectory} was planned for {task} seed {seed}; checking it against {scene.task} seed "
+                  f"{scene.seed} as asked")
     rep = cw.validate(scene, q, opts, device=args.device)
     print(f"{'VALID' if rep.success else 'INVALID'}: {args.trajectory} in {scene} ({rep.backend}, "
           f"{rep.n_checked} configurations checked)")
@@ -229,8 +272,9 @@ def _parser() -> argparse.ArgumentParser:
     def common(p, scene=True, plans=False):
         if scene:
             p.add_argument("--task", default=None, help="a built-in task (see `camp-warp demo`)")
-            p.add_argument("--seed", type=int, default=0,
-                           help="scene seed" + (" (and the planner's seed)" if plans else ""))
+            p.add_argument("--seed", type=int, default=None,
+                           help="scene seed (default 0" + ("; also the planner's seed)" if plans else
+                                                           ", or the seed the trajectory file records)"))
             p.add_argument("--scene", default=None, help="a scene file (.toml or .json) instead of --task")
         p.add_argument("--device", default=None, help="Warp device, e.g. cpu or cuda:0 (default: GPU if present)")
         p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
@@ -254,6 +298,8 @@ def _parser() -> argparse.ArgumentParser:
     val.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
     common(val)
     val.add_argument("--clearance", type=float, default=0.0, help="required clearance [m] (default 0)")
+    val.add_argument("--margin", type=float, default=None,
+                     help="distances up to this [m] are measured exactly; must exceed --clearance (default 0.02)")
     val.add_argument("--duration", type=float, default=None,
                      help="check the velocity limits with the waypoints spread evenly over this many seconds "
                           "(default: the file's time stamps; an .npy file has none)")

@@ -113,6 +113,8 @@ def forward_kinematics(robot: Robot, q, device: str | None = None) -> dict[str, 
 
 def site_positions(robot: Robot, q, names: Sequence[str] | None = None, device: str | None = None) -> np.ndarray:
     """World positions (..., nsite, 3) of the named robot sites (default: fingertips, then the palm)."""
+    if isinstance(names, str):
+        raise InputError(f"names takes a list of site names; got the string {names!r} (write [{names!r}])")
     names = list(names) if names is not None else list(robot.fingertip_sites) + [robot.palm_site]
     unknown = [n for n in names if n not in robot.sites]
     if unknown:

@@ -158,6 +158,10 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
     """
     path = Path(path)
     suffix = _suffix(path)
+    if scene is not None:
+        from camp_warp.io import check_scene
+
+        check_scene(scene)
     q = _positions(robot, trajectory)
     out = Trajectory(
         joint_names=tuple(robot.joint_names),
@@ -234,6 +238,10 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
 
 def _read_npz(path: Path):
     try:
+        with open(path, "rb") as f:
+            head = f.read(6)
+        if not head.startswith((b"PK", b"\x93NUMPY")):   # NumPy reads anything else as a pickle, and says so
+            raise ValueError("it is neither a zip archive (an .npz file) nor a NumPy array file")
         z = np.load(path, allow_pickle=False)
         if not isinstance(z, np.lib.npyio.NpzFile):   # an .npy array (or text) under an .npz name
             raise ValueError(f"it holds a single {type(z).__name__}, not an archive of named arrays")

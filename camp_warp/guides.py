@@ -358,6 +358,8 @@ def _pool(nproc: int) -> ProcessPoolExecutor:
         # A spawned worker is importing the user's script, and the script plans at import time.
         raise CampError(MAIN_GUARD_HINT)
     if nproc not in _POOLS:
+        for other in list(_POOLS):   # one pool at a time: idle pools of other sizes would keep their processes
+            _POOLS.pop(other).shutdown(wait=True)
         _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
     return _POOLS[nproc]
 

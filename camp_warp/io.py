@@ -13,7 +13,8 @@ import warp as wp
 
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
-from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot
+from camp_warp import checks
+from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
 
 
 def _wquat(q_mj: np.ndarray) -> np.ndarray:
@@ -114,7 +115,25 @@ class ObstacleArrays:
     planes: wp.array       # (nplane,) vec4 (n, d): n . x <= d inside, local frame
 
 
+def check_scene(scene: Scene) -> None:
+    """Rejects a scene whose task, seed or obstacles are not what a plan, a scene file and a trajectory file record:
+    a non-empty task name, a seed >= 0 and a tuple of valid obstacles (``check_obstacle``)."""
+    if not isinstance(scene, Scene):
+        raise InputError(f"expected a Scene; got {type(scene).__name__}")
+    if not isinstance(scene.task, str) or not scene.task:
+        raise InputError(f"a scene's task must be a non-empty string; got {scene.task!r}")
+    checks.seed(scene.seed, f"{scene.task}: the scene's seed")
+    if not isinstance(scene.obstacles, tuple) or not all(isinstance(o, Obstacle) for o in scene.obstacles):
+        got = (f"{type(scene.obstacles).__name__} of {sorted({type(o).__name__ for o in scene.obstacles})}"
+               if isinstance(scene.obstacles, (list, tuple)) else type(scene.obstacles).__name__)
+        raise InputError(f"{scene.task} seed {scene.seed}: obstacles must be a tuple of Obstacle; got {got}")
+    for o in scene.obstacles:
+        check_obstacle(o)
+
+
 def check_obstacle(o: Obstacle) -> None:
+    if not isinstance(o.name, str):
+        raise InputError(f"an obstacle's name must be a string; got {o.name!r}")
     if o.type not in OBSTACLE_TYPES:
         raise InputError(f"obstacle {o.name!r} has type {o.type!r}; supported: {OBSTACLE_TYPES}")
     for label, v, n in (("pos", o.pos, 3), ("quat", o.quat, 4), ("size", o.size, 3)):
@@ -123,6 +142,12 @@ def check_obstacle(o: Obstacle) -> None:
             raise InputError(f"obstacle {o.name!r}: {label} must be {n} finite numbers, got {v!r}")
     if np.linalg.norm(o.quat) < 1e-9:
         raise InputError(f"obstacle {o.name!r}: quat is zero")
+    try:
+        rgba = np.asarray(o.rgba, float)
+    except (TypeError, ValueError):
+        rgba = None
+    if rgba is None or rgba.shape != (4,) or not np.all((rgba >= 0) & (rgba <= 1)):
+        raise InputError(f"obstacle {o.name!r}: rgba must be four numbers in [0, 1], got {o.rgba!r}")
     if o.type == "mesh":
         mesh_planes(o)
     elif o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
@@ -136,10 +161,22 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
     v = np.asarray(o.vertices, float) if o.vertices is not None else None
     if v is None or v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
         raise InputError(f"mesh obstacle {o.name!r} needs vertices (V >= 4, 3) of finite numbers")
-    if o.faces is None:
-        raise InputError(f"mesh obstacle {o.name!r} needs faces (F, 3)")
-    mesh = trimesh.Trimesh(vertices=v, faces=np.asarray(o.faces, int), process=True)
+    f = None if o.faces is None else np.asarray(o.faces)
+    if f is None or f.ndim != 2 or f.shape[1] != 3 or len(f) < 4 or f.dtype.kind not in "iu":
+        raise InputError(f"mesh obstacle {o.name!r} needs faces (F >= 4, 3) of vertex indices (integers); got "
+                         f"{'none' if f is None else f'shape {f.shape}, dtype {f.dtype}'}")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InputError(f"mesh obstacle {o.name!r}: faces index vertices {f.min()}..{f.max()}, but there are "
+                         f"{len(v)} vertices (indices 0..{len(v) - 1})")
+    centred = v - v.mean(axis=0)
+    if np.linalg.matrix_rank(centred, tol=1e-9 * max(1.0, np.abs(centred).max())) < 3:
+        raise InputError(f"mesh obstacle {o.name!r} is flat (its vertices span no volume); MuJoCo collides a mesh "
+                         "as a solid: give it a thickness, or use a thin box")
+    mesh = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=True)
     hull = mesh.convex_hull
+    if mesh.is_watertight and mesh.volume < 0 and abs(-mesh.volume - hull.volume) <= 1e-3 * hull.volume:
+        raise InputError(f"mesh obstacle {o.name!r}: its faces are wound inward (volume {mesh.volume:.4g} m^3); "
+                         "reverse the order of each face's vertices (trimesh: mesh.invert())")
     if not mesh.is_watertight or abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
         raise InputError(
             f"mesh obstacle {o.name!r} is not convex (volume {mesh.volume:.4g} vs its convex hull {hull.volume:.4g} "

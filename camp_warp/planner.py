@@ -22,7 +22,7 @@ from camp_warp.device import LAUNCHES, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.guides import layer_paths, plan_guides, scene_key, simplification_wall
 from camp_warp.hand_search import BatchChecker, layered_hand_search, relax_and_assemble, shortcut_hands
-from camp_warp.io import check_q, put_obstacles, put_robot
+from camp_warp.io import check_q, check_scene, put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
 from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions, check_basis
 from camp_warp.validation import validate_batch
@@ -53,6 +53,11 @@ def _scene_list(scenes) -> list[Scene]:
 def _check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
     if not scenes:
         raise PlanInputError("plan_batch needs at least one scene; got an empty list")
+    for s in scenes:
+        try:
+            check_scene(s)
+        except InputError as e:
+            raise PlanInputError(str(e)) from e
     robot = scenes[0].robot
     for s in scenes:
         if s.robot is not robot:
@@ -261,12 +266,13 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
     times["guides"] = time.perf_counter() - t0
     times["guides_simplify"] = simplification_wall([g for gs in guides for g in gs])   # not in P.T.
     LOG.info("arm guides: %d found in %.1f s", sum(g.path is not None for gs in guides for g in gs), times["guides"])
+    for si, gs in enumerate(guides):
+        counts[si]["n_guides_found"] = sum(g.path is not None for g in gs)
     if (late := out_of_time("the arm guides")) is not None:
         return late
     paths, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
         ok = [g for g in gs if g.path is not None]
-        counts[si]["n_guides_found"] = len(ok)
         if not ok:
             failures[si] = "arm guides: no RRT-Connect search found an arm path"
         for k, g in enumerate(ok):
@@ -433,6 +439,10 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
                                       reports[best], launches))
         else:
             why = failures[si]
+            if why is None and not mine:
+                why = (f"optimisation: all {counts[si]['n_dropped_invalid']} candidates became NaN or infinite in "
+                       f"the coarse optimisation, so none reached the exact check (learning rate "
+                       f"{options.learning_rate:g}: try a smaller PlanOptions.learning_rate)")
             if why is None:
                 r = min((reports[i] for i in mine), key=lambda r: -r.min_distance) if mine else None
                 why = "optimisation: no optimised candidate passed the exact check"

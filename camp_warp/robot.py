@@ -107,6 +107,9 @@ def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str
     for label, g in (("arm_joints", arm_joints), ("hand_joints", hand_joints)):
         if isinstance(g, str):
             raise JointNameError(f"{label} takes a list of joint names; got the string {g!r} (write [{g!r}])")
+        if isinstance(g, (set, frozenset, dict)):
+            raise JointNameError(f"{label} takes the joint names in q order (a list or tuple); got a "
+                                 f"{type(g).__name__}, which has no order that holds between runs")
     arm = list(arm_joints) if arm_joints is not None else None
     hand = list(hand_joints) if hand_joints is not None else None
     given = [n for g in (arm, hand) if g is not None for n in g]
@@ -332,9 +335,15 @@ def load_robot(
     if velocity_limit is None:
         try:
             data = np.asarray(model.numeric("camp_velocity_limit").data, float)
-            velocity = data[joint_ids] if len(data) == model.njnt else np.full(len(names), DEFAULT_VELOCITY_LIMIT)
         except KeyError:
+            data = None
+        if data is None:
             velocity = np.full(len(names), DEFAULT_VELOCITY_LIMIT)
+        elif len(data) == model.njnt:
+            velocity = data[joint_ids]
+        else:
+            raise RobotModelError(f"the model's camp_velocity_limit numeric has {len(data)} values; it takes one per "
+                                  f"joint of the model ({model.njnt}, in the model's joint order)")
     else:
         try:
             velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()

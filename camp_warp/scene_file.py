@@ -54,7 +54,7 @@ import numpy as np
 from camp_warp import checks
 from camp_warp.errors import InputError, JointNameError
 from camp_warp.export import write_atomically
-from camp_warp.io import check_obstacle
+from camp_warp.io import check_obstacle, check_scene
 from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
 
 IK_SEEDS = 32              # IK restarts per target set
@@ -342,6 +342,7 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
     path = Path(path)
     if path.suffix.lower() != ".json":
         raise InputError(f"save_scene writes .json files; got {path}")
+    check_scene(scene)
     obstacles = []
     for o in scene.obstacles:
         if o.type == "mesh":

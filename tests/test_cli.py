@@ -49,6 +49,12 @@ def test_plan_saves_a_trajectory_that_validates(planned):
     bad = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "11", "--device", "cpu")
     assert bad.returncode == 1 and bad.stdout.startswith("INVALID")
     assert "reaches the goal: False" in bad.stdout
+    assert "warning: " + str(d / "t.json") + " was planned for wall_traversal seed 10; checking it against " \
+        "wall_traversal seed 11 as asked" in bad.stderr
+    # Without a scene named, the one the file records is checked; the margin of the exact check can be set.
+    own = run("validate", str(d / "t.json"), "--margin", "0.03", "--device", "cpu")
+    assert own.returncode == 0 and own.stdout.startswith("VALID"), own.stdout + own.stderr
+    assert "Scene('wall_traversal', seed=10" in own.stdout and "camp-warp: warning" not in own.stderr
 
 
 def test_render_writes_pictures(planned):
@@ -61,7 +67,7 @@ def test_render_writes_pictures(planned):
         assert (d / "pics" / "frame_001.png").is_file()
 
 
-def test_quiet_and_bad_input():
+def test_quiet_and_bad_input(tmp_path):
     out = run("plan", "--task", "no_such_task", "--quiet")
     assert out.returncode == 2 and "unknown task" in out.stderr and "[camp-warp]" not in out.stderr
     out = run("plan", "--task", "wall_traversal", "--set", "n_guides=two")
@@ -76,6 +82,13 @@ def test_quiet_and_bad_input():
     assert out.returncode == 2 and "n_guides must be an integer >= 1" in out.stderr
     out = run("validate", "missing.npy", "--task", "wall_traversal", "--clearance", "-0.5")
     assert out.returncode == 2 and "clearance must be a finite number >= 0" in out.stderr
+    # An --out that cannot be written is refused before planning, not after a plan that is then lost.
+    (tmp_path / "file.txt").write_text("")
+    out = run("plan", "--task", "wall_traversal", "--out", str(tmp_path / "file.txt" / "t.npz"))
+    assert out.returncode == 2 and f"cannot write in {tmp_path / 'file.txt'}" in out.stderr
+    assert "[camp-warp] arm guides" not in out.stderr
+    out = run("plan", "--task", "wall_traversal", "--out", str(tmp_path))
+    assert out.returncode == 2 and "unknown trajectory format" in out.stderr
 
 
 def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):

@@ -87,6 +87,12 @@ def test_warm_up_starts_every_worker_that_the_plan_then_uses():
     assert set(pools[0]._processes) == started[0]          # the plan ran on the warmed workers, none new
     with pytest.raises(cw.InputError, match="n_scenes"):
         cw.warm_up("cpu", opts, n_scenes=0)
+    # A pool of another size replaces the one there was: idle pools would otherwise keep their processes for good.
+    workers = [list(p._processes.values()) for p in pools]
+    guides._pool(3)
+    baselines._pool(3, 1)
+    assert list(guides._POOLS) == [3] and list(baselines._POOLS) == [3]
+    assert not any(w.is_alive() for ws in workers for w in ws)
 
 
 @pytest.mark.parametrize("device", devices())
@@ -375,7 +381,7 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     np.testing.assert_allclose(guide_margins(cw.PlanOptions(n_guides=3, guide_margin=0.004)), [0.004, 0.002, 0.0])
 
 
-def test_bad_plan_inputs(robot):
+def test_bad_plan_inputs(robot, monkeypatch):
     sc = cached_scene("wall_traversal", 0)
     crossed = sc.q_start.copy()
     crossed[10], crossed[13] = 0.35, -0.26   # index and middle finger abducted into each other
@@ -423,6 +429,17 @@ def test_bad_plan_inputs(robot):
     need = np.max(np.abs(sc.q_goal - sc.q_start) / robot.velocity_limit)
     with pytest.raises(cw.InputError, match=r"PlanOptions.duration .* takes at least"):
         cw.plan(sc, dataclasses.replace(SMALL, duration=float(need) * 0.99), device="cpu")
+    # A scene's own fields are checked before anything is planned (they used to fail deep inside a stage, or
+    # only at the exact check that ends the plan).
+    for change, message in ((dict(task=None), "task must be a non-empty string; got None"),
+                            (dict(seed=None), r"seed must be an integer >= 0, got None"),
+                            (dict(obstacles=list(sc.obstacles)), r"obstacles must be a tuple of Obstacle; got list"),
+                            (dict(obstacles=sc.obstacles[1:] + (dataclasses.replace(sc.obstacles[0], rgba=(1, 0, 0)),)),
+                             r"rgba must be four numbers in \[0, 1\], got \(1, 0, 0\)")):
+        with monkeypatch.context() as m:
+            m.setattr(cw.planner, "plan_guides", lambda *a: pytest.fail("planning began"))
+            with pytest.raises(cw.InputError, match=message):
+                cw.plan(dataclasses.replace(sc, **change), SMALL, device="cpu")
     with pytest.raises(cw.InputError, match="loaded from an MjModel"):
         mj_robot = cw.load_robot(robot.model, arm_joints=robot.joint_names[:6], hand_joints=robot.joint_names[6:])
         cw.plan(cw.make_scene("wall_traversal", 0, robot=mj_robot), SMALL, device="cpu")
@@ -534,6 +551,15 @@ def test_time_limit_stops_the_plan_with_a_named_failure():
     assert not res.success and res.trajectory is None
     assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")
     assert "hand_search" not in res.stage_times         # nothing after the guides ran
+    assert res.counts["n_guides_found"] == 2            # what the guides found is counted all the same
+
+
+def test_candidates_that_all_diverge_are_named_as_such():
+    """A learning rate that sends every candidate to NaN: the failure says so, not that the exact check failed."""
+    sc = cached_scene("wall_traversal", 10)
+    res = cw.plan(sc, dataclasses.replace(SMALL, learning_rate=1e30), device="cpu")
+    assert not res.success and res.counts["n_dropped_invalid"] == res.counts["n_candidates"] > 0
+    assert res.failure.startswith(f"optimisation: all {res.counts['n_candidates']} candidates became NaN or infinite")
 
 
 def test_normalized_trajectory_length():

@@ -250,6 +250,29 @@ def test_bad_inputs(tmp_path):
         cw.load_robot(seed=-1)
     with pytest.raises(cw.RobotModelError, match="MuJoCo rejected the MJCF string"):
         cw.load_robot("<mujoco><worldbody><body></worldbody></mujoco>", arm_joints=["a"])
+    # Joint groups are in q order: a set has none that holds between runs (string hashing is salted per process).
+    with pytest.raises(cw.JointNameError, match="arm_joints takes the joint names in q order .*got a set"):
+        cw.load_robot(path, arm_joints={"shoulder_pan", "elbow"}, hand_joints=["index_mcp"])
+    # A velocity-limit numeric of the wrong length is refused, not replaced by the default limit.
+    chain = """<body><joint name="j1" axis="0 0 1"/><geom type="capsule" size="0.02 0.05"/>
+      <body pos="0.2 0 0"><joint name="j2" axis="0 1 0"/><geom type="capsule" size="0.02 0.05"/></body></body>"""
+    for data, ok in (("1.5 2.5", True), ("1.5", False), ("1 2 3", False)):
+        mjcf = (f'<mujoco><custom><numeric name="camp_velocity_limit" data="{data}"/></custom>'
+                f"<worldbody>{chain}</worldbody></mujoco>")
+        if ok:
+            r = cw.load_robot(mjcf, arm_joints=["j1"], hand_joints=["j2"])
+            np.testing.assert_array_equal(r.velocity_limit, [1.5, 2.5])
+        else:
+            with pytest.raises(cw.RobotModelError, match=rf"camp_velocity_limit numeric has {len(data.split())} "
+                                                         r"values; it takes one per joint of the model \(2"):
+                cw.load_robot(mjcf, arm_joints=["j1"], hand_joints=["j2"])
+
+
+def test_site_names_are_a_list(robot):
+    with pytest.raises(cw.InputError, match=r"names takes a list of site names; got the string 'index_tip'"):
+        cw.site_positions(robot, np.zeros(robot.n), names="index_tip", device="cpu")
+    tip = cw.site_positions(robot, np.zeros(robot.n), names=["index_tip"], device="cpu")
+    assert tip.shape == (1, 3)
 
 
 def test_mjcf_text_loads_as_its_file_does(robot):

@@ -44,6 +44,16 @@ def test_notes_a_scene_file_cannot_hold_are_refused_not_dropped(tmp_path):
         with pytest.raises(cw.InputError, match=message):
             save_scene(dataclasses.replace(scene, info=info), tmp_path / "s.json")
         assert not (tmp_path / "s.json").exists()
+    # A seed or task that load_scene would refuse is refused on saving, and so is an obstacle a plan would refuse.
+    for change, message in ((dict(seed=-1), "seed must be an integer >= 0, got -1"),
+                            (dict(task=""), "task must be a non-empty string"),
+                            (dict(obstacles=(dataclasses.replace(scene.obstacles[0], rgba=(1, 0, 0)),)), "rgba")):
+        with pytest.raises(cw.InputError, match=message):
+            save_scene(dataclasses.replace(scene, **change), tmp_path / "s.json")
+        with pytest.raises(cw.InputError, match=message):
+            cw.save_trajectory(tmp_path / "t.json", np.stack([scene.q_start] * 2), scene.robot,
+                               scene=dataclasses.replace(scene, **change))
+        assert not (tmp_path / "s.json").exists() and not (tmp_path / "t.json").exists()
     (tmp_path / "bad.json").write_text(json.dumps({"start": {"q": scene.q_start.tolist()},
                                                    "goal": {"q": scene.q_goal.tolist()}, "info": [1]}))
     with pytest.raises(cw.InputError, match="info must be a table of notes on the scene, got list"):

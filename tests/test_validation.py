@@ -318,6 +318,31 @@ def test_non_convex_mesh_is_rejected(robot):
         cw.validate(sc, np.stack([base.q_start] * 2), device="cpu")
 
 
+def test_malformed_meshes_are_named_before_trimesh_or_mujoco_reads_them():
+    import trimesh
+
+    from camp_warp.io import check_obstacle
+
+    box = trimesh.creation.box((0.1, 0.2, 0.3))
+    v, f = box.vertices, box.faces
+
+    def mesh(vertices, faces):
+        return Obstacle("mesh", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), "m", vertices=vertices,
+                        faces=faces)
+
+    check_obstacle(mesh(v, f))   # the box itself is fine
+    for vertices, faces, message in (
+            (v, f + 10, r"faces index vertices 10\.\.17, but there are 8 vertices"),
+            (v, f[:, :2], r"needs faces \(F >= 4, 3\) of vertex indices .*shape \(12, 2\)"),
+            (v, f.astype(float), r"of vertex indices \(integers\); got shape \(12, 3\), dtype float64"),
+            (v * [1, 1, 0], f, "is flat"),                             # a plate: no volume to collide with
+            (v, f[:, ::-1], "faces are wound inward.*mesh.invert")):    # convex, but every normal points in
+        with pytest.raises(cw.InputError, match=message):
+            check_obstacle(mesh(vertices, faces))
+    with pytest.raises(cw.InputError, match=r"rgba must be four numbers in \[0, 1\]"):
+        check_obstacle(dataclasses.replace(mesh(v, f), rgba=(0.5, 0.5, 2.0, 1.0)))
+
+
 def test_refinement_picks_exactly_the_pairs_without_a_closed_form_collider():
     """Contacts of geom-type pairs that MuJoCo collides in closed form (or with a plane) keep their distance; every
     other pair goes to mj_geomDistance. The table lookup agrees with the pair list in both orders."""
