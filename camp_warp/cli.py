@@ -180,14 +180,13 @@ def _load_any(path: str, robot):
     return load_trajectory(path, robot=robot)
 
 
-def _validate(args) -> int:
+def _scene_and_trajectory(args):
+    """The scene named by --task/--seed or --scene, else the one the trajectory file records; and the file's
+    trajectory. A file planned for another scene than the one named is used as asked, with a warning."""
     import camp_warp as cw
     from camp_warp.errors import InputError
 
-    margin = {} if args.margin is None else {"margin": args.margin}
-    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration, **margin)
     if args.scene is None and args.task is None:
-        # The scene the trajectory file records.
         robot = cw.load_robot()
         q = _load_any(args.trajectory, robot)
         task, seed = getattr(q, "task", None), getattr(q, "seed", None)
@@ -197,19 +196,23 @@ def _validate(args) -> int:
         if task not in cw.TASKS:
             raise InputError(f"{args.trajectory} was planned for {task!r}, which is not a built-in task: name its "
                              f"scene file with --scene FILE")
-        if args.seed is not None and seed is not None and args.seed != seed:
-            _warn(f"{args.trajectory} was planned for {task} seed {seed}; checking it against seed {args.seed} "
-                  f"as asked")
-        if args.seed is not None:
-            seed = args.seed
-        scene = cw.make_scene(task, 0 if seed is None else seed, robot=robot)
+        scene = cw.make_scene(task, args.seed if args.seed is not None else seed or 0, robot=robot)
     else:
         scene = _scene(args)
         q = _load_any(args.trajectory, scene.robot)
-        task, seed = getattr(q, "task", None), getattr(q, "seed", None)
-        if task is not None and (task != scene.task or (seed is not None and seed != scene.seed)):
-            _warn(f"{args.trajectory} was planned for {task} seed {seed}; checking it against {scene.task} seed "
-                  f"{scene.seed} as asked")
+    task, seed = getattr(q, "task", None), getattr(q, "seed", None)
+    if task is not None and (task != scene.task or (seed is not None and seed != scene.seed)):
+        _warn(f"{args.trajectory} was planned for {task} seed {seed}; using it with {scene.task} seed {scene.seed} "
+              f"as asked")
+    return scene, q
+
+
+def _validate(args) -> int:
+    import camp_warp as cw
+
+    margin = {} if args.margin is None else {"margin": args.margin}
+    opts = cw.ValidationOptions(clearance=args.clearance, duration=args.duration, **margin)
+    scene, q = _scene_and_trajectory(args)
     rep = cw.validate(scene, q, opts, device=args.device)
     print(f"{'VALID' if rep.success else 'INVALID'}: {args.trajectory} in {scene} ({rep.backend}, "
           f"{rep.n_checked} configurations checked)")
@@ -230,8 +233,7 @@ def _render(args) -> int:
     from camp_warp.render import plot_traces, render_animation, render_frames
 
     device = resolve_device(args.device)   # the traces' kinematics; the frames are MuJoCo's OpenGL renderer
-    scene = _scene(args)
-    q = _load_any(args.trajectory, scene.robot)
+    scene, q = _scene_and_trajectory(args)
     q = getattr(q, "positions", q)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -49,7 +49,7 @@ def test_plan_saves_a_trajectory_that_validates(planned):
     bad = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "11", "--device", "cpu")
     assert bad.returncode == 1 and bad.stdout.startswith("INVALID")
     assert "reaches the goal: False" in bad.stdout
-    assert "warning: " + str(d / "t.json") + " was planned for wall_traversal seed 10; checking it against " \
+    assert "warning: " + str(d / "t.json") + " was planned for wall_traversal seed 10; using it with " \
         "wall_traversal seed 11 as asked" in bad.stderr
     # Without a scene named, the one the file records is checked; the margin of the exact check can be set.
     own = run("validate", str(d / "t.json"), "--margin", "0.03", "--device", "cpu")
@@ -59,7 +59,7 @@ def test_plan_saves_a_trajectory_that_validates(planned):
 
 def test_render_writes_pictures(planned):
     d, _ = planned
-    out = run("render", str(d / "t.json"), "--task", "wall_traversal", "--seed", "10", "--out", str(d / "pics"),
+    out = run("render", str(d / "t.json"), "--out", str(d / "pics"),   # the scene the file records
               "--frames", "2", "--width", "160", "--height", "120", *([] if cw.gl_backend() else ["--plot-only"]))
     assert out.returncode == 0, out.stderr
     assert (d / "pics" / "traces.png").stat().st_size > 10_000
@@ -101,6 +101,9 @@ def test_bad_input_is_rejected_before_anything_is_planned(tmp_path):
     cw.save_scene(cached_scene("wall_traversal", 0), tmp_path / "wall.json")
     out = run("validate", "line.npy", "--scene", str(tmp_path / "wall.json"), "--task", "multi_sphere_avoidance")
     assert out.returncode == 2 and "not both" in out.stderr
+    np.save(tmp_path / "line.npy", np.zeros((2, 22)))   # an .npy file records no scene: one must be named
+    out = run("validate", str(tmp_path / "line.npy"), "--device", "cpu")
+    assert out.returncode == 2 and "line.npy records no scene: name one with --task" in out.stderr
 
 
 def test_files_and_arguments_that_are_not_usable_end_with_a_message(tmp_path):
