@@ -40,3 +40,37 @@ def test_own_robot_example_plans_and_validates(tmp_path):
     assert lines[1].startswith("exact check: True"), out.stdout
     traj = cw.load_trajectory(tmp_path / "menagerie_reach.json")
     assert traj.positions.shape[1] == 22 and traj.joint_names[6] == "hand/ffj0"
+
+
+def test_own_robot_script_adds_the_mount_site_that_menagerie_lacks(tmp_path):
+    """Menagerie's UR5e has no hand_mount site: the script adds it where the test copy has it, so that the hand sits
+    on the arm as it does in the example that plans."""
+    import mujoco
+    import numpy as np
+
+    if not MENAGERIE.is_dir():
+        pytest.skip("../shared/robots/menagerie is absent")
+    script = _block("own-robot script", "python")
+    models = []
+    for name, drop_site in (("kept", False), ("added", True)):
+        d = tmp_path / name
+        d.mkdir()
+        shutil.copy(MENAGERIE / "allegro_right.xml", d / "allegro_right.xml")
+        text = (MENAGERIE / "ur5e.xml").read_text()
+        if drop_site:
+            text, n = re.subn(r'\s*<site name="hand_mount"[^>]*/>', "", text)
+            assert n == 1
+        (d / "ur5e.xml").write_text(text)
+        (d / "example.py").write_text(script)
+        # The script's module level writes the MJCF; its main block (the plan) does not run under another name.
+        subprocess.run([sys.executable, "-c", "import runpy; runpy.run_path('example.py', run_name='readme')"],
+                       cwd=d, check=True, capture_output=True, timeout=300)
+        model = mujoco.MjModel.from_xml_path(str(d / "ur5e_allegro.xml"))
+        data = mujoco.MjData(model)
+        data.qpos[:] = np.random.default_rng(0).uniform(model.jnt_range[:, 0], model.jnt_range[:, 1])
+        mujoco.mj_kinematics(model, data)
+        models.append((model, data))
+    (a, da), (b, db) = models
+    assert a.ngeom == b.ngeom and a.njnt == b.njnt == 22
+    np.testing.assert_allclose(db.geom_xpos, da.geom_xpos, atol=1e-12)
+    np.testing.assert_allclose(db.geom_xmat, da.geom_xmat, atol=1e-12)
