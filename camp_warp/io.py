@@ -174,10 +174,16 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
                          "as a solid: give it a thickness, or use a thin box")
     mesh = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=True)
     hull = mesh.convex_hull
-    if mesh.is_watertight and mesh.volume < 0 and abs(-mesh.volume - hull.volume) <= 1e-3 * hull.volume:
+    if not mesh.is_watertight:
+        raise InputError(f"mesh obstacle {o.name!r} is not closed (some edges belong to one face only): MuJoCo "
+                         "collides a mesh as a solid, so give it a closed surface (trimesh: mesh.fill_holes())")
+    if not mesh.is_winding_consistent:
+        raise InputError(f"mesh obstacle {o.name!r}: its faces are not wound consistently (some face the inside, "
+                         "some the outside); orient them all outward (trimesh: mesh.fix_normals())")
+    if mesh.volume < 0 and abs(-mesh.volume - hull.volume) <= 1e-3 * hull.volume:
         raise InputError(f"mesh obstacle {o.name!r}: its faces are wound inward (volume {mesh.volume:.4g} m^3); "
                          "reverse the order of each face's vertices (trimesh: mesh.invert())")
-    if not mesh.is_watertight or abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
+    if abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
         raise InputError(
             f"mesh obstacle {o.name!r} is not convex (volume {mesh.volume:.4g} vs its convex hull {hull.volume:.4g} "
             "m^3): MuJoCo collides meshes as their convex hulls, so split it into convex parts (for example with "

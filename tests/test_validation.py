@@ -336,7 +336,9 @@ def test_malformed_meshes_are_named_before_trimesh_or_mujoco_reads_them():
             (v, f[:, :2], r"needs faces \(F >= 4, 3\) of vertex indices .*shape \(12, 2\)"),
             (v, f.astype(float), r"of vertex indices \(integers\); got shape \(12, 3\), dtype float64"),
             (v * [1, 1, 0], f, "is flat"),                             # a plate: no volume to collide with
-            (v, f[:, ::-1], "faces are wound inward.*mesh.invert")):    # convex, but every normal points in
+            (v, f[:, ::-1], "faces are wound inward.*mesh.invert"),     # convex, but every normal points in
+            (v, np.r_[f[:1, ::-1], f[1:]], "not wound consistently"),  # one face turned
+            (v, f[1:], "is not closed")):                               # one face missing
         with pytest.raises(cw.InputError, match=message):
             check_obstacle(mesh(vertices, faces))
     with pytest.raises(cw.InputError, match=r"rgba must be four numbers in \[0, 1\]"):
