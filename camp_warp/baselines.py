@@ -45,7 +45,7 @@ from camp_warp.device import resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.geometry import quat_to_mat
 from camp_warp.guides import (
-    MAIN_GUARD_HINT, RRTConnectSetup, scene_key, simplification_wall, start_pool, worker_count,
+    MAIN_GUARD_HINT, RRTConnectSetup, init_warp_quietly, scene_key, simplification_wall, start_pool, worker_count,
 )
 from camp_warp.io import mesh_planes, put_obstacles, put_robot
 from camp_warp.scenes.tasks import POSTURES
@@ -260,6 +260,7 @@ _POOLS: dict[int, tuple[ProcessPoolExecutor, object, object, int]] = {}
 def _init_worker(flags, starts) -> None:
     global _FLAGS, _STARTS
     _FLAGS, _STARTS = flags, starts
+    init_warp_quietly()
 
 
 def _search(job: _SearchJob, flags=None, starts=None) -> _SearchOutcome:

@@ -319,6 +319,25 @@ def worker_count(n_jobs: int, processes: int | None) -> int:
     return processes or min(n_jobs, os.cpu_count() or 1)
 
 
+def init_warp_quietly() -> None:
+    """A worker's Warp start-up with its native messages on stderr silenced: on a machine without a GPU, Warp's
+    library prints a CUDA driver warning at start-up, which every worker would repeat after the caller's own (the
+    workers plan on the CPU). The caller starts Warp in the same environment and shows what it says."""
+    import sys
+
+    import warp as wp
+
+    sys.stderr.flush()
+    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(null, 2)
+        wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
 def _ready(until: float) -> int:
     """A warm-up job: loads what a worker's first search needs (OMPL, Warp and its CPU kernels), then waits until
     ``until`` (``time.time()``) so that every worker of the pool takes one such job. Returns the worker's pid."""
@@ -360,7 +379,7 @@ def _pool(nproc: int) -> ProcessPoolExecutor:
     if nproc not in _POOLS:
         for other in list(_POOLS):   # one pool at a time: idle pools of other sizes would keep their processes
             _POOLS.pop(other).shutdown(wait=True)
-        _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"))
+        _POOLS[nproc] = ProcessPoolExecutor(nproc, mp_context=mp.get_context("spawn"), initializer=init_warp_quietly)
     return _POOLS[nproc]
 
 

@@ -74,7 +74,7 @@ def test_a_dropped_rrt_connect_search_is_freed():
     assert alive() is None
 
 
-def test_warm_up_starts_every_worker_that_the_plan_then_uses():
+def test_warm_up_starts_every_worker_that_the_plan_then_uses(capfd):
     from camp_warp import baselines, guides
 
     opts = dataclasses.replace(SMALL, guide_processes=2)
@@ -93,6 +93,8 @@ def test_warm_up_starts_every_worker_that_the_plan_then_uses():
     baselines._pool(3, 1)
     assert list(guides._POOLS) == [3] and list(baselines._POOLS) == [3]
     assert not any(w.is_alive() for ws in workers for w in ws)
+    # Workers start Warp without repeating its start-up messages (on a machine without a GPU, a CUDA warning each).
+    assert "Warp CUDA warning" not in capfd.readouterr().err
 
 
 @pytest.mark.parametrize("device", devices())
