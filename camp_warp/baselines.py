@@ -366,7 +366,7 @@ def _run_searches(groups: list[list[_SearchJob]], processes: int | None
     jobs = [j for g in groups for j in g]
     if not jobs:
         return [(None, 0) for _ in groups], 0.0
-    nproc = worker_count(len(jobs), processes)
+    nproc = worker_count(len(jobs), processes, _POOLS)
     outcomes: dict[int, _SearchOutcome] = {}
     if nproc <= 1:
         starts = [0.0] * (max(j.slot for j in jobs) + 1)

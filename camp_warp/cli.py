@@ -33,15 +33,21 @@ def _scene(args, robot=None):
     import camp_warp as cw
     from camp_warp.errors import InputError
 
+    _one_scene(args)
     if args.scene:
         from camp_warp.scene_file import load_scene
 
-        if args.task is not None:
-            raise InputError(f"name one scene: --task {args.task} or --scene {args.scene}, not both")
         return load_scene(args.scene, robot=robot)
     if args.task is None:
         raise InputError("name a scene: --task TASK [--seed N] (tasks: " + ", ".join(cw.TASKS) + ") or --scene FILE")
     return cw.make_scene(args.task, _seed(args), robot=robot)
+
+
+def _one_scene(args) -> None:
+    from camp_warp.errors import InputError
+
+    if args.scene and args.task is not None:
+        raise InputError(f"name one scene: --task {args.task} or --scene {args.scene}, not both")
 
 
 def _seed(args) -> int:
@@ -69,7 +75,7 @@ def _check_out(args) -> None:
         raise InputError(f"--out {out} is a folder; give the trajectory file's name")
     # The file is written after the plan, and missing folders are made then: try the nearest folder that exists now,
     # so that a plan is not thrown away for a place it cannot be saved.
-    folder = next(p for p in (out.absolute().parent, *out.absolute().parents) if p.exists())
+    folder = next(p for p in out.absolute().parents if p.exists())
     try:
         with tempfile.TemporaryFile(dir=folder):
             pass
@@ -165,8 +171,9 @@ def _plan(args) -> int:
     return 0
 
 
-def _load_any(path: str, robot):
-    """The trajectory file's positions (an .npy array), or its ``Trajectory`` with time stamps (the other formats)."""
+def _load_any(path: str):
+    """The trajectory file's positions (an .npy array), or its ``Trajectory`` with time stamps and the file's own
+    joint order (the other formats)."""
     from camp_warp.errors import InputError
     from camp_warp.export import load_trajectory
 
@@ -177,33 +184,44 @@ def _load_any(path: str, robot):
             return np.load(path, allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:   # not an .npy file, truncated, or pickled objects
             raise InputError(f"trajectory file {path}: not a NumPy array file ({e})") from e
-    return load_trajectory(path, robot=robot)
+    return load_trajectory(path)
 
 
 def _scene_and_trajectory(args):
     """The scene named by --task/--seed or --scene, else the one the trajectory file records; and the file's
-    trajectory. A file planned for another scene than the one named is used as asked, with a warning."""
+    trajectory, in the order of the scene robot's joints. A file planned for another scene than the one named is
+    used as asked, with a warning; the scene a file records is refused where the file's obstacles are not its."""
     import camp_warp as cw
     from camp_warp.errors import InputError
+    from camp_warp.export import Trajectory, in_robot_order
 
+    _one_scene(args)
+    q = _load_any(args.trajectory)
+    task, seed, obstacles = (getattr(q, k, None) for k in ("task", "seed", "obstacle_hash"))
     if args.scene is None and args.task is None:
-        robot = cw.load_robot()
-        q = _load_any(args.trajectory, robot)
-        task, seed = getattr(q, "task", None), getattr(q, "seed", None)
         if task is None:
             raise InputError(f"{args.trajectory} records no scene: name one with --task TASK [--seed N] or "
                              f"--scene FILE")
         if task not in cw.TASKS:
             raise InputError(f"{args.trajectory} was planned for {task!r}, which is not a built-in task: name its "
                              f"scene file with --scene FILE")
-        scene = cw.make_scene(task, args.seed if args.seed is not None else seed or 0, robot=robot)
+        scene = cw.make_scene(task, args.seed if args.seed is not None else seed or 0)
+        if obstacles is not None and obstacles != scene.obstacle_hash() and args.seed in (None, seed):
+            raise InputError(f"{args.trajectory} was planned on other obstacles than those of {task} seed "
+                             f"{scene.seed} (an edited copy of the scene, or a scene file): name its scene with "
+                             f"--scene FILE")
+    elif args.scene is None and args.seed is None and task == args.task:
+        scene = cw.make_scene(task, seed or 0)   # the seed the file records
     else:
         scene = _scene(args)
-        q = _load_any(args.trajectory, scene.robot)
-    task, seed = getattr(q, "task", None), getattr(q, "seed", None)
+    if isinstance(q, Trajectory):
+        q = in_robot_order(q, scene.robot, args.trajectory)
     if task is not None and (task != scene.task or (seed is not None and seed != scene.seed)):
         _warn(f"{args.trajectory} was planned for {task} seed {seed}; using it with {scene.task} seed {scene.seed} "
               f"as asked")
+    elif obstacles is not None and obstacles != scene.obstacle_hash():
+        _warn(f"{args.trajectory} was planned on other obstacles than those of {scene.task} seed {scene.seed}; "
+              f"using it with them as asked")
     return scene, q
 
 

@@ -1,15 +1,16 @@
 """Trajectory files: time-stamped joint positions as ``.npz``, ``.csv`` or ``.json``, written and read back exactly.
 
 Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, and, when the
-trajectory was planned for a scene, the scene's task and seed. Text formats write each float as its shortest
-exact decimal (Python's ``repr``), so all three formats reload bit for bit.
+trajectory was planned for a scene, the scene's task, seed and obstacle hash (``Scene.obstacle_hash``, which tells
+an edited copy of a task's scene from the scene itself). Text formats write each float as its shortest exact
+decimal (Python's ``repr``), so all three formats reload bit for bit.
 
-- ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``task``, ``seed``
-  when known.
-- ``.csv``: optional comment lines ``# task: NAME`` and ``# seed: N``, then a header row
+- ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``task``, ``seed``,
+  ``obstacle_hash`` when known.
+- ``.csv``: optional comment lines ``# task: NAME``, ``# seed: N`` and ``# obstacle_hash: HEX``, then a header row
   ``time,<joint names...>`` and one row per waypoint.
 - ``.json``: an object with keys ``joint_names``, ``time``, ``positions`` (a list of rows), and optional ``task``,
-  ``seed``.
+  ``seed``, ``obstacle_hash``.
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ class Trajectory:
     positions: np.ndarray   # (T, n) float64 [rad or m], columns in the order of ``joint_names``
     task: str | None = None
     seed: int | None = None
+    obstacle_hash: str | None = None   # sha256 hex of the scene's obstacles (``Scene.obstacle_hash``)
 
     @property
     def duration(self) -> float:
@@ -169,6 +171,7 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
         positions=q,
         task=None if scene is None else str(scene.task),
         seed=None if scene is None else int(scene.seed),
+        obstacle_hash=None if scene is None else scene.obstacle_hash(),
     )
     if suffix == ".csv" and out.task is not None and len(out.task.splitlines()) > 1:
         raise InputError(f"{path}: the task name {out.task!r} has a line break, which a CSV comment line cannot "
@@ -185,6 +188,8 @@ def _write_npz(f: IO, t: Trajectory) -> None:
         arrays["task"] = np.array(t.task, dtype=str)
     if t.seed is not None:
         arrays["seed"] = np.array(t.seed, dtype=np.int64)
+    if t.obstacle_hash is not None:
+        arrays["obstacle_hash"] = np.array(t.obstacle_hash, dtype=str)
     np.savez(f, **arrays)   # to a file object, so that NumPy appends no second suffix
 
 
@@ -193,6 +198,8 @@ def _write_csv(f: IO, t: Trajectory) -> None:
         f.write(f"# task: {t.task}\n")
     if t.seed is not None:
         f.write(f"# seed: {t.seed}\n")
+    if t.obstacle_hash is not None:
+        f.write(f"# obstacle_hash: {t.obstacle_hash}\n")
     w = csv.writer(f, lineterminator="\n")
     w.writerow(("time",) + t.joint_names)
     for ti, row in zip(t.time.tolist(), t.positions.tolist()):
@@ -205,6 +212,8 @@ def _write_json(f: IO, t: Trajectory) -> None:
         doc["task"] = t.task
     if t.seed is not None:
         doc["seed"] = t.seed
+    if t.obstacle_hash is not None:
+        doc["obstacle_hash"] = t.obstacle_hash
     json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
     f.write("\n")
 
@@ -231,8 +240,9 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
     suffix = _suffix(path)
     if not path.is_file():
         raise InputError(f"{path}: no such trajectory file")
-    names, time, positions, task, seed = {".npz": _read_npz, ".csv": _read_csv, ".json": _read_json}[suffix](path)
-    t = _checked(path, names, time, positions, task, seed)
+    names, time, positions, task, seed, obstacles = {".npz": _read_npz, ".csv": _read_csv,
+                                                     ".json": _read_json}[suffix](path)
+    t = _checked(path, names, time, positions, task, seed, obstacles)
     return t if robot is None else in_robot_order(t, robot, str(path))
 
 
@@ -265,8 +275,13 @@ def _read_npz(path: Path):
         raise InputError(f"{path}: 'task' must be a 0-d string array; got dtype {task.dtype}, shape {task.shape}")
     if seed is not None and (seed.dtype.kind not in "iu" or seed.ndim != 0):
         raise InputError(f"{path}: 'seed' must be a 0-d integer array; got dtype {seed.dtype}, shape {seed.shape}")
+    obstacles = data.get("obstacle_hash")
+    if obstacles is not None and (obstacles.dtype.kind != "U" or obstacles.ndim != 0):
+        raise InputError(f"{path}: 'obstacle_hash' must be a 0-d string array; got dtype {obstacles.dtype}, shape "
+                         f"{obstacles.shape}")
     return ([str(n) for n in names], data["time"], data["positions"],
-            None if task is None else str(task), None if seed is None else int(seed))
+            None if task is None else str(task), None if seed is None else int(seed),
+            None if obstacles is None else str(obstacles))
 
 
 def _read_csv(path: Path):
@@ -277,9 +292,9 @@ def _read_csv(path: Path):
     meta: dict[str, str] = {}
     lines = text.splitlines()
     body_start = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
-    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N"
+    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N", "# obstacle_hash: HEX"
         key, sep, value = line[1:].partition(":")
-        if sep and key.strip() in ("task", "seed"):   # "# task: NAME": NAME as written, spaces and all
+        if sep and key.strip() in ("task", "seed", "obstacle_hash"):   # "# task: NAME": NAME as written, spaces and all
             meta[key.strip()] = value[1:] if value.startswith(" ") else value
     rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
             if r]
@@ -308,7 +323,7 @@ def _read_csv(path: Path):
             seed = int(seed)
         except ValueError:
             raise InputError(f"{path}: '# seed:' must be an integer; got {seed!r}") from None
-    return names, a[:, 0], a[:, 1:], meta.get("task"), seed
+    return names, a[:, 0], a[:, 1:], meta.get("task"), seed, meta.get("obstacle_hash")
 
 
 def _is_float(x: str) -> bool:
@@ -353,19 +368,22 @@ def _read_json(path: Path):
         raise InputError(f"{path}: 'task' must be a string; got {task!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
         raise InputError(f"{path}: 'seed' must be an integer; got {seed!r}")
+    obstacles = doc.get("obstacle_hash")
+    if obstacles is not None and not isinstance(obstacles, str):
+        raise InputError(f"{path}: 'obstacle_hash' must be a string; got {obstacles!r}")
     try:
         time = np.array(time, dtype=np.float64)
         positions = np.array(positions, dtype=np.float64).reshape(len(positions), len(names))
     except OverflowError:
         raise InputError(f"{path}: a time stamp or position is an integer too large for a float") from None
-    return names, time, positions, task, seed
+    return names, time, positions, task, seed, obstacles
 
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _checked(path: Path, names, time, positions, task, seed) -> Trajectory:
+def _checked(path: Path, names, time, positions, task, seed, obstacles) -> Trajectory:
     """The checks every format shares: names, shapes, finiteness and increasing time."""
     names = tuple(names)
     if not names or any(not n for n in names):
@@ -390,7 +408,9 @@ def _checked(path: Path, names, time, positions, task, seed) -> Trajectory:
     if np.any(np.diff(time) <= 0):
         k = int(np.flatnonzero(np.diff(time) <= 0)[0])
         raise InputError(f"{path}: time must increase; waypoint {k + 1} has time {time[k + 1]!r} after {time[k]!r}")
-    return Trajectory(names, time, positions, task, seed)
+    if obstacles is not None and (len(obstacles) != 64 or any(c not in "0123456789abcdef" for c in obstacles)):
+        raise InputError(f"{path}: the obstacle hash must be 64 lowercase hex digits (sha256); got {obstacles!r}")
+    return Trajectory(names, time, positions, task, seed, obstacles)
 
 
 def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -> Trajectory:
@@ -405,4 +425,4 @@ def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -
             parts.append(f"robot joints the file lacks: {missing}")
         raise JointNameError(f"{where}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
     order = [t.joint_names.index(n) for n in robot.joint_names]
-    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed)
+    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed, t.obstacle_hash)

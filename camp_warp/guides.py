@@ -314,9 +314,15 @@ def _line_worker(args):
     return retreat_line(*args)
 
 
-def worker_count(n_jobs: int, processes: int | None) -> int:
-    """Worker processes for ``n_jobs`` searches: ``processes`` when set, else one per job up to the CPU count."""
-    return processes or min(n_jobs, os.cpu_count() or 1)
+def worker_count(n_jobs: int, processes: int | None, pools=()) -> int:
+    """Worker processes for ``n_jobs`` searches: ``processes`` when set, else one per job up to the CPU count, or
+    the smallest of ``pools`` (the sizes of the pools already started) that has that many: a warm pool of more
+    workers than jobs runs them as well, and starting one of another size would stop it (one pool at a time)."""
+    if processes:
+        return processes
+    need = min(n_jobs, os.cpu_count() or 1)
+    larger = [n for n in pools if n >= need]
+    return min(larger) if need > 1 and larger else need
 
 
 def init_warp_quietly() -> None:
@@ -327,15 +333,24 @@ def init_warp_quietly() -> None:
 
     import warp as wp
 
-    sys.stderr.flush()
-    saved, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
     try:
-        os.dup2(null, 2)
-        wp.init()
+        if sys.stderr is not None:   # None where the process started with fd 2 closed
+            sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):   # no stderr to silence (closed): Warp starts at the worker's first job
+        return
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, 2)
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(null)
+    except Exception:   # noqa: BLE001  (an initializer that raises breaks the pool and hides why: the first job
+        pass            # starts Warp again, and raises what went wrong there, to the caller)
     finally:
-        os.dup2(saved, 2)
         os.close(saved)
-        os.close(null)
 
 
 def _ready(until: float) -> int:
@@ -416,7 +431,7 @@ def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideRes
     """
     margins = guide_margins(options)
     ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
-    nproc = worker_count(len(scenes) * options.n_guides, options.guide_processes)
+    nproc = worker_count(len(scenes) * options.n_guides, options.guide_processes, _POOLS)
     if nproc <= 1:
         lines = [_line_worker(e) for e in ends]
     else:

@@ -117,13 +117,13 @@ class ObstacleArrays:
 
 def check_scene(scene: Scene) -> None:
     """Rejects a scene whose task, seed or obstacles are not what a plan, a scene file and a trajectory file record:
-    a non-empty task name, a seed >= 0 and a tuple of valid obstacles (``check_obstacle``)."""
+    a non-empty task name, a seed >= 0 and a tuple (or list) of valid obstacles (``check_obstacle``)."""
     if not isinstance(scene, Scene):
         raise InputError(f"expected a Scene; got {type(scene).__name__}")
     if not isinstance(scene.task, str) or not scene.task:
         raise InputError(f"a scene's task must be a non-empty string; got {scene.task!r}")
     checks.seed(scene.seed, f"{scene.task}: the scene's seed")
-    if not isinstance(scene.obstacles, tuple) or not all(isinstance(o, Obstacle) for o in scene.obstacles):
+    if not isinstance(scene.obstacles, (tuple, list)) or not all(isinstance(o, Obstacle) for o in scene.obstacles):
         got = (f"{type(scene.obstacles).__name__} of {sorted({type(o).__name__ for o in scene.obstacles})}"
                if isinstance(scene.obstacles, (list, tuple)) else type(scene.obstacles).__name__)
         raise InputError(f"{scene.task} seed {scene.seed}: obstacles must be a tuple of Obstacle; got {got}")
@@ -162,8 +162,10 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
     if v is None or v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
         raise InputError(f"mesh obstacle {o.name!r} needs vertices (V >= 4, 3) of finite numbers")
     f = None if o.faces is None else np.asarray(o.faces)
+    if f is not None and f.dtype.kind == "f" and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
+        f = f.astype(np.int64)   # whole numbers, as a text file read with np.loadtxt gives them
     if f is None or f.ndim != 2 or f.shape[1] != 3 or len(f) < 4 or f.dtype.kind not in "iu":
-        raise InputError(f"mesh obstacle {o.name!r} needs faces (F >= 4, 3) of vertex indices (integers); got "
+        raise InputError(f"mesh obstacle {o.name!r} needs faces (F >= 4, 3) of vertex indices (whole numbers); got "
                          f"{'none' if f is None else f'shape {f.shape}, dtype {f.dtype}'}")
     if f.min() < 0 or f.max() >= len(v):
         raise InputError(f"mesh obstacle {o.name!r}: faces index vertices {f.min()}..{f.max()}, but there are "

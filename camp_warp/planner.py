@@ -174,10 +174,11 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     n = checks.integer("n_scenes", n_scenes, low=1)
     t0 = time.perf_counter()
     wp.force_load(device=sorted({resolve_device(device), "cpu"}))
-    nproc = worker_count(n * options.n_guides, options.guide_processes)
-    start_workers(nproc)
+    from camp_warp.guides import _POOLS
+
+    start_workers(worker_count(n * options.n_guides, options.guide_processes, _POOLS))
     if baselines:
-        bl.start_workers(nproc)
+        bl.start_workers(worker_count(n * options.n_guides, options.guide_processes, bl._POOLS))
     return time.perf_counter() - t0
 
 

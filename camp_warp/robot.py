@@ -107,7 +107,7 @@ def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str
     for label, g in (("arm_joints", arm_joints), ("hand_joints", hand_joints)):
         if isinstance(g, str):
             raise JointNameError(f"{label} takes a list of joint names; got the string {g!r} (write [{g!r}])")
-        if isinstance(g, (set, frozenset, dict)):
+        if isinstance(g, (set, frozenset)):
             raise JointNameError(f"{label} takes the joint names in q order (a list or tuple); got a "
                                  f"{type(g).__name__}, which has no order that holds between runs")
     arm = list(arm_joints) if arm_joints is not None else None

@@ -286,7 +286,10 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
             raise JointNameError(f"scene file {path}: its joint values are for the joints {list(recorded)}, in this "
                                  f"order; the robot given has {list(robot.joint_names)}. Load it without robot= "
                                  f"(the file's robot) or with a robot of the file's joints and order")
-    task = str(data.get("name", path.stem))
+    task = data.get("name", path.stem)
+    if not isinstance(task, str) or not task:
+        raise InputError(f"scene file {path}: name must be a non-empty string (the scene's task name in results), "
+                         f"got {task!r}")
     seed = checks.seed(data.get("seed", 0), f"scene file {path}: seed")
     listed = data.get("obstacles", [])
     if not isinstance(listed, list):

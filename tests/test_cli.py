@@ -1,5 +1,7 @@
 """The camp-warp command line, run as a user would: subprocesses on tiny settings."""
 
+import dataclasses
+import json
 import subprocess
 import sys
 import textwrap
@@ -55,6 +57,31 @@ def test_plan_saves_a_trajectory_that_validates(planned):
     own = run("validate", str(d / "t.json"), "--margin", "0.03", "--device", "cpu")
     assert own.returncode == 0 and own.stdout.startswith("VALID"), own.stdout + own.stderr
     assert "Scene('wall_traversal', seed=10" in own.stdout and "camp-warp: warning" not in own.stderr
+
+
+def test_validate_tells_a_copy_of_a_scene_from_the_scene(planned, tmp_path):
+    """A trajectory planned on an edited copy of a task's scene is not checked against the task's own scene unless
+    asked, and then with a warning; the scene file it was planned on is checked without one."""
+    d, _ = planned
+    scene = cached_scene("wall_traversal", 10)
+    far = cw.Obstacle("sphere", np.array([-1.5, -1.5, 0.2]), np.array([1.0, 0, 0, 0]), np.array([0.05, 0, 0]), "far")
+    edited = dataclasses.replace(scene, obstacles=scene.obstacles + (far,))
+    cw.save_scene(edited, tmp_path / "edited.json")
+    cw.save_trajectory(tmp_path / "e.json", cw.load_trajectory(d / "t.json").positions, scene.robot,
+                       scene=cw.load_scene(tmp_path / "edited.json", robot=scene.robot))
+    out = run("validate", str(tmp_path / "e.json"), "--device", "cpu")
+    assert out.returncode == 2 and "was planned on other obstacles than those of wall_traversal seed 10" in out.stderr
+    out = run("validate", str(tmp_path / "e.json"), "--scene", str(tmp_path / "edited.json"), "--device", "cpu")
+    assert out.returncode == 0 and "5 obstacles" in out.stdout and "camp-warp: warning" not in out.stderr
+    # --task without --seed takes the seed the file records; the obstacles still differ, so it warns.
+    out = run("validate", str(tmp_path / "e.json"), "--task", "wall_traversal", "--device", "cpu")
+    assert out.returncode == 0 and "Scene('wall_traversal', seed=10, 4 obstacles)" in out.stdout
+    assert "warning: " + str(tmp_path / "e.json") + " was planned on other obstacles" in out.stderr
+    # A file of another robot's scene says that the scene must be named, whatever its joints.
+    (tmp_path / "own.json").write_text(json.dumps({"joint_names": ["a", "b"], "time": [0, 1],
+                                                   "positions": [[0, 0], [1, 1]], "task": "my_shelf", "seed": 0}))
+    out = run("validate", str(tmp_path / "own.json"), "--device", "cpu")
+    assert out.returncode == 2 and "'my_shelf', which is not a built-in task: name its scene file" in out.stderr
 
 
 def test_render_writes_pictures(planned):
@@ -125,7 +152,6 @@ def test_files_and_arguments_that_are_not_usable_end_with_a_message(tmp_path):
 def test_validate_checks_the_time_stamps_of_the_file(tmp_path):
     """A file that moves a joint 0.3 rad in 1 ms breaks the 3.14 rad/s limit: INVALID, unless --duration retimes
     it; the same waypoints a second apart are VALID."""
-    import json
 
     from camp_warp.scenes.tasks import HOME_ARM, POSTURES
 

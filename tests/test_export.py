@@ -46,14 +46,15 @@ def test_round_trip_is_exact(tmp_path, robot, scene, suffix):
     assert loaded.positions.dtype == np.float64 and loaded.time.dtype == np.float64
     np.testing.assert_array_equal(bits(loaded.positions), bits(q))
     np.testing.assert_array_equal(bits(loaded.time), bits(written.time))
-    assert (loaded.task, loaded.seed) == ("wall_traversal", 0)
+    assert (loaded.task, loaded.seed, loaded.obstacle_hash) == ("wall_traversal", 0, scene.obstacle_hash())
+    assert load_trajectory(tmp_path / f"traj{suffix}", robot=robot).obstacle_hash == scene.obstacle_hash()
 
 
 @pytest.mark.parametrize("suffix", FORMATS)
 def test_without_scene_no_task_or_seed(tmp_path, robot, suffix):
     save_trajectory(tmp_path / f"traj{suffix}", random_q(robot, 5, 2), robot, duration=30.0)
     loaded = load_trajectory(tmp_path / f"traj{suffix}")
-    assert loaded.task is None and loaded.seed is None
+    assert loaded.task is None and loaded.seed is None and loaded.obstacle_hash is None
     assert loaded.time[-1] == 30.0
 
 
@@ -61,9 +62,12 @@ def test_csv_and_json_layout(tmp_path, robot, scene):
     q = random_q(robot, 4, 3)
     save_trajectory(tmp_path / "t.csv", q, robot, scene=scene)
     lines = (tmp_path / "t.csv").read_text().splitlines()
-    assert lines[:2] == ["# task: wall_traversal", "# seed: 0"]
-    assert lines[2] == ",".join(("time",) + robot.joint_names)
-    assert len(lines) == 3 + len(q)
+    assert lines[:3] == ["# task: wall_traversal", "# seed: 0", f"# obstacle_hash: {scene.obstacle_hash()}"]
+    assert lines[3] == ",".join(("time",) + robot.joint_names)
+    assert len(lines) == 4 + len(q)
+    (tmp_path / "bad.csv").write_text("\n".join(["# obstacle_hash: 12ab"] + lines[3:]))
+    with pytest.raises(cw.InputError, match="obstacle hash must be 64 lowercase hex digits"):
+        load_trajectory(tmp_path / "bad.csv")
     save_trajectory(tmp_path / "t.json", q, robot)
     doc = json.loads((tmp_path / "t.json").read_text())
     assert set(doc) == {"joint_names", "time", "positions"}

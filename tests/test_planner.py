@@ -74,6 +74,37 @@ def test_a_dropped_rrt_connect_search_is_freed():
     assert alive() is None
 
 
+def test_worker_count_reuses_a_warm_pool_of_enough_workers(monkeypatch):
+    from camp_warp.guides import worker_count
+
+    monkeypatch.setattr("os.cpu_count", lambda: 128)
+    assert worker_count(16, None) == 16 and worker_count(1000, None) == 128
+    assert worker_count(16, None, [128]) == 128          # a warm pool of more workers runs 16 searches as well
+    assert worker_count(16, None, [8, 32, 128]) == 32
+    assert worker_count(160, None, [16]) == 128          # too few: a pool of the size needed
+    assert worker_count(1, None, [128]) == 1             # one search runs in the caller's process
+    assert worker_count(16, 3, [128]) == 3               # a count the caller gave is kept
+
+
+def test_worker_warp_start_up_keeps_stderr_and_its_descriptors():
+    import os
+    import subprocess
+    import sys
+
+    from camp_warp.guides import init_warp_quietly
+
+    before = sorted(os.listdir("/proc/self/fd")) if os.path.isdir("/proc/self/fd") else None
+    init_warp_quietly()
+    if before is not None:
+        assert sorted(os.listdir("/proc/self/fd")) == before
+    print("still here", file=sys.stderr)   # stderr is back (pytest captures it; a closed fd 2 would raise)
+    # With stderr closed (a daemon's worker) the start-up gives up silencing it instead of breaking the pool.
+    out = subprocess.run([sys.executable, "-c", "from camp_warp.guides import init_warp_quietly; "
+                          "init_warp_quietly(); print('ok')"], stderr=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                         text=True, timeout=300, preexec_fn=lambda: os.close(2))
+    assert out.returncode == 0 and out.stdout.strip() == "ok"
+
+
 def test_warm_up_starts_every_worker_that_the_plan_then_uses(capfd):
     from camp_warp import baselines, guides
 
@@ -435,7 +466,8 @@ def test_bad_plan_inputs(robot, monkeypatch):
     # only at the exact check that ends the plan).
     for change, message in ((dict(task=None), "task must be a non-empty string; got None"),
                             (dict(seed=None), r"seed must be an integer >= 0, got None"),
-                            (dict(obstacles=list(sc.obstacles)), r"obstacles must be a tuple of Obstacle; got list"),
+                            (dict(obstacles=(None,) + sc.obstacles),
+                             r"obstacles must be a tuple of Obstacle; got tuple of \['NoneType', 'Obstacle'\]"),
                             (dict(obstacles=sc.obstacles[1:] + (dataclasses.replace(sc.obstacles[0], rgba=(1, 0, 0)),)),
                              r"rgba must be four numbers in \[0, 1\], got \(1, 0, 0\)")):
         with monkeypatch.context() as m:

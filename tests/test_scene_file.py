@@ -132,6 +132,8 @@ pos = [0.0, -0.6, 0.05]
     ('[start]\n[goal]\n[[obstacles]]\ntype = "box"\nsize = [0.1, 0.1, 0.1]\nfile = "a.stl"\n', "unknown keys"),
     ('seed = "abc"\n[start]\n[goal]\n', "seed must be an integer >= 0, got 'abc'"),
     ('seed = -1\n[start]\n[goal]\n', "seed must be an integer >= 0"),
+    ('name = ""\n[start]\n[goal]\n', "name must be a non-empty string"),
+    ('name = 3\n[start]\n[goal]\n', "name must be a non-empty string .*got 3"),
     ('[start]\n[goal]\n[obstacles]\ntype = "box"\n', "obstacles must be a list of tables"),
     ('[start]\n[goal]\ntargets = [[0.5, 0, 0.3]]\n', "targets must be a table"),
     ('robot = "x.xml"\n[start]\n[goal]\n', "robot must be a table"),

@@ -330,11 +330,13 @@ def test_malformed_meshes_are_named_before_trimesh_or_mujoco_reads_them():
         return Obstacle("mesh", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), "m", vertices=vertices,
                         faces=faces)
 
-    check_obstacle(mesh(v, f))   # the box itself is fine
+    check_obstacle(mesh(v, f))   # the box itself is fine, with its faces as whole-number floats or lists too
+    check_obstacle(mesh(v, f.astype(float)))
+    check_obstacle(mesh(v.tolist(), f.astype(np.uint32).tolist()))
     for vertices, faces, message in (
             (v, f + 10, r"faces index vertices 10\.\.17, but there are 8 vertices"),
             (v, f[:, :2], r"needs faces \(F >= 4, 3\) of vertex indices .*shape \(12, 2\)"),
-            (v, f.astype(float), r"of vertex indices \(integers\); got shape \(12, 3\), dtype float64"),
+            (v, f + 0.5, r"of vertex indices \(whole numbers\); got shape \(12, 3\), dtype float64"),
             (v * [1, 1, 0], f, "is flat"),                             # a plate: no volume to collide with
             (v, f[:, ::-1], "faces are wound inward.*mesh.invert"),     # convex, but every normal points in
             (v, np.r_[f[:1, ::-1], f[1:]], "not wound consistently"),  # one face turned
