@@ -151,7 +151,7 @@ _BAD_TEXT = {
     "list.json": ("[1, 2]", "top level must be an object"),
     "broken.json": ('{"joint_names": [', "not valid JSON"),
     "rows_vs_time.json": ('{"joint_names": ["a"], "time": [0, 1], "positions": [[1]]}', "shape"),
-    "not_a_zip.npz": ("hello", "not a readable .npz"),
+    "not_a_zip.npz": ("hello", "not a readable .npz file of plain arrays: it is neither a zip archive"),
     "one_waypoint.json": ('{"joint_names": ["a"], "time": [0], "positions": [[1]]}', "at least two waypoints"),
     "huge_integer.json": ('{"joint_names": ["a"], "time": [0, 1' + "0" * 400 + '], "positions": [[1], [2]]}',
                           "too large for a float"),
