@@ -190,14 +190,15 @@ def _load_any(path: str):
 def _scene_and_trajectory(args):
     """The scene named by --task/--seed or --scene, else the one the trajectory file records; and the file's
     trajectory, in the order of the scene robot's joints. A file planned for another scene than the one named is
-    used as asked, with a warning; the scene a file records is refused where the file's obstacles are not its."""
+    used as asked, with a warning; the task's scene a file records is refused where the file was planned on an
+    edited copy of it (its scene hash differs)."""
     import camp_warp as cw
     from camp_warp.errors import InputError
-    from camp_warp.export import Trajectory, in_robot_order
+    from camp_warp.export import Trajectory, in_robot_order, scene_hash
 
     _one_scene(args)
     q = _load_any(args.trajectory)
-    task, seed, obstacles = (getattr(q, k, None) for k in ("task", "seed", "obstacle_hash"))
+    task, seed, recorded = (getattr(q, k, None) for k in ("task", "seed", "scene_hash"))
     if args.scene is None and args.task is None:
         if task is None:
             raise InputError(f"{args.trajectory} records no scene: name one with --task TASK [--seed N] or "
@@ -206,10 +207,10 @@ def _scene_and_trajectory(args):
             raise InputError(f"{args.trajectory} was planned for {task!r}, which is not a built-in task: name its "
                              f"scene file with --scene FILE")
         scene = cw.make_scene(task, args.seed if args.seed is not None else seed or 0)
-        if obstacles is not None and obstacles != scene.obstacle_hash() and args.seed in (None, seed):
-            raise InputError(f"{args.trajectory} was planned on other obstacles than those of {task} seed "
-                             f"{scene.seed} (an edited copy of the scene, or a scene file): name its scene with "
-                             f"--scene FILE")
+        if recorded is not None and recorded != scene_hash(scene) and args.seed in (None, seed):
+            raise InputError(f"{args.trajectory} was planned on another scene than {task} seed {scene.seed} (its "
+                             f"obstacles, start, goal or robot limits differ: an edited copy, or a scene file): "
+                             f"name that scene with --scene FILE")
     elif args.scene is None and args.seed is None and task == args.task:
         scene = cw.make_scene(task, seed or 0)   # the seed the file records
     else:
@@ -219,9 +220,9 @@ def _scene_and_trajectory(args):
     if task is not None and (task != scene.task or (seed is not None and seed != scene.seed)):
         _warn(f"{args.trajectory} was planned for {task} seed {seed}; using it with {scene.task} seed {scene.seed} "
               f"as asked")
-    elif obstacles is not None and obstacles != scene.obstacle_hash():
-        _warn(f"{args.trajectory} was planned on other obstacles than those of {scene.task} seed {scene.seed}; "
-              f"using it with them as asked")
+    elif recorded is not None and recorded != scene_hash(scene):
+        _warn(f"{args.trajectory} was planned on another version of {scene.task} seed {scene.seed} (its obstacles, "
+              f"start, goal or robot limits differ); using it with the scene given as asked")
     return scene, q
 
 

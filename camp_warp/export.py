@@ -1,16 +1,16 @@
 """Trajectory files: time-stamped joint positions as ``.npz``, ``.csv`` or ``.json``, written and read back exactly.
 
 Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, and, when the
-trajectory was planned for a scene, the scene's task, seed and obstacle hash (``Scene.obstacle_hash``, which tells
-an edited copy of a task's scene from the scene itself). Text formats write each float as its shortest exact
-decimal (Python's ``repr``), so all three formats reload bit for bit.
+trajectory was planned for a scene, the scene's task, seed and hash (``scene_hash``: its obstacles, start, goal and
+robot limits, which tell an edited copy of a task's scene from the scene itself). Text formats write each float as
+its shortest exact decimal (Python's ``repr``), so all three formats reload bit for bit.
 
 - ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``task``, ``seed``,
-  ``obstacle_hash`` when known.
-- ``.csv``: optional comment lines ``# task: NAME``, ``# seed: N`` and ``# obstacle_hash: HEX``, then a header row
+  ``scene_hash`` when known.
+- ``.csv``: optional comment lines ``# task: NAME``, ``# seed: N`` and ``# scene_hash: HEX``, then a header row
   ``time,<joint names...>`` and one row per waypoint.
 - ``.json``: an object with keys ``joint_names``, ``time``, ``positions`` (a list of rows), and optional ``task``,
-  ``seed``, ``obstacle_hash``.
+  ``seed``, ``scene_hash``.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ class Trajectory:
     positions: np.ndarray   # (T, n) float64 [rad or m], columns in the order of ``joint_names``
     task: str | None = None
     seed: int | None = None
-    obstacle_hash: str | None = None   # sha256 hex of the scene's obstacles (``Scene.obstacle_hash``)
+    scene_hash: str | None = None   # sha256 hex of the scene it was planned for (``scene_hash``)
 
     @property
     def duration(self) -> float:
@@ -91,6 +91,28 @@ def write_atomically(path, write: Callable[[IO], None], binary: bool = False) ->
 def _units(robot: Robot) -> list[str]:
     slide = robot.model.jnt_type[robot.joint_ids] == mujoco.mjtJoint.mjJNT_SLIDE
     return ["m/s" if s else "rad/s" for s in slide]
+
+
+def scene_hash(scene: Scene) -> str:
+    """sha256 (hex) of what a trajectory's check depends on besides the trajectory: the obstacles (type, name, pose,
+    size, mesh), the start and the goal, and the robot's joint names, joint limits and velocity limits, rounded to
+    1e-9 (and -0 read as 0, so that a value retyped by hand hashes as it was). Trajectory files record it, so that
+    a file planned on an edited copy of a task's scene is told from one planned on the scene itself."""
+    import hashlib
+
+    def numbers(a) -> bytes:
+        return (np.round(np.asarray(a, np.float64), 9) + 0.0).tobytes()
+
+    h = hashlib.sha256()
+    for o in scene.obstacles:
+        h.update(f"{o.type}|{o.name}|".encode() + numbers(o.pos) + numbers(o.quat) + numbers(o.size))
+        if o.vertices is not None:
+            h.update(numbers(o.vertices) + np.asarray(o.faces, np.int64).tobytes())
+    robot = scene.robot
+    h.update("|".join(robot.joint_names).encode())
+    for a in (scene.q_start, scene.q_goal, robot.lower, robot.upper, robot.velocity_limit):
+        h.update(numbers(a))
+    return h.hexdigest()
 
 
 def _positions(robot: Robot, trajectory) -> np.ndarray:
@@ -171,7 +193,7 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
         positions=q,
         task=None if scene is None else str(scene.task),
         seed=None if scene is None else int(scene.seed),
-        obstacle_hash=None if scene is None else scene.obstacle_hash(),
+        scene_hash=None if scene is None else scene_hash(scene),
     )
     if suffix == ".csv" and out.task is not None and len(out.task.splitlines()) > 1:
         raise InputError(f"{path}: the task name {out.task!r} has a line break, which a CSV comment line cannot "
@@ -188,8 +210,8 @@ def _write_npz(f: IO, t: Trajectory) -> None:
         arrays["task"] = np.array(t.task, dtype=str)
     if t.seed is not None:
         arrays["seed"] = np.array(t.seed, dtype=np.int64)
-    if t.obstacle_hash is not None:
-        arrays["obstacle_hash"] = np.array(t.obstacle_hash, dtype=str)
+    if t.scene_hash is not None:
+        arrays["scene_hash"] = np.array(t.scene_hash, dtype=str)
     np.savez(f, **arrays)   # to a file object, so that NumPy appends no second suffix
 
 
@@ -198,8 +220,8 @@ def _write_csv(f: IO, t: Trajectory) -> None:
         f.write(f"# task: {t.task}\n")
     if t.seed is not None:
         f.write(f"# seed: {t.seed}\n")
-    if t.obstacle_hash is not None:
-        f.write(f"# obstacle_hash: {t.obstacle_hash}\n")
+    if t.scene_hash is not None:
+        f.write(f"# scene_hash: {t.scene_hash}\n")
     w = csv.writer(f, lineterminator="\n")
     w.writerow(("time",) + t.joint_names)
     for ti, row in zip(t.time.tolist(), t.positions.tolist()):
@@ -212,8 +234,8 @@ def _write_json(f: IO, t: Trajectory) -> None:
         doc["task"] = t.task
     if t.seed is not None:
         doc["seed"] = t.seed
-    if t.obstacle_hash is not None:
-        doc["obstacle_hash"] = t.obstacle_hash
+    if t.scene_hash is not None:
+        doc["scene_hash"] = t.scene_hash
     json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
     f.write("\n")
 
@@ -240,9 +262,9 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
     suffix = _suffix(path)
     if not path.is_file():
         raise InputError(f"{path}: no such trajectory file")
-    names, time, positions, task, seed, obstacles = {".npz": _read_npz, ".csv": _read_csv,
-                                                     ".json": _read_json}[suffix](path)
-    t = _checked(path, names, time, positions, task, seed, obstacles)
+    names, time, positions, task, seed, scene = {".npz": _read_npz, ".csv": _read_csv,
+                                                 ".json": _read_json}[suffix](path)
+    t = _checked(path, names, time, positions, task, seed, scene)
     return t if robot is None else in_robot_order(t, robot, str(path))
 
 
@@ -275,13 +297,13 @@ def _read_npz(path: Path):
         raise InputError(f"{path}: 'task' must be a 0-d string array; got dtype {task.dtype}, shape {task.shape}")
     if seed is not None and (seed.dtype.kind not in "iu" or seed.ndim != 0):
         raise InputError(f"{path}: 'seed' must be a 0-d integer array; got dtype {seed.dtype}, shape {seed.shape}")
-    obstacles = data.get("obstacle_hash")
-    if obstacles is not None and (obstacles.dtype.kind != "U" or obstacles.ndim != 0):
-        raise InputError(f"{path}: 'obstacle_hash' must be a 0-d string array; got dtype {obstacles.dtype}, shape "
-                         f"{obstacles.shape}")
+    scene = data.get("scene_hash")
+    if scene is not None and (scene.dtype.kind != "U" or scene.ndim != 0):
+        raise InputError(f"{path}: 'scene_hash' must be a 0-d string array; got dtype {scene.dtype}, shape "
+                         f"{scene.shape}")
     return ([str(n) for n in names], data["time"], data["positions"],
             None if task is None else str(task), None if seed is None else int(seed),
-            None if obstacles is None else str(obstacles))
+            None if scene is None else str(scene))
 
 
 def _read_csv(path: Path):
@@ -292,9 +314,9 @@ def _read_csv(path: Path):
     meta: dict[str, str] = {}
     lines = text.splitlines()
     body_start = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
-    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N", "# obstacle_hash: HEX"
+    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N", "# scene_hash: HEX"
         key, sep, value = line[1:].partition(":")
-        if sep and key.strip() in ("task", "seed", "obstacle_hash"):   # "# task: NAME": NAME as written, spaces and all
+        if sep and key.strip() in ("task", "seed", "scene_hash"):   # "# task: NAME": NAME as written, spaces and all
             meta[key.strip()] = value[1:] if value.startswith(" ") else value
     rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
             if r]
@@ -323,7 +345,7 @@ def _read_csv(path: Path):
             seed = int(seed)
         except ValueError:
             raise InputError(f"{path}: '# seed:' must be an integer; got {seed!r}") from None
-    return names, a[:, 0], a[:, 1:], meta.get("task"), seed, meta.get("obstacle_hash")
+    return names, a[:, 0], a[:, 1:], meta.get("task"), seed, meta.get("scene_hash")
 
 
 def _is_float(x: str) -> bool:
@@ -368,22 +390,22 @@ def _read_json(path: Path):
         raise InputError(f"{path}: 'task' must be a string; got {task!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
         raise InputError(f"{path}: 'seed' must be an integer; got {seed!r}")
-    obstacles = doc.get("obstacle_hash")
-    if obstacles is not None and not isinstance(obstacles, str):
-        raise InputError(f"{path}: 'obstacle_hash' must be a string; got {obstacles!r}")
+    scene = doc.get("scene_hash")
+    if scene is not None and not isinstance(scene, str):
+        raise InputError(f"{path}: 'scene_hash' must be a string; got {scene!r}")
     try:
         time = np.array(time, dtype=np.float64)
         positions = np.array(positions, dtype=np.float64).reshape(len(positions), len(names))
     except OverflowError:
         raise InputError(f"{path}: a time stamp or position is an integer too large for a float") from None
-    return names, time, positions, task, seed, obstacles
+    return names, time, positions, task, seed, scene
 
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _checked(path: Path, names, time, positions, task, seed, obstacles) -> Trajectory:
+def _checked(path: Path, names, time, positions, task, seed, scene) -> Trajectory:
     """The checks every format shares: names, shapes, finiteness and increasing time."""
     names = tuple(names)
     if not names or any(not n for n in names):
@@ -408,9 +430,11 @@ def _checked(path: Path, names, time, positions, task, seed, obstacles) -> Traje
     if np.any(np.diff(time) <= 0):
         k = int(np.flatnonzero(np.diff(time) <= 0)[0])
         raise InputError(f"{path}: time must increase; waypoint {k + 1} has time {time[k + 1]!r} after {time[k]!r}")
-    if obstacles is not None and (len(obstacles) != 64 or any(c not in "0123456789abcdef" for c in obstacles)):
-        raise InputError(f"{path}: the obstacle hash must be 64 lowercase hex digits (sha256); got {obstacles!r}")
-    return Trajectory(names, time, positions, task, seed, obstacles)
+    if scene is not None:
+        scene = scene.strip().lower()
+        if len(scene) != 64 or any(c not in "0123456789abcdef" for c in scene):
+            raise InputError(f"{path}: the scene hash must be 64 hex digits (sha256); got {scene!r}")
+    return Trajectory(names, time, positions, task, seed, scene)
 
 
 def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -> Trajectory:
@@ -425,4 +449,4 @@ def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -
             parts.append(f"robot joints the file lacks: {missing}")
         raise JointNameError(f"{where}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
     order = [t.joint_names.index(n) for n in robot.joint_names]
-    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed, t.obstacle_hash)
+    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed, t.scene_hash)

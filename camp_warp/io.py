@@ -126,7 +126,7 @@ def check_scene(scene: Scene) -> None:
     if not isinstance(scene.obstacles, (tuple, list)) or not all(isinstance(o, Obstacle) for o in scene.obstacles):
         got = (f"{type(scene.obstacles).__name__} of {sorted({type(o).__name__ for o in scene.obstacles})}"
                if isinstance(scene.obstacles, (list, tuple)) else type(scene.obstacles).__name__)
-        raise InputError(f"{scene.task} seed {scene.seed}: obstacles must be a tuple of Obstacle; got {got}")
+        raise InputError(f"{scene.task} seed {scene.seed}: obstacles must be a tuple (or list) of Obstacle; got {got}")
     for o in scene.obstacles:
         check_obstacle(o)
 

@@ -70,13 +70,14 @@ def test_validate_tells_a_copy_of_a_scene_from_the_scene(planned, tmp_path):
     cw.save_trajectory(tmp_path / "e.json", cw.load_trajectory(d / "t.json").positions, scene.robot,
                        scene=cw.load_scene(tmp_path / "edited.json", robot=scene.robot))
     out = run("validate", str(tmp_path / "e.json"), "--device", "cpu")
-    assert out.returncode == 2 and "was planned on other obstacles than those of wall_traversal seed 10" in out.stderr
+    assert out.returncode == 2 and "was planned on another scene than wall_traversal seed 10" in out.stderr
     out = run("validate", str(tmp_path / "e.json"), "--scene", str(tmp_path / "edited.json"), "--device", "cpu")
     assert out.returncode == 0 and "5 obstacles" in out.stdout and "camp-warp: warning" not in out.stderr
     # --task without --seed takes the seed the file records; the obstacles still differ, so it warns.
     out = run("validate", str(tmp_path / "e.json"), "--task", "wall_traversal", "--device", "cpu")
     assert out.returncode == 0 and "Scene('wall_traversal', seed=10, 4 obstacles)" in out.stdout
-    assert "warning: " + str(tmp_path / "e.json") + " was planned on other obstacles" in out.stderr
+    assert "warning: " + str(tmp_path / "e.json") + " was planned on another version of wall_traversal seed 10" \
+        in out.stderr
     # A file of another robot's scene says that the scene must be named, whatever its joints.
     (tmp_path / "own.json").write_text(json.dumps({"joint_names": ["a", "b"], "time": [0, 1],
                                                    "positions": [[0, 0], [1, 1]], "task": "my_shelf", "seed": 0}))

@@ -6,7 +6,7 @@ import pytest
 from conftest import cached_scene, random_q
 
 import camp_warp as cw
-from camp_warp.export import Trajectory, load_trajectory, save_trajectory
+from camp_warp.export import Trajectory, load_trajectory, save_trajectory, scene_hash
 
 FORMATS = [".npz", ".csv", ".json"]
 
@@ -46,15 +46,15 @@ def test_round_trip_is_exact(tmp_path, robot, scene, suffix):
     assert loaded.positions.dtype == np.float64 and loaded.time.dtype == np.float64
     np.testing.assert_array_equal(bits(loaded.positions), bits(q))
     np.testing.assert_array_equal(bits(loaded.time), bits(written.time))
-    assert (loaded.task, loaded.seed, loaded.obstacle_hash) == ("wall_traversal", 0, scene.obstacle_hash())
-    assert load_trajectory(tmp_path / f"traj{suffix}", robot=robot).obstacle_hash == scene.obstacle_hash()
+    assert (loaded.task, loaded.seed, loaded.scene_hash) == ("wall_traversal", 0, scene_hash(scene))
+    assert load_trajectory(tmp_path / f"traj{suffix}", robot=robot).scene_hash == scene_hash(scene)
 
 
 @pytest.mark.parametrize("suffix", FORMATS)
 def test_without_scene_no_task_or_seed(tmp_path, robot, suffix):
     save_trajectory(tmp_path / f"traj{suffix}", random_q(robot, 5, 2), robot, duration=30.0)
     loaded = load_trajectory(tmp_path / f"traj{suffix}")
-    assert loaded.task is None and loaded.seed is None and loaded.obstacle_hash is None
+    assert loaded.task is None and loaded.seed is None and loaded.scene_hash is None
     assert loaded.time[-1] == 30.0
 
 
@@ -62,16 +62,38 @@ def test_csv_and_json_layout(tmp_path, robot, scene):
     q = random_q(robot, 4, 3)
     save_trajectory(tmp_path / "t.csv", q, robot, scene=scene)
     lines = (tmp_path / "t.csv").read_text().splitlines()
-    assert lines[:3] == ["# task: wall_traversal", "# seed: 0", f"# obstacle_hash: {scene.obstacle_hash()}"]
+    assert lines[:3] == ["# task: wall_traversal", "# seed: 0", f"# scene_hash: {scene_hash(scene)}"]
     assert lines[3] == ",".join(("time",) + robot.joint_names)
     assert len(lines) == 4 + len(q)
-    (tmp_path / "bad.csv").write_text("\n".join(["# obstacle_hash: 12ab"] + lines[3:]))
-    with pytest.raises(cw.InputError, match="obstacle hash must be 64 lowercase hex digits"):
+    (tmp_path / "bad.csv").write_text("\n".join(["# scene_hash: 12ab"] + lines[3:]))
+    with pytest.raises(cw.InputError, match="scene hash must be 64 hex digits"):
         load_trajectory(tmp_path / "bad.csv")
+    (tmp_path / "upper.csv").write_text("\n".join([f"# scene_hash: {scene_hash(scene).upper()} "] + lines[3:]))
+    assert load_trajectory(tmp_path / "upper.csv").scene_hash == scene_hash(scene)   # as typed by hand
     save_trajectory(tmp_path / "t.json", q, robot)
     doc = json.loads((tmp_path / "t.json").read_text())
     assert set(doc) == {"joint_names", "time", "positions"}
     assert np.array(doc["positions"]).shape == q.shape
+
+
+def test_scene_hash_tells_what_the_check_depends_on(tmp_path, scene):
+    """The hash changes with an obstacle, the start, the goal or a velocity limit, and not with how a number is
+    written (-0 for 0) or with a scene file's round trip."""
+    base = scene_hash(scene)
+    o = scene.obstacles[0]
+    moved = dataclasses.replace(o, pos=np.asarray(o.pos) + [0, 0, 1e-6])
+    fast = cw.load_robot(velocity_limit=np.r_[scene.robot.velocity_limit[:-1], 9.0])
+    for other in (dataclasses.replace(scene, obstacles=(moved,) + scene.obstacles[1:]),
+                  dataclasses.replace(scene, q_start=scene.q_start + 1e-6),
+                  dataclasses.replace(scene, q_goal=scene.q_goal + 1e-6),
+                  dataclasses.replace(scene, robot=fast)):
+        assert scene_hash(other) != base
+    plus, minus = (dataclasses.replace(scene, obstacles=(dataclasses.replace(o, pos=np.array([0.5, z, 0.2])),)
+                                       + scene.obstacles[1:]) for z in (0.0, -0.0))
+    assert scene_hash(plus) == scene_hash(minus) != base
+    cw.save_scene(scene, tmp_path / "s.json")
+    assert scene_hash(cw.load_scene(tmp_path / "s.json", robot=scene.robot)) == base
+    assert scene_hash(cw.load_scene(tmp_path / "s.json")) == base   # the file's own robot: the same limits
 
 
 def test_shortest_timing_respects_velocity_limits(tmp_path, robot):

@@ -467,7 +467,7 @@ def test_bad_plan_inputs(robot, monkeypatch):
     for change, message in ((dict(task=None), "task must be a non-empty string; got None"),
                             (dict(seed=None), r"seed must be an integer >= 0, got None"),
                             (dict(obstacles=(None,) + sc.obstacles),
-                             r"obstacles must be a tuple of Obstacle; got tuple of \['NoneType', 'Obstacle'\]"),
+                             r"obstacles must be a tuple \(or list\) of Obstacle; got tuple of \['NoneType', 'Obstacle'\]"),
                             (dict(obstacles=sc.obstacles[1:] + (dataclasses.replace(sc.obstacles[0], rgba=(1, 0, 0)),)),
                              r"rgba must be four numbers in \[0, 1\], got \(1, 0, 0\)")):
         with monkeypatch.context() as m:
