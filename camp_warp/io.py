@@ -131,7 +131,9 @@ def check_scene(scene: Scene) -> None:
         check_obstacle(o)
 
 
-def check_obstacle(o: Obstacle) -> None:
+def check_obstacle(o: Obstacle) -> np.ndarray | None:
+    """Rejects an obstacle that cannot be collided with; returns a mesh obstacle's face planes (``mesh_planes``),
+    which the check computes anyway, and None for a primitive."""
     if not isinstance(o.name, str):
         raise InputError(f"an obstacle's name must be a string; got {o.name!r}")
     if o.type not in OBSTACLE_TYPES:
@@ -149,9 +151,10 @@ def check_obstacle(o: Obstacle) -> None:
     if rgba is None or rgba.shape != (4,) or not np.all((rgba >= 0) & (rgba <= 1)):
         raise InputError(f"obstacle {o.name!r}: rgba must be four numbers in [0, 1], got {o.rgba!r}")
     if o.type == "mesh":
-        mesh_planes(o)
-    elif o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
+        return mesh_planes(o)
+    if o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
         raise InputError(f"obstacle {o.name!r}: a {o.type} needs positive sizes, got {o.size!r}")
+    return None
 
 
 def mesh_planes(o: Obstacle) -> np.ndarray:
@@ -205,9 +208,9 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
     plane_start, planes = [0], []
     for obstacles in obstacle_sets:
         for o in obstacles:
-            check_obstacle(o)
-            if o.type == "mesh":
-                planes.extend(mesh_planes(o))
+            mesh = check_obstacle(o)
+            if mesh is not None:
+                planes.extend(mesh)
             plane_start.append(len(planes))
             types.append(OBSTACLE_TYPES.index(o.type))
             pos.append(o.pos)

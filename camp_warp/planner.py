@@ -168,14 +168,12 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     import warp as wp
 
     from camp_warp import baselines as bl
-    from camp_warp.guides import start_workers, worker_count
+    from camp_warp.guides import _POOLS, start_workers, worker_count
 
     options = checks.settings("options", options, PlanOptions)
     n = checks.integer("n_scenes", n_scenes, low=1)
     t0 = time.perf_counter()
     wp.force_load(device=sorted({resolve_device(device), "cpu"}))
-    from camp_warp.guides import _POOLS
-
     start_workers(worker_count(n * options.n_guides, options.guide_processes, _POOLS))
     if baselines:
         bl.start_workers(worker_count(n * options.n_guides, options.guide_processes, bl._POOLS))
