@@ -1,7 +1,9 @@
 """Table III of the paper: the ablation of CAMP on ball-in-box pregrasp.
 
 CAMP without arm relaxation (fixed arm guides), with joint-space instead of VMP optimisation, with the fine stage
-only, and in full; S.R., P.T., N.T.L. and the trials with at most two valid initial candidates (of eight).
+only, and in full; S.R., P.T., N.T.L. and the trials with at most two valid initial candidates (complete
+arm-hand candidates from the 16 guides, before the cut to PlanOptions.max_candidates; the paper's trials made
+eight initialisation attempts).
 
 python benchmarks/table3_ablation.py --trials 20 --device cuda:0
 """
@@ -23,8 +25,8 @@ PAPER = {
 NOTES = [
     "The paper reports the count of trials with at most two valid initial candidates only for the fixed-arm "
     "variant (12 of 100, one of which succeeded); of CAMP it says that every trial produced at least two, which "
-    "leaves open how many produced exactly two. Trials that failed on the time limit are not counted: their "
-    "search was cut short.",
+    "leaves open how many produced exactly two. Trials stopped by the time limit during the arm guides or the "
+    "hand search are not counted: their count was cut short (one stopped later, in the optimisation, counts).",
     "Each variant changes one PlanOptions field: arm_relaxation=False, representation='joint', "
     "optimization='fine_only'.",
 ]

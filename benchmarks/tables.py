@@ -150,17 +150,30 @@ def device_label(device: str) -> str:
     return f"cpu ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
 
 
-def code_hash(root: Path | None = None) -> str:
-    """The first 12 hex digits of a sha256 over the planner's source files (every ``*.py`` under ``root``, by
-    default the imported ``camp_warp`` package, with their paths): which code planned a trial, on machines that have
-    the package but no git history."""
-    import hashlib
+PACKAGES = ("camp_warp", "camp_warp.kernels", "camp_warp.robots", "camp_warp.scenes")
+CODE_FILES = (".py", ".xml")
 
-    root = Path(root or Path(cw.__file__).parent)
+
+def code_hash(root: Path | None = None) -> str:
+    """The first 12 hex digits of a sha256 over the planner's source files (every ``*.py`` and ``*.xml``, with their
+    paths): which code planned a trial, on machines that have the package but no git history. By default the files
+    of ``camp_warp`` and its subpackages, each named by its package, so that an editable install (where the
+    kernels, robots and scenes lie beside the package) and an installed copy give the same hash; else those under
+    ``root``."""
+    import hashlib
+    import importlib
+
+    if root is not None:
+        trees = {"": Path(root)}
+    else:
+        trees = {name: Path(importlib.import_module(name).__file__).parent.resolve() for name in PACKAGES}
     h = hashlib.sha256()
-    for f in sorted(root.rglob("*.py")):
-        if "__pycache__" not in f.parts:
-            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    for name, tree in trees.items():
+        inner = [t for t in trees.values() if t != tree and t.is_relative_to(tree)]   # another package's files
+        for f in sorted(tree.rglob("*")):
+            if (f.suffix in CODE_FILES and f.is_file() and "__pycache__" not in f.parts
+                    and not any(f.resolve().is_relative_to(t) for t in inner)):
+                h.update(f"{name}/{f.relative_to(tree).as_posix()}".encode() + b"\0" + f.read_bytes() + b"\0")
     return h.hexdigest()[:12]
 
 
@@ -303,6 +316,10 @@ class TrialLog:
         if hashes is not None:
             stale = {id(t) for t in stale_records(records, {t["task"] for t in records}, hashes)}
             records = [t for t in records if id(t) not in stale]
+        if records and "options" in self.config and "options" not in data.get("config", {}):
+            # That log is from before every field was recorded: its trials' other fields are unknown, and so,
+            # once they are here, are this log's.
+            self.config = {k: v for k, v in self.config.items() if k != "options"}
         if records:
             self.add(records)
         return len(records)
@@ -429,8 +446,16 @@ class Cell:
     per_scene: float          # batch wall time per scene
     ntl: float | None         # over the successful trials
     low_initial: int          # trials with at most two valid initial candidates (CAMP only) ...
-    low_counted: int          # ... of these trials: those that did not fail on the time limit
+    low_counted: int          # ... of these trials: those whose count the time limit did not cut short
     failures: dict[str, int]  # failure stage -> trials
+
+
+def cut_before_candidates(trial: dict) -> bool:
+    """Whether the time limit stopped a trial's plan before its valid initial candidates were all counted (during
+    the arm guides or the hand search, which the relaxation ends)."""
+    failure = trial.get("failure") or ""
+    return failure.startswith("time limit") and ("during the arm guides" in failure
+                                                 or "during the hand search" in failure)
 
 
 def summarise(trials: list[dict], group: int) -> Cell | None:
@@ -443,8 +468,9 @@ def summarise(trials: list[dict], group: int) -> Cell | None:
     if len(batch_pt) < len(groups):
         pt = batch_pt
     ok = [t["ntl"] for t in trials if t["success"]]
-    # A search cut short by the time limit leaves its count of valid initial candidates unfinished (or unset).
-    counted = [t for t in trials if not (t.get("failure") or "").startswith("time limit")]
+    # A plan stopped by the time limit before the hand search ended leaves its count of valid initial candidates
+    # unfinished (or unset); one stopped later (in the optimisation) has its count final, and counts.
+    counted = [t for t in trials if not cut_before_candidates(t)]
     stages: dict[str, int] = {}
     for t in trials:
         if not t["success"]:

@@ -26,8 +26,8 @@ from camp_warp.types import check_basis
 
 import tables
 
-STAGES = ("guides", "guides_simplify", "layering", "hand_search", "arm_relaxation", "encode", "coarse", "ranking",
-          "fine", "validation")
+STAGES = ("guides", "guides_simplify", "layering", "hand_search", "arm_relaxation", "shortcut", "encode", "coarse",
+          "fine", "validation")                # the planner's order; a stage it adds later gets a column after these
 
 
 def main(argv=None) -> str:
@@ -58,6 +58,12 @@ def main(argv=None) -> str:
         a.sizes = list(dict.fromkeys(a.sizes))
     if a.sizes is not None and min(a.sizes) < 1:
         raise SystemExit("--sizes must be at least 1")
+    if a.devices is not None and min(a.devices) < 1:
+        raise SystemExit("--devices must be at least 1")
+    if a.device_pool and not a.devices:
+        raise SystemExit("--device-pool names the devices for --devices: pass --devices too, or --device for one")
+    if a.device and a.devices:
+        raise SystemExit("--device is for a run on one device; with --devices, name the devices with --device-pool")
     from tqdm import tqdm
 
     path = Path(a.out).with_suffix(".json")
@@ -153,7 +159,8 @@ def main(argv=None) -> str:
             log.add([record])
             planned.add(id(record))
             bar.update()
-    stages = [s for s in STAGES if any(s in r["stage_times"] for r in log.trials)]
+    logged = dict.fromkeys(k for r in log.trials for k in r["stage_times"])
+    stages = [s for s in STAGES if s in logged] + [s for s in logged if s not in STAGES]
     head = ["task", "scenes", "devices", "successes", "P.T. of the batch [s]", "plans / s", "successful plans / s",
             *[f"{s} [s]" for s in stages]]
     lines = ["### CAMP batch throughput", "",

@@ -304,6 +304,44 @@ def test_camp_tasks_summarises_a_table_log_per_batch_and_per_scene(table1, tmp_p
     assert mixed.returncode != 0 and "different PlanOptions changes" in mixed.stderr
 
 
+def test_camp_tasks_plans_into_a_log_it_resumes_and_summarises(tmp_path):
+    out = tmp_path / "ct"
+    run = script("camp_tasks", "--tasks", "wall_traversal", "--seeds", "0", "2", "--batch-size", "1", "--out",
+                 str(out), *TINY)
+    assert run.returncode == 0, run.stderr[-3000:]
+    data = json.loads(out.with_suffix(".json").read_text())
+    assert data["config"]["batch_size"] == 1 and "n_guides=2" in data["config"]["set"]
+    assert [(t["task"], t["seed"], t["batch_size"]) for t in data["trials"]] == [("wall_traversal", 0, 1),
+                                                                                  ("wall_traversal", 1, 1)]
+    md = out.with_suffix(".md").read_text()
+    assert "PlanOptions changes: coarse_iterations=30" in md.splitlines()[0]
+    row = next(line for line in md.splitlines() if line.startswith("| wall_traversal"))
+    n_ok = sum(t["success"] for t in data["trials"])
+    assert row.split(" | ")[1] == f"{n_ok}/2 ({50 * n_ok:.0f} %)" and row.split(" | ")[4] == "2 x 1"
+    # A second run finds every trial logged and plans nothing; one with other settings is refused.
+    again = script("camp_tasks", "--tasks", "wall_traversal", "--seeds", "0", "2", "--batch-size", "1", "--out",
+                   str(out), *TINY)
+    assert again.returncode == 0 and json.loads(out.with_suffix(".json").read_text()) == data
+    other = script("camp_tasks", "--tasks", "wall_traversal", "--seeds", "0", "2", "--batch-size", "1", "--out",
+                   str(out), *TINY, "--set", "hand_step=0.2")
+    assert other.returncode != 0 and "other settings" in other.stderr
+    # Its log read back, filtered by task and seed; planning options are refused there; the first version's
+    # logs (a bare list of trials) are read too.
+    one = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), "--seeds", "1", "2", "--out",
+                 str(tmp_path / "one"))
+    assert one.returncode == 0, one.stderr[-3000:]
+    assert "| 1 x 1 |" in (tmp_path / "one.md").read_text() and "seeds 1-1" in (tmp_path / "one.md").read_text()
+    none = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), "--tasks", "display_button_press",
+                  "--out", str(tmp_path / "none"))
+    assert none.returncode != 0 and "no CAMP trials" in none.stderr
+    mixed = script("camp_tasks", "--from-log", str(out.with_suffix(".json")), "--device", "cpu", "--out",
+                   str(tmp_path / "m"))
+    assert mixed.returncode != 0 and "--device: for planning, not with --from-log" in mixed.stderr
+    (tmp_path / "bare.json").write_text(json.dumps(data["trials"]))
+    bare = script("camp_tasks", "--from-log", str(tmp_path / "bare.json"), "--out", str(tmp_path / "bare"))
+    assert bare.returncode == 0 and "PlanOptions changes: none" in (tmp_path / "bare.md").read_text()
+
+
 def test_table2_runs_every_planner(tmp_path):
     out = tmp_path / "table2"
     run = script("table2_planners", "--trials", "2", "--tasks", "wall_traversal", "--batch-size", "2",
@@ -327,6 +365,10 @@ def test_table2_runs_every_planner(tmp_path):
     assert not (tmp_path / "wide.json").exists()
 
 
+def records_config(path):
+    return json.loads(Path(path).read_text())["config"]
+
+
 def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path, capsys):
     def rec(method, seed):
         return {"task": "wall_traversal", "method": method, "seed": seed, "success": True}
@@ -344,6 +386,13 @@ def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path,
     settings = tables.TrialLog(tmp_path / "settings.json", {**base, "set": ["hand_step=0.2"], "batch_size": 20})
     with pytest.raises(SystemExit, match="other settings"):
         settings.reuse(tmp_path / "other.json", wanted)
+    # A log that records every field takes trials from one that records only the changed ones: its own record of
+    # the fields goes, since the trials taken were not planned under it; a resume keeps it that way.
+    full = {**base, "batch_size": 20, "options": {"PlanOptions": {"hand_step": 0.1}}}
+    recorded = tables.TrialLog(tmp_path / "recorded.json", full)
+    assert recorded.reuse(tmp_path / "other.json", wanted[:2]) == 2
+    assert "options" not in records_config(tmp_path / "recorded.json")
+    assert "options" not in tables.TrialLog(tmp_path / "recorded.json", full).config
     assert tables.method_batch_sizes(["rrt_connect=1", "chomp=4"], tables.METHODS) == {"chomp": 4, "rrt_connect": 1}
     for bad in ("rrt_connect", "rrt_connect=0", "nope=2", "chomp=x"):
         with pytest.raises(SystemExit, match="METHOD=N"):
@@ -460,6 +509,11 @@ def test_summary_groups_trials_for_mean_and_std():
                 failure_stage="time limit")
     c = tables.summarise([*trials, late], group=2)      # its search was cut short: not counted
     assert c.low_initial == 1 and c.low_counted == 4 and c.n == 5 and c.failures["time limit"] == 1
+    guides = dict(late, failure="time limit: 1 s passed during the arm guides (1.2 s)")
+    coarse = dict(late, seed=5, counts={"n_valid_initial": 1},
+                  failure="time limit: 1 s passed during the coarse optimisation (1.2 s)")
+    c = tables.summarise([*trials, guides, coarse], group=2)    # stopped after the count was final: counted
+    assert c.low_initial == 2 and c.low_counted == 5 and c.n == 6
     one = tables.summarise(trials, group=10)
     assert one.sr_std is None and one.pt_std is None
     assert tables.summarise([], group=10) is None
@@ -479,6 +533,31 @@ def test_code_hash_names_the_source_files_and_their_text(tmp_path):
     assert second != first
     (tmp_path / "pkg" / "sub" / "b.py").rename(tmp_path / "pkg" / "b.py")   # the same text under another path
     assert tables.code_hash(tmp_path / "pkg") not in (first, second)
+
+
+def test_code_hash_covers_the_subpackages_wherever_they_lie(tmp_path, monkeypatch):
+    # An editable install keeps camp_warp.kernels (and robots, scenes) beside the package, an installed copy inside
+    # it: the same files give the same hash either way, and a kernel's or a robot model's change shows.
+    import types
+
+    monkeypatch.setattr(tables, "PACKAGES", ("fakepkg", "fakepkg.kernels"))
+    hashes = []
+    for inside in (True, False):
+        pkg = tmp_path / str(inside) / "pkg"
+        sub = pkg / "kernels" if inside else pkg.parent / "kernels"
+        for d in (pkg, sub):
+            d.mkdir(parents=True)
+            (d / "__init__.py").write_text("")
+        (sub / "fk.py").write_text("k = 1\n")
+        (sub / "robot.xml").write_text("<mujoco/>")
+        monkeypatch.setitem(sys.modules, "fakepkg", types.SimpleNamespace(__file__=str(pkg / "__init__.py")))
+        monkeypatch.setitem(sys.modules, "fakepkg.kernels", types.SimpleNamespace(__file__=str(sub / "__init__.py")))
+        hashes.append(tables.code_hash())
+        (sub / "fk.py").write_text("k = 2\n")
+        hashes.append(tables.code_hash())
+        (sub / "robot.xml").write_text("<mujoco model='x'/>")
+        hashes.append(tables.code_hash())
+    assert hashes[:3] == hashes[3:] and len(set(hashes)) == 3
 
 
 def test_provenance_notes_name_code_versions_and_other_batch_sizes():
@@ -519,8 +598,10 @@ def test_summary_takes_the_pt_spread_over_batches_when_groups_share_one():
 
 def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
     out = tmp_path / "devices"
+    at = TINY.index("--device")
+    pooled = TINY[:at] + TINY[at + 2:]                   # the devices come from the pool
     run = script("throughput", "--sizes", "2", "--devices", "1", "2", "--device-pool", "cpu", "cpu", "--tasks",
-                 "wall_traversal", "--out", str(out), *TINY)
+                 "wall_traversal", "--out", str(out), *pooled)
     assert run.returncode == 0, run.stderr[-3000:]
     one, two = records(out.with_suffix(".json"))
     assert (one["devices"], two["devices"]) == (1, 2) and one["scenes"] == two["scenes"] == 2
@@ -528,8 +609,15 @@ def test_throughput_over_devices_dry_run_on_cpu_workers(tmp_path):
     md = out.with_suffix(".md").read_text()
     assert "| Wall Traversal | 2 | 2 |" in md and "| Wall Traversal | 2 | 1 |" in md
     too_many = script("throughput", "--sizes", "1", "--devices", "3", "--device-pool", "cpu", "cpu", "--out",
-                      str(tmp_path / "x"), *TINY)
+                      str(tmp_path / "x"), *pooled)
     assert too_many.returncode != 0 and "the pool holds 2 device(s)" in too_many.stderr
+    # Device arguments that the run would not use are refused, not ignored.
+    for args, message in ((["--devices", "1", "--device-pool", "cpu", "--device", "cpu"], "--device is for a run"),
+                          (["--device-pool", "cpu", "cpu"], "pass --devices too"),
+                          (["--devices", "0", "--device-pool", "cpu"], "--devices must be at least 1")):
+        refused = script("throughput", "--sizes", "1", *args, "--out", str(tmp_path / "y"), *pooled)
+        assert refused.returncode != 0 and message in refused.stderr, refused.stderr[-2000:]
+        assert not (tmp_path / "y.json").exists()
 
 
 def test_validation_throughput_writes_its_rows_and_reports_progress(tmp_path):
