@@ -264,7 +264,7 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
         raise InputError(f"{path}: no such trajectory file")
     names, time, positions, task, seed, scene = {".npz": _read_npz, ".csv": _read_csv,
                                                  ".json": _read_json}[suffix](path)
-    t = _checked(path, names, time, positions, task, seed, scene)
+    t = checked_trajectory(path, names, time, positions, task, seed, scene)
     return t if robot is None else in_robot_order(t, robot, str(path))
 
 
@@ -405,8 +405,9 @@ def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _checked(path: Path, names, time, positions, task, seed, scene) -> Trajectory:
-    """The checks every format shares: names, shapes, finiteness and increasing time."""
+def checked_trajectory(path, names, time, positions, task=None, seed=None, scene=None) -> Trajectory:
+    """A ``Trajectory`` of these fields after the checks every file format shares (names, shapes, finiteness,
+    strictly increasing time, the scene hash's form); ``path`` names the source in the messages."""
     names = tuple(names)
     if not names or any(not n for n in names):
         raise InputError(f"{path}: joint names must be non-empty; got {list(names)}")

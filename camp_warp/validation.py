@@ -20,8 +20,8 @@ import numpy as np
 
 from camp_warp import checks
 from camp_warp.device import resolve_device
-from camp_warp.errors import InputError
-from camp_warp.export import Trajectory, in_robot_order
+from camp_warp.errors import CampError, InputError
+from camp_warp.export import Trajectory, checked_trajectory, in_robot_order
 from camp_warp.io import check_q
 from camp_warp.robot import qpos_from_q
 from camp_warp.scene_io import scene_spec
@@ -35,12 +35,27 @@ def lever_bounds(robot: Robot) -> np.ndarray:
     """Upper bound (n,) on how far a robot point moves per unit of each joint (m/rad for hinges, 1 for slides).
 
     For a hinge it bounds the distance from the joint's anchor to any capsule point of the bodies it moves, by
-    the triangle inequality along the body tree, so it holds in every configuration.
+    the triangle inequality along the body tree, so it holds in every configuration: a body's origin is within
+    ``|body_pos|`` of where its parent puts it, moved by at most twice each anchor's offset by its rotating joints
+    (a rotation about an anchor a moves the origin by at most 2|a|) and by each slide's largest travel from its
+    reference position.
     """
     key = "lever_bounds"
     if key in robot._cache:
         return robot._cache[key]
     m = robot.model
+    index = {int(j): k for k, j in enumerate(robot.joint_ids)}
+    # shift[j]: how far joint j can move the origin of its body from where the parent and the body's other joints
+    # put it.
+    shift = np.zeros(m.njnt)
+    for j in range(m.njnt):
+        if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_SLIDE:
+            k, ref = index.get(j), m.qpos0[m.jnt_qposadr[j]]
+            travel = max(abs(robot.upper[k] - ref), abs(robot.lower[k] - ref)) if k is not None else np.inf
+            shift[j] = travel if np.isfinite(travel) else 10.0
+        elif m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE or m.jnt_type[j] == mujoco.mjtJoint.mjJNT_BALL:
+            shift[j] = 2.0 * np.linalg.norm(m.jnt_pos[j])
+    body_shift = np.bincount(m.jnt_bodyid, weights=shift, minlength=m.nbody)
     # reach[b]: bound on the distance from body b's origin to any capsule point of b or its descendants.
     reach = np.zeros(m.nbody)
     for c in range(robot.ncapsule):
@@ -49,14 +64,12 @@ def lever_bounds(robot: Robot) -> np.ndarray:
         reach[b] = max(reach[b], ext)
     for b in range(m.nbody - 1, 0, -1):   # children come after parents
         p = int(m.body_parentid[b])
-        slide = sum(
-            abs(robot.upper[k] - robot.lower[k]) if np.isfinite(robot.upper[k] - robot.lower[k]) else 10.0
-            for k, j in enumerate(robot.joint_ids) if m.jnt_bodyid[j] == b and m.jnt_type[j] == 2)
-        reach[p] = max(reach[p], np.linalg.norm(m.body_pos[b]) + slide + reach[b])
+        reach[p] = max(reach[p], np.linalg.norm(m.body_pos[b]) + body_shift[b] + reach[b])
     out = np.ones(robot.n)
     for k, j in enumerate(robot.joint_ids):
         if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE:
-            out[k] = np.linalg.norm(m.jnt_pos[j]) + reach[m.jnt_bodyid[j]]
+            b = m.jnt_bodyid[j]             # the body's origin: |a| from the anchor, moved by its other joints
+            out[k] = np.linalg.norm(m.jnt_pos[j]) + body_shift[b] - shift[j] + reach[b]
     robot._cache[key] = out
     return out
 
@@ -92,6 +105,9 @@ class _ValidationModel:
     device_models: dict = field(default_factory=dict)
 
 
+_DSBL, _ENBL = mujoco.mjtDisableBit, mujoco.mjtEnableBit
+
+
 def validation_model(scene: Scene, margin: float) -> _ValidationModel:
     """The scene's MJCF with rewritten filters, explicit self pairs and margins (cached per scene and margin)."""
     key = f"validation_model:{margin}"
@@ -99,6 +115,11 @@ def validation_model(scene: Scene, margin: float) -> _ValidationModel:
         return scene._cache[key]
     robot = scene.robot
     spec = scene_spec(scene)
+    # The check collides every pair it is given, whatever the robot's file sets for its own simulation: contacts or
+    # constraints disabled, margins overridden, sleeping bodies or a small arena would each hide contacts.
+    spec.option.disableflags &= ~int(_DSBL.mjDSBL_CONTACT | _DSBL.mjDSBL_CONSTRAINT)
+    spec.option.enableflags &= ~int(_ENBL.mjENBL_OVERRIDE | _ENBL.mjENBL_SLEEP)
+    spec.memory = spec.nconmax = spec.njmax = -1
     robot_names = {robot.model.geom(int(g)).name for g in robot.capsule_geom}
     for g in spec.geoms:
         if g.contype == 0 and g.conaffinity == 0:
@@ -141,8 +162,10 @@ def _check_trajectory(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray 
     """The positions (T, n) in the robot's order, and the time stamps (T,) of a ``Trajectory`` (None for an array)."""
     time = None
     if isinstance(trajectory, Trajectory):   # as load_trajectory returns it: its positions, in the robot's order
-        time = np.asarray(trajectory.time, np.float64)
-        trajectory = in_robot_order(trajectory, robot).positions
+        t = trajectory                       # built in memory, it gets the checks that a loaded one had
+        t = checked_trajectory("the trajectory", t.joint_names, t.time, t.positions, t.task, t.seed, t.scene_hash)
+        time = t.time
+        trajectory = in_robot_order(t, robot).positions
     traj = check_q(robot, trajectory, "trajectory")
     if traj.ndim != 2 or traj.shape[0] < 2:
         raise InputError(f"a trajectory has shape (T >= 2, {robot.n}); got {traj.shape}")
@@ -191,11 +214,16 @@ def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
     """Every contact within the margin, over configurations: (world (K,), geom pairs (K, 2), distance (K,))."""
     m = vm.model
     d = mujoco.MjData(m)
+    full = d.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL]
     worlds, geoms, dists = [], [], []
     for i in range(len(qpos)):
         d.qpos[:] = qpos[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
+        if full.number:                        # MuJoCo dropped the contacts beyond its arena
+            raise CampError(f"exact check: more contacts within the margin at one configuration than MuJoCo's "
+                            f"arena holds ({d.ncon} kept, {m.narena} bytes); is the margin far larger than "
+                            f"intended, or an obstacle overlapping the robot everywhere?")
         if d.ncon:
             worlds.append(np.full(d.ncon, i))
             geoms.append(d.contact.geom[: d.ncon].copy())

@@ -113,6 +113,52 @@ def test_densification_bounds_point_motion(robot):
     assert np.all(lever_bounds(robot) > 0)
 
 
+def test_densification_bounds_point_motion_around_offset_joint_anchors():
+    # A child hinge 0.3 m from its body's origin swings that origin (and the body's points) on a 0.3 m circle: the
+    # parent joint's lever includes it, so the checked configurations are still at most 2 mm apart everywhere.
+    xml = """<mujoco><worldbody>
+      <body name="l1"><joint name="j1" axis="0 0 1" range="-3 3"/>
+        <geom name="g1" type="capsule" fromto="0 0 0 0.05 0 0" size="0.01"/>
+        <body name="l2" pos="0.05 0 0"><joint name="j2" axis="0 0 1" pos="0.3 0 0" range="-3.2 3.2"/>
+          <geom name="g2" type="sphere" size="0.003"/>
+          <body name="l3" pos="0 0.1 0"><joint name="j3" type="slide" axis="1 0 0" range="-0.2 0.1"/>
+            <geom name="g3" type="sphere" size="0.003"/></body>
+        </body></body></worldbody></mujoco>"""
+    r = cw.load_robot(xml, arm_joints=["j1"], hand_joints=["j2", "j3"])
+    rng = np.random.default_rng(5)
+    swing = np.array([[0.0, np.pi, 0.1], [1.0, np.pi, 0.1]])     # j1 alone, the child swung out to 0.65 m
+    traj = np.vstack([swing, rng.uniform(r.lower, r.upper, (6, 3))])
+    configs, _ = densify(r, traj, 0.002)
+    m, d = r.model, mujoco.MjData(r.model)
+    points = []
+    for q in configs:
+        d.qpos[r.qpos_adr] = q
+        mujoco.mj_kinematics(m, d)
+        points.append(d.geom_xpos.copy())
+    assert np.linalg.norm(np.diff(points, axis=0), axis=-1).max() <= 0.002
+
+
+def test_the_robot_files_simulation_settings_do_not_blind_the_check():
+    # A robot file may disable contacts or constraints, override the margins, let bodies sleep or keep a small
+    # arena: the exact check collides every pair all the same, and finds what it finds for the default robot.
+    base = cw.load_robot()
+    spec = mujoco.MjSpec.from_string(base.mjcf)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_OVERRIDE | mujoco.mjtEnableBit.mjENBL_SLEEP)
+    spec.option.o_margin = 0.0
+    spec.memory = 24 * 1024
+    robot = cw.load_robot(spec.to_xml(), arm_joints=list(base.arm_joint_names),
+                          hand_joints=list(base.hand_joint_names))
+    reports = []
+    for r in (base, robot):
+        sc = cw.make_scene("wall_traversal", seed=0, robot=r)
+        line = cw.validate(sc, np.stack([sc.q_start, sc.q_goal]), device="cpu")     # through the wall
+        near = cw.validate(sc, np.stack([sc.q_start] * 2), cw.ValidationOptions(clearance=0.002), device="cpu")
+        reports.append((line.collision_free, line.min_distance, near.collision_free, near.min_self_distance))
+    assert reports[0][0] is False and reports[0][2] is False
+    assert reports[1] == pytest.approx(reports[0])
+
+
 def test_free_trajectory_is_accepted_and_limits_are_checked(robot):
     sc = cached_scene("narrow_passage_traversal", 1)
     far = Obstacle("sphere", np.array([-0.8, -0.8, 0.3]), np.array([1.0, 0, 0, 0]), np.array([0.05, 0, 0]), "far")
@@ -169,6 +215,13 @@ def test_a_loaded_trajectory_is_checked_in_the_robots_joint_order(robot, tmp_pat
     assert not cw.validate(sc, q[:, order], device="cpu").reaches_goal    # the same array, unnamed, is wrong
     with pytest.raises(cw.JointNameError, match="robot joints the file lacks"):
         cw.validate(sc, cw.Trajectory(robot.joint_names[:-1], np.linspace(0, 5, 12), q[:, :-1]), device="cpu")
+    # One built in memory gets the checks a loaded one had: time stamps that go back would make every velocity
+    # negative and pass; one stamp too many, or a column too many, would be broadcast or dropped.
+    for time, positions, message in ((np.linspace(5, 0, 12), q, "time must increase"),
+                                     (np.linspace(0, 5, 13), q, r"positions have shape \(12, 22\)"),
+                                     (np.linspace(0, 5, 12), np.hstack([q, q[:, :1]]), r"expected \(12, 22\)")):
+        with pytest.raises(cw.InputError, match=message):
+            cw.validate(sc, cw.Trajectory(robot.joint_names, time, positions), device="cpu")
 
 
 def test_bad_input(robot):
