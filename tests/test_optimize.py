@@ -207,3 +207,75 @@ def test_objective_matches_the_float64_reference(device, robot):
     for c in range(2):
         one = _objective(robot, sc, basis, w[c:c + 1], w0[c:c + 1], traj[c:c + 1, 0], traj[c:c + 1, -1], sw, 0.4)
         assert j[c] == pytest.approx(one, rel=2e-3)
+
+
+def _obstacles_near(robot, q, rng, n):
+    """``n`` obstacles of every primitive type (and convex meshes), each placed near a capsule of one of the
+    configurations ``q`` (N, n) and turned at random, so that most are within the margin of some capsule."""
+    import trimesh
+
+    from camp_warp.robot import qpos_from_q, world_capsules_mujoco
+    from camp_warp.types import Obstacle
+
+    e0, e1 = world_capsules_mujoco((robot.capsule_body, robot.capsule_p0, robot.capsule_p1), robot.model,
+                                   qpos_from_q(robot, q))
+    out = []
+    for k in range(n):
+        kind = ("box", "sphere", "capsule", "cylinder", "plane", "mesh")[k % 6]
+        i, c = rng.integers(len(q)), rng.integers(robot.ncapsule)
+        pos = 0.5 * (e0[i, c] + e1[i, c]) + rng.normal(0, 0.03, 3)
+        quat = rng.normal(size=4)
+        quat /= np.linalg.norm(quat)
+        if kind == "mesh":
+            hull = trimesh.convex.convex_hull(rng.uniform(-0.05, 0.05, (14, 3)))
+            out.append(Obstacle("mesh", pos, quat, np.zeros(3), f"o{k}", vertices=hull.vertices, faces=hull.faces))
+            continue
+        size = {"box": rng.uniform(0.02, 0.06, 3), "sphere": [rng.uniform(0.02, 0.05), 0, 0],
+                "capsule": [rng.uniform(0.01, 0.03), rng.uniform(0.02, 0.06), 0],
+                "cylinder": [rng.uniform(0.02, 0.05), rng.uniform(0.02, 0.06), 0], "plane": [0, 0, 0]}[kind]
+        out.append(Obstacle(kind, pos, quat, np.asarray(size, float), f"o{k}"))
+    return tuple(out)
+
+
+@pytest.mark.parametrize("which", ["default", "slide"])
+def test_collision_gradient_over_scenes_and_obstacle_types(which, robot):
+    # The collision term of the waypoint gradient (capsule wrenches turned into joint rates, hinges and slides) and
+    # its penalty, for candidates of several scenes with 0 to 9 obstacles of every type and a collision weight of
+    # their own, against the sum over single obstacles of the public distance gradients (each checked against
+    # MuJoCo and finite differences in test_kernels) and the self pairs'.
+    from test_kernels import SLIDE_ROBOT
+
+    if which == "slide":
+        robot = cw.load_robot(SLIDE_ROBOT, arm_joints=["x", "y", "rz", "ry"], hand_joints=["pz", "f1a", "f1s", "f2a"])
+    rng = np.random.default_rng(7)
+    T, cand_scene, weights = 12, np.array([2, 0, 3, 2]), (1.0, 2.0, 0.5, 3.0)
+    low, high = np.maximum(robot.lower, -np.pi), np.minimum(robot.upper, np.pi)
+    q0, q1 = rng.uniform(low, high, (2, len(cand_scene), robot.n))
+    lines = q0[:, None] + np.linspace(0, 1, T)[None, :, None] * (q1 - q0)[:, None]        # the decoded candidates
+    sets = [_obstacles_near(robot, lines[cand_scene == s].reshape(-1, robot.n), rng, n) if n else ()
+            for s, n in enumerate((6, 0, 9, 3))]
+    basis = make_basis(robot.n_arm, robot.n_hand, T, 5, 4)
+    sws = [StageWeights(quality=0.0, collision=c, limit=0.0, arm_anchor=0.0, hand_anchor=0.0) for c in weights]
+    opt = TrajectoryOptimizer(robot, put_robot(robot, "cpu"), put_obstacles(sets, "cpu"), basis, cand_scene, q0, q1,
+                              np.zeros((len(cand_scene), basis.width, robot.n)), sws, MARGIN, duration=1e4,
+                              learning_rate=0.0)
+    opt.gradient()
+    q = opt.q.numpy().astype(float).reshape(len(cand_scene), T, robot.n)
+    qgrad = opt.qgrad.numpy().astype(float).reshape(q.shape)
+    penalty = opt.penalty.numpy().astype(float).reshape(len(cand_scene), T, -1)[..., :robot.ncapsule]
+    z = np.zeros(robot.n)
+    active = 0
+    for c, s in enumerate(cand_scene):
+        grad, pen = np.zeros((T, robot.n)), np.zeros((T, robot.ncapsule))
+        for o in sets[s]:
+            d, g = cw.world_distance(Scene("one", 0, robot, (o,), z, z, z), q[c], device="cpu", grad=True)
+            depth = np.maximum(MARGIN - d, 0)
+            pen += depth ** 2
+            grad += np.einsum("tk,tkj->tj", -2 * depth, g)
+            active += int((depth > 0).sum())
+        if robot.npair:
+            d, g = cw.self_distance(robot, q[c], device="cpu", grad=True)
+            grad += np.einsum("tp,tpj->tj", -2 * np.maximum(MARGIN - d, 0), g)
+        np.testing.assert_allclose(penalty[c], pen, atol=1e-6)
+        np.testing.assert_allclose(qgrad[c], weights[c] * grad, atol=2e-5 * max(1.0, np.abs(weights[c] * grad).max()))
+    assert active > 20                      # the obstacles are near enough to be felt
