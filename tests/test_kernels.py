@@ -112,9 +112,56 @@ def test_world_distance_gradient_matches_finite_differences(device, robot):
     # Skip entries where the nearest obstacle switches inside the stencil (a kink of the min).
     smooth = np.abs(dp + dm - 2 * d[:, None, :]).max(axis=1) < 2e-4
     err = np.abs(fd - g)[smooth]
-    assert smooth.sum() > 0.8 * smooth.size
-    assert np.quantile(err, 0.99) < 2e-3 and np.median(err) < 1e-4
+    moving = np.abs(fd[smooth]) > 1e-2           # most entries are zero by the tree's structure (a finger joint
+    assert smooth.sum() > 0.8 * smooth.size      # moves no arm capsule): the median is over the others
+    assert np.quantile(err, 0.99) < 2e-3 and np.median(err[moving]) < 1e-4 and moving.sum() > 100
     assert np.abs(g).max() > 0.1
+
+
+@pytest.mark.parametrize("which", ["default", "slide"])
+def test_plane_and_capsule_obstacle_gradients_match_float64_finite_differences(which, robot):
+    # Strict (worst-row) check of the two obstacle types that the crease test leaves out: float64 closed forms on
+    # MuJoCo's capsule ends, central differences at 1e-6, leaving out only rows whose closest feature switches.
+    from camp_warp.geometry import quat_to_mat
+
+    if which == "slide":
+        robot = cw.load_robot(SLIDE_ROBOT, arm_joints=["x", "y", "rz", "ry"], hand_joints=["pz", "f1a", "f1s", "f2a"])
+    rng = np.random.default_rng(0)
+    q = random_q(robot, 16, seed=1)
+    caps = (robot.capsule_body, robot.capsule_p0, robot.capsule_p1)
+    e0, e1 = world_capsules_mujoco(caps, robot.model, qpos_from_q(robot, q))
+    z = np.zeros(robot.n)
+    for kind in ("plane", "capsule"):
+        for _ in range(3):
+            i, c = rng.integers(len(q)), rng.integers(robot.ncapsule)
+            pos = 0.5 * (e0[i, c] + e1[i, c]) + rng.normal(0, 0.03, 3)
+            quat = rng.normal(size=4)
+            quat /= np.linalg.norm(quat)
+            size = np.array([0.02, 0.05, 0.0]) if kind == "capsule" else np.zeros(3)
+            d, g = cw.world_distance(Scene("t", 0, robot, (Obstacle(kind, pos, quat, size, "o"),), z, z, z), q,
+                                     device="cpu", grad=True)
+            frame = quat_to_mat(quat)
+
+            def ref(qs):
+                a, b = world_capsules_mujoco(caps, robot.model, qpos_from_q(robot, qs))
+                la, lb = (a - pos) @ frame, (b - pos) @ frame
+                if kind == "plane":
+                    out = np.minimum(la[..., 2], lb[..., 2])
+                else:
+                    out = segment_segment(la, lb, np.array([0, 0, -size[1]]), np.array([0, 0, size[1]]))[2] - size[0]
+                return out - robot.capsule_radius
+
+            base = ref(q)
+            np.testing.assert_allclose(d, base, atol=5e-6)
+            fd, kink = np.zeros(g.shape), np.zeros(base.shape, bool)
+            for k in range(robot.n):
+                step = np.zeros(robot.n)
+                step[k] = 1e-6
+                up, down = ref(q + step), ref(q - step)
+                fd[..., k] = (up - down) / 2e-6
+                kink |= np.abs(up + down - 2 * base) > 1e-9
+            assert (~kink).sum() > 0.8 * kink.size and np.abs(fd[~kink]).max() > 0.1
+            np.testing.assert_allclose(g[~kink], fd[~kink], atol=2e-4)
 
 
 def _sdf64(o, p, planes):

@@ -185,6 +185,36 @@ def test_weight_gradient_matches_finite_differences(device, representation, robo
     assert np.abs(g).max() > 0
 
 
+@pytest.mark.parametrize("term", ["quality", "anchors", "velocity"])
+def test_each_objective_term_and_its_gradient_alone(term, robot):
+    """With one term's weight alone on, the objective is the float64 reference's and its weight gradient the
+    reference's directional derivatives, tightly: in the full objective a small term's error would hide in the
+    tolerance of the large ones."""
+    sc, basis, traj, w0, w, _, _ = _setup("cpu", robot)
+    on = {"quality": dict(quality=0.7), "anchors": dict(arm_anchor=3.0, hand_anchor=0.5),
+          "velocity": dict(limit=20.0)}[term]
+    sw = StageWeights(**{**dict(quality=0.0, collision=0.0, limit=0.0, arm_anchor=0.0, hand_anchor=0.0), **on})
+    duration = 0.05 if term == "velocity" else 1e4          # short enough for the velocity bound to bind
+    opt = TrajectoryOptimizer(robot, put_robot(robot, "cpu"), put_obstacles([sc.obstacles], "cpu"), basis,
+                              np.zeros(2, int), traj[:, 0], traj[:, -1], w0, [sw, sw], MARGIN, duration=duration,
+                              learning_rate=0.01)
+    opt.w.assign(w.astype(np.float32))
+
+    def objective(weights):
+        return _objective(robot, sc, basis, weights, w0, traj[:, 0], traj[:, -1], sw, duration)
+
+    assert objective(w) > 1e-3
+    np.testing.assert_allclose(opt.objective().sum(), objective(w), rtol=1e-4)
+    g = opt.gradient()
+    rng = np.random.default_rng(8)
+    rows = (np.arange(w0.shape[1])[:, None] < basis.n_basis[basis.joint_basis][None, :])[None]
+    for _ in range(4):
+        u = rng.normal(size=w.shape) * rows
+        h = 1e-4
+        fd = (objective(w + h * u) - objective(w - h * u)) / (2 * h)
+        assert float(np.sum(g * u)) == pytest.approx(fd, rel=1e-3)
+
+
 @pytest.mark.parametrize("device", devices())
 def test_iterations_reduce_the_objective(device, robot):
     sc, basis, traj, w0, w, sw, opt = _setup(device, robot)
