@@ -455,6 +455,29 @@ def _spread_obstacles(rng, n):
     return tuple(obs)
 
 
+def test_the_obstacle_push_is_the_exact_gradient_except_inside_creases(robot):
+    # IK and the hand search's repair read the push (exact_creases=False): the same distances, and the same
+    # gradient wherever the capsule is outside every obstacle (meshes aside: their face-plane creases reach
+    # outside); inside, where creases are, the two differ.
+    rng = np.random.default_rng(12)
+    scene = Scene("test", 0, robot, _spread_obstacles(rng, 12) + _random_obstacles(rng, 5), *[np.zeros(22)] * 3)
+    q = random_q(robot, 64, seed=13)
+    exact = KinematicsProbe(robot, len(q), scene, device="cpu")
+    push = KinematicsProbe(robot, len(q), scene, device="cpu", exact_creases=False)
+    d1, g1 = (a.copy() for a in exact(q)[1])
+    d2, g2 = (a.copy() for a in push(q)[1])
+    np.testing.assert_array_equal(d1, d2)
+    mesh = np.array([o.type == "mesh" for o in scene.obstacles])
+    nearest_mesh = np.zeros(d1.shape, bool)
+    for o in np.flatnonzero(mesh):
+        alone = Scene("one", 0, robot, (scene.obstacles[o],), *[np.zeros(22)] * 3)
+        nearest_mesh |= cw.world_distance(alone, q, device="cpu") == d1
+    outside = (d1 > 1e-3) & ~nearest_mesh
+    assert outside.sum() > 500 and (d1 < -1e-3).sum() > 20
+    np.testing.assert_allclose(g2[outside], g1[outside], atol=5e-4)         # float32: computed another way
+    assert not np.allclose(g2[d1 < -1e-3], g1[d1 < -1e-3], atol=1e-3)    # inside, the two differ somewhere
+
+
 def test_skipped_obstacles_change_no_distance(robot):
     """The nearest-obstacle search skips obstacles whose cheap bound is beyond the nearest: with many obstacles,
     each capsule's distance and gradient are those of its nearest obstacle alone, bit for bit (the first on ties)."""

@@ -147,20 +147,24 @@ def test_checker_reductions_match_float64_numpy(device):
     assert 20 < ref.sum() < 280                          # both verdicts occur
     np.testing.assert_array_equal(check.free(q, np.zeros(len(q), int)), ref)
 
-    joints = np.arange(robot.n_arm, robot.n)             # the hand only
     q0 = np.clip(q, robot.lower, robot.upper)
     d, g = world_distance(sc, q0, device=device, grad=True)
     ds, gs = cw.self_distance(robot, q0, device=device, grad=True)
-    move = 2 * np.einsum("bc,bcj->bj", np.maximum(0.008 - d, 0), g.astype(float))
-    move += 2 * np.einsum("bc,bcj->bj", np.maximum(0.002 - ds, 0), gs.astype(float))
-    move[:, :robot.n_arm] = 0
-    norm = np.abs(move).max(axis=1, keepdims=True)
-    move *= np.minimum(1.0, 0.08 / np.maximum(norm, 1e-12))
-    expect = np.clip(q0 + move, robot.lower, robot.upper)
-    got = check.repel(q0, np.zeros(len(q0), int), joints, iterations=1)
-    assert (norm[:, 0] > 0).sum() > 50                   # many samples are pushed
-    np.testing.assert_allclose(got, expect, atol=2e-5)
-    np.testing.assert_array_equal(got[:, :robot.n_arm], q0[:, :robot.n_arm].astype(np.float32))
+    push = 2 * np.einsum("bc,bcj->bj", np.maximum(0.008 - d, 0), g.astype(float))
+    push += 2 * np.einsum("bc,bcj->bj", np.maximum(0.002 - ds, 0), gs.astype(float))
+    # The hand alone under the default step cap, then every joint under a cap that most pushes reach.
+    for joints, max_step in ((np.arange(robot.n_arm, robot.n), 0.08), (np.arange(robot.n), 0.002)):
+        fixed = np.setdiff1d(np.arange(robot.n), joints)
+        move = push.copy()
+        move[:, fixed] = 0
+        norm = np.abs(move).max(axis=1, keepdims=True)
+        move *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12))
+        expect = np.clip(q0 + move, robot.lower, robot.upper)
+        got = check.repel(q0, np.zeros(len(q0), int), joints, iterations=1, max_step=max_step)
+        assert (norm[:, 0] > 0).sum() > 50                   # many samples are pushed
+        np.testing.assert_allclose(got, expect, atol=2e-5)
+        np.testing.assert_array_equal(got[:, fixed], q0[:, fixed].astype(np.float32))
+    assert (norm[:, 0] > max_step).sum() > 50                # ... and many capped
 
 
 @pytest.mark.parametrize("device", devices())
@@ -210,12 +214,15 @@ def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
             blocks.append(x)
     for _ in range(40):
         pairs.append((int(rng.integers(0, 12)), int(rng.integers(0, 12))))
+    blocks_a.append(np.round(rng.uniform(-1, 1, (1, 16)), 1))    # blocks of 1 and 2 rows: fewer pairs than kept
+    blocks_b += [np.round(rng.uniform(-1, 1, (n, 16)), 1) for n in (1, 2)]
+    pairs += [(12, 12), (12, 13), (12, 0)]
     start_a = np.r_[0, np.cumsum([len(x) for x in blocks_a])[:-1]]
     start_b = np.r_[0, np.cumsum([len(x) for x in blocks_b])[:-1]]
     pa, pb = np.array(pairs).T
     flat, gap = check.closest_pairs(np.concatenate(blocks_a), np.concatenate(blocks_b), start_a[pa],
                                     [len(blocks_a[k]) for k in pa], start_b[pb], [len(blocks_b[k]) for k in pb])
-    tied = 0
+    tied = short = 0
     for p, (ka, kb) in enumerate(pairs):
         d = np.abs(blocks_a[ka][:, None] - blocks_b[kb][None]).max(axis=2).ravel()
         m = min(CLOSEST_KEPT, d.size)
@@ -224,7 +231,8 @@ def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
         assert np.all(np.isinf(gap[p, m:])) and np.all(flat[p, m:] == -1)
         np.testing.assert_array_equal(flat[p, :m], np.argsort(d, kind="stable")[:m])
         tied += int(np.any(np.diff(gap[p, :m]) == 0))
-    assert tied > 10                                             # the tie rule was exercised
+        short += m < CLOSEST_KEPT
+    assert tied > 10 and short >= 2                              # the tie rule and the padding were exercised
 
 
 def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
