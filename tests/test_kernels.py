@@ -455,6 +455,31 @@ def _spread_obstacles(rng, n):
     return tuple(obs)
 
 
+def test_mesh_distances_never_exceed_mujocos(robot):
+    # A convex mesh is measured by its face planes: exact where the closest point lies in a face, an underestimate
+    # near edges and corners (conservative), never more than MuJoCo's distance.
+    import trimesh
+
+    rng = np.random.default_rng(3)
+    q = random_q(robot, 24, seed=4)
+    e0, e1 = world_capsules_mujoco((robot.capsule_body, robot.capsule_p0, robot.capsule_p1), robot.model,
+                                   qpos_from_q(robot, q))
+    exact = 0
+    for k in range(3):
+        i, c = rng.integers(len(q)), rng.integers(robot.ncapsule)
+        quat = rng.normal(size=4)
+        hull = trimesh.convex.convex_hull(rng.uniform(-0.06, 0.06, (14, 3)))
+        mesh = Obstacle("mesh", 0.5 * (e0[i, c] + e1[i, c]) + rng.normal(0, 0.05, 3), quat / np.linalg.norm(quat),
+                        np.zeros(3), f"m{k}", vertices=hull.vertices, faces=hull.faces)
+        scene = Scene("mesh", 0, robot, (mesh,), *[np.zeros(22)] * 3)
+        ours, ref = cw.world_distance(scene, q, device="cpu"), _mujoco_world_distance(scene, q)
+        apart = ref > 1e-3
+        assert apart.sum() > 300
+        assert np.all(ours[apart] <= ref[apart] + 1e-5)
+        exact += int((np.abs(ours - ref)[apart] < 1e-4).sum())
+    assert exact > 50                                    # and equal where a face is closest
+
+
 def test_the_obstacle_push_is_the_exact_gradient_except_inside_creases(robot):
     # IK and the hand search's repair read the push (exact_creases=False): the same distances, and the same
     # gradient wherever the capsule is outside every obstacle (meshes aside: their face-plane creases reach

@@ -29,6 +29,23 @@ def test_default_robot_is_capsules_only_and_exact(robot):
     assert np.allclose(robot.capsule_radius, m.geom_size[robot.capsule_geom, 0])
 
 
+def test_site_positions_match_mujoco(robot):
+    from conftest import random_q
+
+    from camp_warp.robot import qpos_from_q
+
+    m, d = robot.model, mujoco.MjData(robot.model)
+    names = [n for n in robot.sites if mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) >= 0]
+    assert len(names) >= 6
+    q = random_q(robot, 32, seed=1)
+    ours = cw.site_positions(robot, q, names, device="cpu")
+    for i, qpos in enumerate(qpos_from_q(robot, q)):
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        ref = [d.site_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n)] for n in names]
+        np.testing.assert_allclose(ours[i], ref, atol=1e-5)
+
+
 def test_default_robot_dimensions(robot):
     q = np.zeros(robot.n)
     fk = cw.forward_kinematics(robot, q, device="cpu")
