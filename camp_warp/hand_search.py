@@ -112,7 +112,7 @@ class BatchChecker:
         soft penalty sum (margin - d)^2 over capsule distances (environment, and self pairs under 2 mm): a cheap
         projection of samples onto the feasible fiber. Each step moves no joint by more than ``max_step`` and
         stays within the limits. The iterations run on the device, one launch per kernel each, for the whole
-        batch; the configurations come back once, in float32 precision."""
+        batch; the configurations come back once, in float32 precision (within the exact limits)."""
         if len(q) == 0:
             return q
         r, dev = self.robot, self.ra.device
@@ -137,7 +137,9 @@ class BatchChecker:
             launch(ks.apply_move_kernel, dim=len(q), inputs=[qd, move, max_step, self._lower, self._upper],
                    device=dev)
             self.launches += 7
-        return qd.numpy().astype(float)
+        # Held at a limit, a joint sits at its float32 copy, which can lie a few 1e-9 rad outside (where ``free``,
+        # which compares with the exact limits, would reject the sample).
+        return np.clip(qd.numpy().astype(float), r.lower, r.upper)
 
 
 @dataclass

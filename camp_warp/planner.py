@@ -134,6 +134,15 @@ def _quality(q: np.ndarray) -> np.ndarray:
     return np.sum(dq ** 2, axis=(1, 2)) + np.sum(acc ** 2, axis=(1, 2))
 
 
+def pinned(scene: Scene, q: np.ndarray) -> np.ndarray:
+    """A decoded float32 trajectory (T, n) as float64, at the scene's exact start and goal (the decoded ends equal
+    them up to float32 rounding) and within the exact joint limits (a waypoint that the decoding held at a limit
+    sits at the float32 limit, which can lie a few 1e-9 rad outside)."""
+    q = np.clip(np.asarray(q, np.float64), scene.robot.lower, scene.robot.upper)
+    q[0], q[-1] = scene.q_start, scene.q_goal
+    return q
+
+
 def _violation(robot, ra, obs, scene_of, q) -> np.ndarray:
     """Largest constraint violation per candidate on the capsule model (penetration [m] plus joint-limit excess
     [rad]); one launch per kernel for all candidates of all scenes."""
@@ -271,11 +280,13 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
         return late
     paths, scene_of, h0, h1, rngs = [], [], [], [], []
     for si, (s, gs) in enumerate(zip(scenes, guides)):
-        ok = [g for g in gs if g.path is not None]
-        if not ok:
+        if all(g.path is None for g in gs):
             failures[si] = "arm guides: no RRT-Connect search found an arm path"
-        for k, g in enumerate(ok):
-            # Each guide's random stream depends on the scene and the guide only, not on the batch around it.
+        for k, g in enumerate(gs):
+            if g.path is None:
+                continue
+            # Each guide's random stream depends on the scene and the guide only, not on the batch around it or
+            # on which other guides found a path.
             rngs.append(np.random.default_rng([options.seed, scene_key(s), k]))
             path = g.path.copy()
             path[0], path[-1] = s.q_start[:na], s.q_goal[:na]
@@ -416,10 +427,7 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
     LAUNCHES.stage = "validation"
     t0 = time.perf_counter()
     vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
-    items = [(scenes[cand_scene[k]], q_fine[i].astype(float)) for i, k in enumerate(keep)]
-    # The decoded endpoints equal the scene's start and goal up to float32 rounding: pin them exactly.
-    for (s, q) in items:
-        q[0], q[-1] = s.q_start, s.q_goal
+    items = [(scenes[cand_scene[k]], pinned(scenes[cand_scene[k]], q_fine[i])) for i, k in enumerate(keep)]
     reports = validate_batch(items, vopts, device=device)
     times["validation"] = time.perf_counter() - t0
     fine_quality = _quality(q_fine)

@@ -163,7 +163,9 @@ def test_checker_reductions_match_float64_numpy(device):
         got = check.repel(q0, np.zeros(len(q0), int), joints, iterations=1, max_step=max_step)
         assert (norm[:, 0] > 0).sum() > 50                   # many samples are pushed
         np.testing.assert_allclose(got, expect, atol=2e-5)
-        np.testing.assert_array_equal(got[:, fixed], q0[:, fixed].astype(np.float32))
+        kept = np.clip(q0.astype(np.float32), robot.lower, robot.upper)
+        np.testing.assert_array_equal(got[:, fixed], kept[:, fixed])
+        assert np.all((got >= robot.lower) & (got <= robot.upper))      # the exact limits, not float32 copies
     assert (norm[:, 0] > max_step).sum() > 50                # ... and many capped
 
 
@@ -602,6 +604,23 @@ def test_candidates_that_all_diverge_are_named_as_such():
     res = cw.plan(sc, dataclasses.replace(SMALL, learning_rate=1e30), device="cpu")
     assert not res.success and res.counts["n_dropped_invalid"] == res.counts["n_candidates"] > 0
     assert res.failure.startswith(f"optimisation: all {res.counts['n_candidates']} candidates became NaN or infinite")
+
+
+def test_waypoints_held_at_a_float32_joint_limit_pass_the_exact_check(robot):
+    # The optimiser clamps waypoints to float32 copies of the limits, some of which round outward: a waypoint held
+    # there would fail the exact check by a few 1e-9 rad unless the planner clips it to the exact limits.
+    from camp_warp.planner import pinned
+
+    sc = cached_scene("wall_traversal", 0)
+    out = np.flatnonzero(robot.upper.astype(np.float32) > robot.upper + 1e-9)
+    assert out.size
+    q = np.linspace(sc.q_start, sc.q_goal, 30).astype(np.float32)
+    q[10:20, out] = robot.upper[out].astype(np.float32)
+    assert not cw.validate(sc, q.astype(float), device="cpu").joint_limits_ok
+    fixed = pinned(sc, q)
+    assert fixed.dtype == np.float64 and cw.validate(sc, fixed, device="cpu").joint_limits_ok
+    np.testing.assert_array_equal(fixed[[0, -1]], [sc.q_start, sc.q_goal])
+    np.testing.assert_allclose(fixed, q, atol=1e-6)
 
 
 def test_normalized_trajectory_length():
