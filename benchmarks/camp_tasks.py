@@ -146,7 +146,6 @@ def main():
 def plan(a, out: Path) -> tuple[list[dict], str]:
     """Plans the trials that the log at OUT.json lacks, saving it after every batch; returns its trials and the
     table's title."""
-    import warp as wp
     from tqdm import tqdm
 
     from camp_warp.device import resolve_device
@@ -164,7 +163,7 @@ def plan(a, out: Path) -> tuple[list[dict], str]:
     if size < 1:
         raise SystemExit("--batch-size must be at least 1")
     device = resolve_device(a.device)
-    card = tables.device_label(device) if device == "cpu" else f"{device} ({wp.get_device(device).name})"
+    card = tables.device_label(device)
     config = {"script": "camp_tasks", "set": changes, "device": card, "batch_size": size,
               "options": tables.settings_record(options)}
     log = tables.TrialLog(out.with_suffix(".json"), config, fresh=a.fresh)
@@ -173,8 +172,9 @@ def plan(a, out: Path) -> tuple[list[dict], str]:
                if (seeds := [s for s in range(i, min(i + size, last)) if not log.done(task, "camp", s)])]
     if batches:
         cw.warm_up(device, options, size)      # kernels and guide workers, before the first timed batch
-    with tqdm(total=len(tasks) * (last - first), initial=len(tasks) * (last - first) - sum(map(len, (b for _, b in
-              batches))), unit="trial", file=sys.stderr, disable=a.quiet, dynamic_ncols=True) as bar:
+    total, todo = len(tasks) * (last - first), sum(len(seeds) for _, seeds in batches)
+    with tqdm(total=total, initial=total - todo, unit="trial", file=sys.stderr, disable=a.quiet,
+              dynamic_ncols=True) as bar:
         for task, seeds in batches:
             bar.set_postfix_str(task)
             scenes = [cw.make_scene(task, s, robot=robot) for s in seeds]
