@@ -99,7 +99,7 @@ def main():
                                              ("--per-scene", a.per_scene), ("--guide-time", a.guide_time),
                                              ("--set", a.set), ("--fresh", a.fresh)) if given]
         if planning:
-            raise SystemExit(f"{', '.join(planning)}: for planning, not with --from-log (which plans nothing)")
+            raise cw.InputError(f"{', '.join(planning)}: for planning, not with --from-log (which plans nothing)")
         trials, hashes, left_out, changes = [], tables.SceneHashes(cw.load_robot()), 0, {}
         for path in a.from_log:                # each log checked on its own: a stale cell leaves that log only
             logged, changes[path] = logged_trials(path)
@@ -109,7 +109,7 @@ def main():
             left_out += len(stale)
             trials += [t for t in mine if id(t) not in stale]
         if len(set(changes.values())) > 1:
-            raise SystemExit("the logs were planned with different PlanOptions changes: "
+            raise cw.InputError("the logs were planned with different PlanOptions changes: "
                              + "; ".join(f"{p}: {c}" for p, c in changes.items()))
         # A trial that --reuse copied into several logs counts once; a scene planned again in another log (another
         # record) counts with the trial of the first log given, and the run says how many were set aside.
@@ -129,7 +129,7 @@ def main():
         if left_out:
             print(f"{left_out} trials planned on other versions of their scenes left out", file=sys.stderr)
         if not trials:
-            raise SystemExit("no CAMP trials on the current scenes (of the tasks and seeds asked for) in "
+            raise cw.InputError("no CAMP trials on the current scenes (of the tasks and seeds asked for) in "
                              + ", ".join(a.from_log))
         cards = sorted({t["card"] for t in trials})
         seeds = sorted({t["seed"] for t in trials})
@@ -155,13 +155,13 @@ def plan(a, out: Path) -> tuple[list[dict], str]:
     tasks = a.tasks or list(cw.TASKS)
     first, last = a.seeds or (0, 20)
     if last <= first:
-        raise SystemExit(f"--seeds {first} {last}: the second (one past the last seed) must exceed the first")
+        raise cw.InputError(f"--seeds {first} {last}: the second (one past the last seed) must exceed the first")
     changes = sorted(a.set + ([] if a.guide_time is None else [f"guide_time_limit={a.guide_time:g}"]))
     options = replace_from_strings(cw.PlanOptions(), changes)
     check_basis(options)
     size = 1 if a.per_scene else a.batch_size or last - first
     if size < 1:
-        raise SystemExit("--batch-size must be at least 1")
+        raise cw.InputError("--batch-size must be at least 1")
     device = resolve_device(a.device)
     card = tables.device_label(device)
     config = {"script": "camp_tasks", "set": changes, "device": card, "batch_size": size,

@@ -108,13 +108,13 @@ def parser(name: str, doc: str, tasks, methods) -> argparse.ArgumentParser:
 def logged_config(path: Path, name: str, args) -> dict:
     """For --report-only: the settings of the log at ``path``, which the table's header then shows."""
     if args.fresh or getattr(args, "reuse", None):
-        raise SystemExit("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
+        raise cw.InputError("--report-only writes the table of the log as it is: it takes no --fresh or --reuse")
     if not path.exists():
-        raise SystemExit(f"--report-only: {path} does not exist")
+        raise cw.InputError(f"--report-only: {path} does not exist")
     data = json.loads(path.read_text())
     config = data.get("config") if isinstance(data, dict) else None
     if not isinstance(config, dict) or config.get("script") != name or "trials" not in data:
-        raise SystemExit(f"--report-only: {path} is not a trial log of {name}.py")
+        raise cw.InputError(f"--report-only: {path} is not a trial log of {name}.py")
     args.set = config.get("set", [])
     if hasattr(args, "baseline_set"):
         args.baseline_set = config.get("baseline_set", [])
@@ -129,7 +129,7 @@ def method_batch_sizes(items: list[str], methods) -> dict[str, int]:
     for item in items:
         name, sep, value = item.partition("=")
         if not sep or name not in methods or not value.isdigit() or int(value) < 1:
-            raise SystemExit(f"--method-batch-size {item!r}: expected METHOD=N with N >= 1 and METHOD one of "
+            raise cw.InputError(f"--method-batch-size {item!r}: expected METHOD=N with N >= 1 and METHOD one of "
                              f"{', '.join(methods)}")
         out[name] = int(value)
     return dict(sorted(out.items()))
@@ -276,7 +276,7 @@ class TrialLog:
         if self.path.exists() and not fresh:
             data = json.loads(self.path.read_text())
             if diff := differing(data.get("config", {}), config):
-                raise SystemExit(f"{self.path} holds trials run with other settings (differing: {', '.join(diff)});"
+                raise cw.InputError(f"{self.path} holds trials run with other settings (differing: {', '.join(diff)});"
                                  f" pass --fresh to discard them or --out to write elsewhere")
             if "options" not in data.get("config", {}):
                 self.config = data.get("config", {})   # a log from before: its fields stay unknown
@@ -353,7 +353,7 @@ class TrialLog:
             theirs.pop(key, None)
             mine.pop(key, None)
         if diff := differing(theirs, mine):
-            raise SystemExit(f"{option} {path}: its trials were run with other settings (differing: {', '.join(diff)})")
+            raise cw.InputError(f"{option} {path}: its trials were run with other settings (differing: {', '.join(diff)})")
         return data
 
     def drop(self, stale: list[dict]) -> None:
@@ -639,9 +639,9 @@ def main(name: str, doc: str, title: str, tasks, methods, paper: dict, notes: li
     args = parser(name, doc, tasks, methods).parse_args(argv)
     args.tasks, args.methods = list(dict.fromkeys(args.tasks)), list(dict.fromkeys(args.methods))   # once each
     if args.trials < 1 or args.batch_size < 1 or args.group < 1:
-        raise SystemExit("--trials, --batch-size and --group must be at least 1")
+        raise cw.InputError("--trials, --batch-size and --group must be at least 1")
     if args.host_rows and not args.report_only:
-        raise SystemExit("--host-rows composes the table of several logs: it goes with --report-only")
+        raise cw.InputError("--host-rows composes the table of several logs: it goes with --report-only")
     options = replace_from_strings(cw.PlanOptions(), args.set)
     baseline = replace_from_strings(cw.BaselineOptions(), args.baseline_set, "--baseline-set")
     for m in args.methods:                     # refused before any other method plans, not at CAMP's first batch

@@ -57,13 +57,13 @@ def main(argv=None) -> str:
     if a.sizes is not None:
         a.sizes = list(dict.fromkeys(a.sizes))
     if a.sizes is not None and min(a.sizes) < 1:
-        raise SystemExit("--sizes must be at least 1")
+        raise cw.InputError("--sizes must be at least 1")
     if a.devices is not None and min(a.devices) < 1:
-        raise SystemExit("--devices must be at least 1")
+        raise cw.InputError("--devices must be at least 1")
     if a.device_pool and not a.devices:
-        raise SystemExit("--device-pool names the devices for --devices: pass --devices too, or --device for one")
+        raise cw.InputError("--device-pool names the devices for --devices: pass --devices too, or --device for one")
     if a.device and a.devices:
-        raise SystemExit("--device is for a run on one device; with --devices, name the devices with --device-pool")
+        raise cw.InputError("--device is for a run on one device; with --devices, name the devices with --device-pool")
     from tqdm import tqdm
 
     path = Path(a.out).with_suffix(".json")
@@ -79,7 +79,7 @@ def main(argv=None) -> str:
 
         pool = resolve_devices(a.device_pool or "all") if a.devices else []
         if a.devices and max(a.devices) > len(pool):
-            raise SystemExit(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
+            raise cw.InputError(f"--devices {max(a.devices)}: the pool holds {len(pool)} device(s): {pool}")
         card = tables.device_label(pool[0] if pool else resolve_device(a.device))
         config = {"script": "throughput", "set": sorted(a.set), "device": card, "pool": pool,
                   "options": tables.settings_record(replace_from_strings(cw.PlanOptions(), a.set))}

@@ -70,6 +70,7 @@ PRESHAPES = (
 )
 
 
+@checks.named_fields
 @dataclass(frozen=True)
 class BaselineOptions:
     """Settings of the baselines that ``PlanOptions`` does not hold.
@@ -502,9 +503,8 @@ def _validate(items: list[tuple[Scene, np.ndarray]], options: PlanOptions, devic
 
 
 def _why(report, phases: Callable[[int], str] | None = None) -> str:
-    if report.collision_free and not report.within_limits:
-        return "limits violated" + ("" if report.joint_limits_ok else " (joint limits)") + \
-            ("" if report.velocity_ok in (None, True) else " (velocity limits over the duration)")
+    if report.collision_free is not False and not report.within_limits:
+        return f"limits violated ({report.limit_violation})"
     where = f" at waypoint {report.first_bad_waypoint}"
     if phases is not None and report.first_bad_waypoint is not None:
         where += f" ({phases(report.first_bad_waypoint)})"
@@ -835,7 +835,8 @@ def _chomp_results(scenes, init, options, baseline, device, t_start, times, coun
             best = min(valid, key=lambda j: float(np.sum(np.diff(items[j][1], axis=0) ** 2)))
             results.append(PlanResult(True, items[best][1], planning_time, dict(times), None, cnt, reports[best]))
             continue
-        best = max(mine, key=lambda j: (reports[j].collision_free, reports[j].min_distance))
+        best = max(mine, key=lambda j: (reports[j].collision_free is True,
+                                        np.nan_to_num(reports[j].min_distance, nan=-np.inf)))
         why = "chomp: no candidate passed the exact check (best: " + _why(reports[best]) + ")"
         if counts[i].get("astar_fallback"):
             why = "astar: no palm path, straight-line initialisation; " + why

@@ -73,3 +73,46 @@ def fields(obj, rules: dict) -> None:
     cls = type(obj).__name__
     for key, check in rules.items():
         object.__setattr__(obj, key, check(f"{cls}.{key}", getattr(obj, key)))
+
+
+def path(name: str, value) -> "Path":
+    """A file or folder path (a str or os.PathLike) as a ``Path``; a NUL byte, which no file name can hold and on
+    which the operating system's calls fail with a bare ValueError, is refused by name."""
+    import os
+    from pathlib import Path
+
+    if not isinstance(value, (str, os.PathLike)):
+        raise InputError(f"{name} must be a file path (a str or pathlib.Path), got {type(value).__name__} {value!r}")
+    text = os.fspath(value)
+    if isinstance(text, bytes):
+        text = os.fsdecode(text)
+    if "\x00" in text:
+        raise InputError(f"{name} {text!r} holds a NUL byte, which no file name can hold")
+    return Path(text)
+
+
+def named_fields(cls):
+    """Class decorator for a dataclass: an unknown keyword, or more positional arguments than it has fields, is an
+    ``InputError`` that names the field and lists the valid ones (the generated ``__init__`` raises a bare
+    ``TypeError``). Put it above ``@dataclass``; ``dataclasses.replace`` goes through it too."""
+    import dataclasses
+    import difflib
+    import functools
+
+    init = cls.__init__
+    names = [f.name for f in dataclasses.fields(cls) if f.init]
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs):
+        unknown = [k for k in kwargs if k not in names]
+        if unknown:
+            close = difflib.get_close_matches(unknown[0], names, n=1)
+            hint = f" (did you mean {close[0]!r}?)" if close else ""
+            raise InputError(f"{cls.__name__} has no field {unknown[0]!r}{hint}; its fields are {names}")
+        if len(args) > len(names):
+            raise InputError(f"{cls.__name__} takes at most {len(names)} values ({names}); got {len(args)} "
+                             f"positional arguments")
+        init(self, *args, **kwargs)
+
+    cls.__init__ = __init__
+    return cls

@@ -64,10 +64,11 @@ def _options(args):
 
 def _check_out(args) -> None:
     """Rejects an --out of an unknown format before anything is planned."""
+    from camp_warp import checks
     from camp_warp.errors import InputError
     from camp_warp.export import FORMATS
 
-    out = Path(args.out)
+    out = checks.path("--out", args.out)
     if out.suffix.lower() not in (*FORMATS, ".npy"):
         raise InputError(f"--out {out}: unknown trajectory format {out.suffix or '(no suffix)'!r}; use one of "
                          f"{', '.join((*FORMATS, '.npy'))}")
@@ -91,8 +92,9 @@ def _save(args, result, scene) -> None:
         from camp_warp.export import write_atomically
 
         write_atomically(out, lambda f: np.save(f, result.trajectory), binary=True)
-    else:
-        save_trajectory(out, result.trajectory, scene.robot, duration=None, scene=scene)
+    else:   # over the planned duration (PlanOptions.duration), or the fastest timing with --fastest
+        saved = save_trajectory(out, result, scene.robot, duration="fastest" if args.fastest else None, scene=scene)
+        print(f"time stamps: {saved.timing}, {saved.duration:.3f} s")
     print(f"trajectory ({result.trajectory.shape[0]} x {result.trajectory.shape[1]}) saved to {out}")
 
 
@@ -111,6 +113,13 @@ def _print_result(result, wall: float) -> None:
         print(f"exact check ({rep.backend}): {rep.n_checked} configurations, min distance to the environment "
               f"{rep.min_env_distance * 1000:.1f} mm, self {rep.min_self_distance * 1000:.1f} mm; normalised "
               f"trajectory length {ntl}")
+        if rep.unchecked_links:
+            print(_unchecked(rep))
+
+
+def _unchecked(rep) -> str:
+    return (f"not checked: links {list(rep.unchecked_links)} have no collision geometry (accepted with "
+            f"unchecked_links): the verdict says nothing of them")
 
 
 def _device(args) -> str:
@@ -174,10 +183,11 @@ def _plan(args) -> int:
 def _load_any(path: str):
     """The trajectory file's positions (an .npy array), or its ``Trajectory`` with time stamps and the file's own
     joint order (the other formats)."""
+    from camp_warp import checks
     from camp_warp.errors import InputError
     from camp_warp.export import load_trajectory
 
-    if Path(path).suffix.lower() == ".npy":
+    if checks.path("the trajectory file", path).suffix.lower() == ".npy":
         if not Path(path).is_file():
             raise InputError(f"trajectory file {path} does not exist")
         try:
@@ -235,12 +245,19 @@ def _validate(args) -> int:
     rep = cw.validate(scene, q, opts, device=args.device)
     print(f"{'VALID' if rep.success else 'INVALID'}: {args.trajectory} in {scene} ({rep.backend}, "
           f"{rep.n_checked} configurations checked)")
-    print(f"collision free: {rep.collision_free} (environment {rep.env_collision_free}, self "
-          f"{rep.self_collision_free}); min distance {rep.min_distance * 1000:.1f} mm")
+    if rep.collision_free is None:
+        print(f"collision free: not checked ({rep.collision_unchecked})")
+    else:
+        print(f"collision free: {rep.collision_free} (environment {rep.env_collision_free}, self "
+              f"{rep.self_collision_free}); min distance {rep.min_distance * 1000:.1f} mm")
     speed = {True: "within", False: "exceeded", None: "not checked (an .npy file has no time stamps: give "
              "--duration)"}[rep.velocity_ok]
     print(f"within limits: {rep.within_limits} (joint limits {rep.joint_limits_ok}, velocity limits {speed}); "
           f"reaches the goal: {rep.reaches_goal}")
+    if rep.limit_violation:
+        print(f"first limit broken: {rep.limit_violation}")
+    if rep.unchecked_links:
+        print(_unchecked(rep))
     if rep.first_bad_geoms:
         print(f"first collision: {rep.first_bad_geoms[0]} with {rep.first_bad_geoms[1]} after waypoint "
               f"{rep.first_bad_waypoint}")
@@ -251,11 +268,19 @@ def _render(args) -> int:
     from camp_warp.device import resolve_device
     from camp_warp.render import plot_traces, render_animation, render_frames
 
+    from camp_warp import checks
+    from camp_warp.errors import InputError
+
     device = resolve_device(args.device)   # the traces' kinematics; the frames are MuJoCo's OpenGL renderer
+    out = checks.path("--out", args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file; render writes its pictures into a folder: give a folder's name")
     scene, q = _scene_and_trajectory(args)
     q = getattr(q, "positions", q)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"--out {out}: cannot make the folder: {e.strerror or e}") from e
     made = [plot_traces(scene, q, out / "traces.png", device=device)]
     if not args.plot_only:
         made += render_frames(scene, q, out, n_frames=args.frames, width=args.width, height=args.height)
@@ -279,6 +304,10 @@ def _bench(args) -> int:
         raise InputError(f"benchmark {args.name!r} not found under {root} (the benchmarks live in the source "
                          f"checkout; available: {', '.join(BENCHMARKS)})")
     return subprocess.call([sys.executable, str(script), *args.rest])
+
+
+_FASTEST = ("time the saved trajectory as fast as its velocity limits allow (some joint at its limit) instead of "
+            "over the planned PlanOptions.duration; the file records which")
 
 
 class _StderrLines(logging.Handler):
@@ -305,6 +334,7 @@ def _parser() -> argparse.ArgumentParser:
     demo.add_argument("--seed", type=int, default=0)
     demo.add_argument("--out", default="camp_warp_demo_trajectory.npy", help="where to save the trajectory")
     demo.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a PlanOptions field")
+    demo.add_argument("--fastest", action="store_true", help=_FASTEST)
     common(demo, scene=False)
 
     plan = sub.add_parser("plan", help="plan one scene and save the trajectory")
@@ -314,6 +344,7 @@ def _parser() -> argparse.ArgumentParser:
     plan.add_argument("--out", default="trajectory.npz", help="output file: .npz, .csv, .json or .npy")
     plan.add_argument("--set", action="append", metavar="KEY=VALUE",
                       help="override a PlanOptions field, e.g. --set n_guides=4 (repeatable)")
+    plan.add_argument("--fastest", action="store_true", help=_FASTEST)
 
     val = sub.add_parser("validate", help="check a trajectory file against a scene with MuJoCo's exact collision")
     val.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")

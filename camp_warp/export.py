@@ -1,16 +1,17 @@
 """Trajectory files: time-stamped joint positions as ``.npz``, ``.csv`` or ``.json``, written and read back exactly.
 
-Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, and, when the
-trajectory was planned for a scene, the scene's task, seed and hash (``scene_hash``: its obstacles, start, goal and
-robot limits, which tell an edited copy of a task's scene from the scene itself). Text formats write each float as
+Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, how the time stamps
+were chosen (``timing``: "planned", "given" or "fastest", see ``save_trajectory``), and, when the trajectory was
+planned for a scene, the scene's task, seed and hash (``scene_hash``: its obstacles, start, goal and robot limits,
+which tell an edited copy of a task's scene from the scene itself). Text formats write each float as
 its shortest exact decimal (Python's ``repr``), so all three formats reload bit for bit.
 
-- ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``task``, ``seed``,
-  ``scene_hash`` when known.
-- ``.csv``: optional comment lines ``# task: NAME``, ``# seed: N`` and ``# scene_hash: HEX``, then a header row
-  ``time,<joint names...>`` and one row per waypoint.
-- ``.json``: an object with keys ``joint_names``, ``time``, ``positions`` (a list of rows), and optional ``task``,
-  ``seed``, ``scene_hash``.
+- ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``timing``, ``task``,
+  ``seed``, ``scene_hash`` when known.
+- ``.csv``: optional comment lines ``# task: NAME``, ``# seed: N``, ``# scene_hash: HEX`` and ``# timing: planned``,
+  then a header row ``time,<joint names...>`` and one row per waypoint.
+- ``.json``: an object with keys ``joint_names``, ``time``, ``positions`` (a list of rows), and optional ``timing``,
+  ``task``, ``seed``, ``scene_hash``.
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ import io
 import json
 import math
 import os
+import struct
 import uuid
 import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Callable
@@ -29,10 +32,15 @@ from typing import IO, Callable
 import mujoco
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.errors import InputError, JointNameError
 from camp_warp.types import Robot, Scene
 
 FORMATS = (".npz", ".csv", ".json")
+# How a file's time stamps were chosen: over the duration the plan was checked for (PlanResult.duration, else
+# PlanOptions' default), over a duration the caller gave, or the shortest uniform timing within the velocity limits.
+TIMINGS = ("planned", "given", "fastest")
+_KEYS = ("joint_names", "time", "positions", "timing", "task", "seed", "scene_hash")   # of .json and .npz files
 
 # The shortest timing is stretched by this factor so that, after the time stamps are rounded to float64, no
 # step's speed lands a rounding error above its limit.
@@ -49,6 +57,7 @@ class Trajectory:
     task: str | None = None
     seed: int | None = None
     scene_hash: str | None = None   # sha256 hex of the scene it was planned for (``scene_hash``)
+    timing: str | None = None       # one of TIMINGS; None for a file that does not say
 
     @property
     def duration(self) -> float:
@@ -56,8 +65,9 @@ class Trajectory:
 
     def __repr__(self) -> str:
         where = f", task={self.task!r}, seed={self.seed}" if self.task is not None else ""
+        timing = f" ({self.timing})" if self.timing else ""
         return (f"Trajectory({self.positions.shape[0]} waypoints x {len(self.joint_names)} joints, "
-                f"{self.duration:.3f} s{where})")
+                f"{self.duration:.3f} s{timing}{where})")
 
 
 def _suffix(path: Path) -> str:
@@ -130,8 +140,9 @@ def _positions(robot: Robot, trajectory) -> np.ndarray:
     return q
 
 
-def _time_stamps(robot: Robot, q: np.ndarray, duration: float | None) -> np.ndarray:
-    """Uniform time stamps (T,): the shortest that keep every joint within its velocity limit, or over ``duration``."""
+def _time_stamps(robot: Robot, q: np.ndarray, duration) -> np.ndarray:
+    """Uniform time stamps (T,) over ``duration`` seconds, or the shortest that keep every joint within its velocity
+    limit for ``duration="fastest"``."""
     limit = np.asarray(robot.velocity_limit, dtype=np.float64)
     if np.any(~(limit > 0)):
         k = int(np.flatnonzero(~(limit > 0))[0])
@@ -139,13 +150,10 @@ def _time_stamps(robot: Robot, q: np.ndarray, duration: float | None) -> np.ndar
     step = np.abs(np.diff(q, axis=0)).max(axis=0)   # (n,) largest change of each joint between waypoints
     segments = q.shape[0] - 1
     shortest = float(np.max(step / limit)) * segments * _TIMING_SLACK
-    if duration is None:
+    if isinstance(duration, str):
         if shortest == 0.0:
-            raise InputError("the trajectory does not move, so it has no shortest timing; give a duration")
+            raise InputError("the trajectory does not move, so it has no fastest timing; give a duration")
         return np.linspace(0.0, shortest, q.shape[0])
-    duration = float(duration)
-    if not (math.isfinite(duration) and duration > 0):
-        raise InputError(f"duration must be a finite number of seconds > 0; got {duration}")
     time = np.linspace(0.0, duration, q.shape[0])
     speed = step / np.diff(time).min()   # (n,) peak speed of each joint
     over = speed / limit
@@ -161,17 +169,46 @@ def _time_stamps(robot: Robot, q: np.ndarray, duration: float | None) -> np.ndar
     return time
 
 
-def save_trajectory(path, trajectory, robot: Robot, duration: float | None = None,
+def _timing(trajectory, duration) -> tuple[object, float | str, str]:
+    """The positions, the duration (seconds or "fastest") and the ``timing`` a file records, from
+    ``save_trajectory``'s arguments."""
+    from camp_warp.types import PlanOptions, PlanResult
+
+    positions = trajectory
+    planned = PlanOptions.duration
+    if isinstance(trajectory, PlanResult):
+        if trajectory.trajectory is None:
+            raise InputError(f"the plan failed ({trajectory.failure}): it has no trajectory to save")
+        positions = trajectory.trajectory
+        planned = trajectory.duration if trajectory.duration is not None else planned
+    if duration is None:
+        return positions, planned, "planned"
+    if isinstance(duration, str):
+        if duration != "fastest":
+            raise InputError(f"duration takes a number of seconds, \"fastest\" or None (the planned duration); "
+                             f"got {duration!r}")
+        return positions, duration, "fastest"
+    if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating, np.integer)) or \
+            not (math.isfinite(duration) and duration > 0):
+        raise InputError(f"duration must be a finite number of seconds > 0, \"fastest\" or None; got {duration!r}")
+    return positions, float(duration), "given"
+
+
+def save_trajectory(path, trajectory, robot: Robot, duration: float | str | None = None,
                     scene: Scene | None = None) -> Trajectory:
     """Writes a joint trajectory with time stamps to ``path``; the suffix picks the format.
 
     Args:
         path: destination ending in ``.npz``, ``.csv`` or ``.json``.
-        trajectory: joint positions (T, n) in the order of ``robot.joint_names``, e.g. ``PlanResult.trajectory``.
+        trajectory: joint positions (T, n) in the order of ``robot.joint_names``, e.g. ``PlanResult.trajectory``,
+            or the ``PlanResult`` itself (its trajectory, over the duration it was planned and checked for).
         robot: the robot the trajectory is for (joint names and velocity limits).
-        duration: [s] total time, spread uniformly over the waypoints. None: the shortest uniform timing that
-            keeps every joint within ``robot.velocity_limit``, set by the largest per-step change of each joint.
-        scene: if given, its task and seed are recorded.
+        duration: how the waypoints are timed, uniformly spaced. None (the default): over the planned duration, a
+            ``PlanResult``'s own or else ``PlanOptions.duration``'s default (10 s); the file records
+            ``timing="planned"``. A number of seconds: over that (``timing="given"``). ``"fastest"``: the shortest
+            uniform timing within ``robot.velocity_limit``, set by the largest per-step change of each joint, which
+            runs some joint at its limit (``timing="fastest"``).
+        scene: if given, its task, seed and hash are recorded.
 
     Returns:
         The ``Trajectory`` that was written.
@@ -180,13 +217,14 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
         InputError: an unknown suffix, a malformed trajectory, or a ``duration`` under which a joint would exceed
             its velocity limit (the message names the joint, its speed, the excess, and the shortest duration).
     """
-    path = Path(path)
+    path = checks.path("path", path)
     suffix = _suffix(path)
     if scene is not None:
         from camp_warp.io import check_scene
 
         check_scene(scene)
-    q = _positions(robot, trajectory)
+    positions, duration, timing = _timing(trajectory, duration)
+    q = _positions(robot, positions)
     out = Trajectory(
         joint_names=tuple(robot.joint_names),
         time=_time_stamps(robot, q, duration),
@@ -194,6 +232,7 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | None = Non
         task=None if scene is None else str(scene.task),
         seed=None if scene is None else int(scene.seed),
         scene_hash=None if scene is None else scene_hash(scene),
+        timing=timing,
     )
     if suffix == ".csv" and out.task is not None and len(out.task.splitlines()) > 1:
         raise InputError(f"{path}: the task name {out.task!r} has a line break, which a CSV comment line cannot "
@@ -212,6 +251,8 @@ def _write_npz(f: IO, t: Trajectory) -> None:
         arrays["seed"] = np.array(t.seed, dtype=np.int64)
     if t.scene_hash is not None:
         arrays["scene_hash"] = np.array(t.scene_hash, dtype=str)
+    if t.timing is not None:
+        arrays["timing"] = np.array(t.timing, dtype=str)
     np.savez(f, **arrays)   # to a file object, so that NumPy appends no second suffix
 
 
@@ -222,6 +263,8 @@ def _write_csv(f: IO, t: Trajectory) -> None:
         f.write(f"# seed: {t.seed}\n")
     if t.scene_hash is not None:
         f.write(f"# scene_hash: {t.scene_hash}\n")
+    if t.timing is not None:
+        f.write(f"# timing: {t.timing}\n")
     w = csv.writer(f, lineterminator="\n")
     w.writerow(("time",) + t.joint_names)
     for ti, row in zip(t.time.tolist(), t.positions.tolist()):
@@ -236,6 +279,8 @@ def _write_json(f: IO, t: Trajectory) -> None:
         doc["seed"] = t.seed
     if t.scene_hash is not None:
         doc["scene_hash"] = t.scene_hash
+    if t.timing is not None:
+        doc["timing"] = t.timing
     json.dump(doc, f, allow_nan=False)   # json writes floats with repr: exact round trip
     f.write("\n")
 
@@ -258,32 +303,42 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
             non-numeric or non-finite values, time stamps that do not increase); the message names the file.
         JointNameError: with ``robot``, a joint in the file that the robot lacks, or a robot joint the file lacks.
     """
-    path = Path(path)
+    path = checks.path("path", path)
     suffix = _suffix(path)
     if not path.is_file():
         raise InputError(f"{path}: no such trajectory file")
-    names, time, positions, task, seed, scene = {".npz": _read_npz, ".csv": _read_csv,
-                                                 ".json": _read_json}[suffix](path)
-    t = checked_trajectory(path, names, time, positions, task, seed, scene)
+    names, time, positions, task, seed, scene, timing = {".npz": _read_npz, ".csv": _read_csv,
+                                                         ".json": _read_json}[suffix](path)
+    t = checked_trajectory(path, names, time, positions, task, seed, scene, timing)
     return t if robot is None else in_robot_order(t, robot, str(path))
+
+
+# What zipfile and NumPy raise on a damaged archive or array header: a bad header, an unknown compression method
+# or an "encrypted" flag (RuntimeError), a corrupt deflate stream, a header that is not a Python literal, a member
+# named in the directory but missing.
+_BROKEN_NPZ = (OSError, ValueError, EOFError, zipfile.BadZipFile, NotImplementedError, RuntimeError, zlib.error,
+               struct.error, SyntaxError, KeyError, OverflowError)
 
 
 def _read_npz(path: Path):
     try:
-        with open(path, "rb") as f:
-            head = f.read(6)
-        if not head.startswith((b"PK", b"\x93NUMPY")):   # NumPy reads anything else as a pickle, and says so
-            raise ValueError("it is neither a zip archive (an .npz file) nor a NumPy array file")
-        z = np.load(path, allow_pickle=False)
-        if not isinstance(z, np.lib.npyio.NpzFile):   # an .npy array (or text) under an .npz name
-            raise ValueError(f"it holds a single {type(z).__name__}, not an archive of named arrays")
-        with z:
-            data = {k: z[k] for k in z.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
-        raise InputError(f"{path}: not a readable .npz file of plain arrays: {e}") from e
+        with open(path, "rb") as f:   # our file object: NumPy leaves its own open when a damaged archive raises
+            if not f.read(6).startswith((b"PK", b"\x93NUMPY")):   # NumPy reads anything else as a pickle
+                raise ValueError("it is neither a zip archive (an .npz file) nor a NumPy array file")
+            f.seek(0)
+            z = np.load(f, allow_pickle=False)
+            if not isinstance(z, np.lib.npyio.NpzFile):   # an .npy array (or text) under an .npz name
+                raise ValueError(f"it holds a single {type(z).__name__}, not an archive of named arrays")
+            with z:
+                data = {k: z[k] for k in z.files}
+    except _BROKEN_NPZ as e:
+        raise InputError(f"{path}: not a readable .npz file of plain arrays: {e or type(e).__name__}") from e
     missing = [k for k in ("joint_names", "time", "positions") if k not in data]
     if missing:
         raise InputError(f"{path}: missing arrays {missing}; found {sorted(data)}")
+    unknown = sorted(set(data) - set(_KEYS))
+    if unknown:
+        raise InputError(f"{path}: unknown arrays {unknown}; a trajectory file holds {list(_KEYS)}")
     names = data["joint_names"]
     if names.dtype.kind != "U" or names.ndim != 1:
         raise InputError(f"{path}: 'joint_names' must be a 1-D string array; got dtype {names.dtype}, "
@@ -297,13 +352,15 @@ def _read_npz(path: Path):
         raise InputError(f"{path}: 'task' must be a 0-d string array; got dtype {task.dtype}, shape {task.shape}")
     if seed is not None and (seed.dtype.kind not in "iu" or seed.ndim != 0):
         raise InputError(f"{path}: 'seed' must be a 0-d integer array; got dtype {seed.dtype}, shape {seed.shape}")
-    scene = data.get("scene_hash")
-    if scene is not None and (scene.dtype.kind != "U" or scene.ndim != 0):
-        raise InputError(f"{path}: 'scene_hash' must be a 0-d string array; got dtype {scene.dtype}, shape "
-                         f"{scene.shape}")
+    text = {}
+    for key in ("scene_hash", "timing"):
+        a = data.get(key)
+        if a is not None and (a.dtype.kind != "U" or a.ndim != 0):
+            raise InputError(f"{path}: {key!r} must be a 0-d string array; got dtype {a.dtype}, shape {a.shape}")
+        text[key] = None if a is None else str(a)
     return ([str(n) for n in names], data["time"], data["positions"],
             None if task is None else str(task), None if seed is None else int(seed),
-            None if scene is None else str(scene))
+            text["scene_hash"], text["timing"])
 
 
 def _read_csv(path: Path):
@@ -314,9 +371,9 @@ def _read_csv(path: Path):
     meta: dict[str, str] = {}
     lines = text.splitlines()
     body_start = next((i for i, line in enumerate(lines) if not line.startswith("#")), len(lines))
-    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N", "# scene_hash: HEX"
+    for line in lines[:body_start]:   # leading comments: "# task: NAME", "# seed: N", "# scene_hash: HEX", ...
         key, sep, value = line[1:].partition(":")
-        if sep and key.strip() in ("task", "seed", "scene_hash"):   # "# task: NAME": NAME as written, spaces and all
+        if sep and key.strip() in ("task", "seed", "scene_hash", "timing"):   # "# task: NAME": NAME as written, spaces and all
             meta[key.strip()] = value[1:] if value.startswith(" ") else value
     rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
             if r]
@@ -345,7 +402,7 @@ def _read_csv(path: Path):
             seed = int(seed)
         except ValueError:
             raise InputError(f"{path}: '# seed:' must be an integer; got {seed!r}") from None
-    return names, a[:, 0], a[:, 1:], meta.get("task"), seed, meta.get("scene_hash")
+    return names, a[:, 0], a[:, 1:], meta.get("task"), seed, meta.get("scene_hash"), meta.get("timing")
 
 
 def _is_float(x: str) -> bool:
@@ -356,13 +413,10 @@ def _is_float(x: str) -> bool:
     return True
 
 
-def _reject_constant(name: str):
-    raise ValueError(f"{name} is not a finite number")
-
-
 def _read_json(path: Path):
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
+        # NaN and Infinity read as floats, so that the check of their field names it
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, ValueError) as e:
         raise InputError(f"{path}: not valid JSON: {e}") from e
     if not isinstance(doc, dict):
@@ -371,6 +425,9 @@ def _read_json(path: Path):
     missing = [k for k in ("joint_names", "time", "positions") if k not in doc]
     if missing:
         raise InputError(f"{path}: missing keys {missing}; found {sorted(doc)}")
+    unknown = sorted(set(doc) - set(_KEYS))
+    if unknown:
+        raise InputError(f"{path}: unknown keys {unknown}; a trajectory file holds {list(_KEYS)}")
     names = doc["joint_names"]
     if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
         raise InputError(f"{path}: 'joint_names' must be a list of strings")
@@ -390,30 +447,32 @@ def _read_json(path: Path):
         raise InputError(f"{path}: 'task' must be a string; got {task!r}")
     if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
         raise InputError(f"{path}: 'seed' must be an integer; got {seed!r}")
-    scene = doc.get("scene_hash")
-    if scene is not None and not isinstance(scene, str):
-        raise InputError(f"{path}: 'scene_hash' must be a string; got {scene!r}")
+    scene, timing = doc.get("scene_hash"), doc.get("timing")
+    for key, value in (("scene_hash", scene), ("timing", timing)):
+        if value is not None and not isinstance(value, str):
+            raise InputError(f"{path}: {key!r} must be a string; got {value!r}")
     try:
         time = np.array(time, dtype=np.float64)
         positions = np.array(positions, dtype=np.float64).reshape(len(positions), len(names))
     except OverflowError:
         raise InputError(f"{path}: a time stamp or position is an integer too large for a float") from None
-    return names, time, positions, task, seed, scene
+    return names, time, positions, task, seed, scene, timing
 
 
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def checked_trajectory(path, names, time, positions, task=None, seed=None, scene=None) -> Trajectory:
+def checked_trajectory(path, names, time, positions, task=None, seed=None, scene=None, timing=None) -> Trajectory:
     """A ``Trajectory`` of these fields after the checks every file format shares (names, shapes, finiteness,
-    strictly increasing time, the scene hash's form); ``path`` names the source in the messages."""
+    strictly increasing time, the scene hash's form, the timing's name); ``path`` names the source in the
+    messages."""
     names = tuple(names)
     if not names or any(not n for n in names):
-        raise InputError(f"{path}: joint names must be non-empty; got {list(names)}")
+        raise InputError(f"{path}: joint_names must be non-empty; got {list(names)}")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
-        raise InputError(f"{path}: joint names repeat: {dup}")
+        raise InputError(f"{path}: joint_names repeat: {dup}")
     time = np.asarray(time, dtype=np.float64)
     positions = np.asarray(positions, dtype=np.float64)
     if time.ndim != 1 or time.shape[0] < 2:
@@ -430,12 +489,15 @@ def checked_trajectory(path, names, time, positions, task=None, seed=None, scene
         raise InputError(f"{path}: positions hold a non-finite value at waypoint {row}, joint {names[col]!r}")
     if np.any(np.diff(time) <= 0):
         k = int(np.flatnonzero(np.diff(time) <= 0)[0])
-        raise InputError(f"{path}: time must increase; waypoint {k + 1} has time {time[k + 1]!r} after {time[k]!r}")
+        raise InputError(f"{path}: time must increase; waypoint {k + 1} has time {float(time[k + 1])!r} after "
+                         f"{float(time[k])!r}")
     if scene is not None:
         scene = scene.strip().lower()
         if len(scene) != 64 or any(c not in "0123456789abcdef" for c in scene):
-            raise InputError(f"{path}: the scene hash must be 64 hex digits (sha256); got {scene!r}")
-    return Trajectory(names, time, positions, task, seed, scene)
+            raise InputError(f"{path}: scene_hash must be 64 hex digits (sha256); got {scene!r}")
+    if timing is not None and timing not in TIMINGS:
+        raise InputError(f"{path}: timing must be one of {TIMINGS}; got {timing!r}")
+    return Trajectory(names, time, positions, task, seed, scene, timing)
 
 
 def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -> Trajectory:
@@ -448,6 +510,8 @@ def in_robot_order(t: Trajectory, robot: Robot, where: str = "the trajectory") -
             parts.append(f"joints the robot does not have: {unknown}")
         if missing:
             parts.append(f"robot joints the file lacks: {missing}")
-        raise JointNameError(f"{where}: {'; '.join(parts)}. The robot's joints are {list(robot.joint_names)}")
+        raise JointNameError(f"{where}: its joint_names do not match the robot's: {'; '.join(parts)}. The robot's "
+                             f"joints are {list(robot.joint_names)}")
     order = [t.joint_names.index(n) for n in robot.joint_names]
-    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed, t.scene_hash)
+    return Trajectory(tuple(robot.joint_names), t.time, t.positions[:, order], t.task, t.seed, t.scene_hash,
+                      t.timing)

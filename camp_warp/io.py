@@ -131,6 +131,9 @@ def check_scene(scene: Scene) -> None:
         check_obstacle(o)
 
 
+MAX_COORDINATE = 1e6   # [m] largest obstacle position, size or quaternion entry
+
+
 def check_obstacle(o: Obstacle) -> np.ndarray | None:
     """Rejects an obstacle that cannot be collided with; returns a mesh obstacle's face planes (``mesh_planes``),
     which the check computes anyway, and None for a primitive."""
@@ -139,9 +142,15 @@ def check_obstacle(o: Obstacle) -> np.ndarray | None:
     if o.type not in OBSTACLE_TYPES:
         raise InputError(f"obstacle {o.name!r} has type {o.type!r}; supported: {OBSTACLE_TYPES}")
     for label, v, n in (("pos", o.pos, 3), ("quat", o.quat, 4), ("size", o.size, 3)):
-        a = np.asarray(v, float)
-        if a.shape != (n,) or not np.all(np.isfinite(a)):
+        try:
+            a = np.asarray(v, float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != (n,) or not np.all(np.isfinite(a)):
             raise InputError(f"obstacle {o.name!r}: {label} must be {n} finite numbers, got {v!r}")
+        if np.any(np.abs(a) > MAX_COORDINATE):
+            raise InputError(f"obstacle {o.name!r}: {label} {v!r} holds a value beyond +-{MAX_COORDINATE:g} (metres "
+                             f"for pos and size): the planner's float32 kernels and MuJoCo lose all precision there")
     if np.linalg.norm(o.quat) < 1e-9:
         raise InputError(f"obstacle {o.name!r}: quat is zero")
     try:
@@ -164,6 +173,8 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
     v = np.asarray(o.vertices, float) if o.vertices is not None else None
     if v is None or v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
         raise InputError(f"mesh obstacle {o.name!r} needs vertices (V >= 4, 3) of finite numbers")
+    if np.any(np.abs(v) > MAX_COORDINATE):
+        raise InputError(f"mesh obstacle {o.name!r}: a vertex lies beyond +-{MAX_COORDINATE:g} m")
     f = None if o.faces is None else np.asarray(o.faces)
     if f is not None and f.dtype.kind == "f" and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
         f = f.astype(np.int64)   # whole numbers, as a text file read with np.loadtxt gives them
@@ -179,6 +190,12 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
                          "as a solid: give it a thickness, or use a thin box")
     mesh = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=True)
     hull = mesh.convex_hull
+    _, per_edge = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
+    if np.any(per_edge > 2) and np.all(per_edge % 2 == 0):   # closed, but solids meet along an edge
+        raise InputError(
+            f"mesh obstacle {o.name!r} is not convex: {int(np.sum(per_edge > 2))} edge(s) belong to more than "
+            "two faces, as where two solids touch along an edge. MuJoCo collides meshes as their convex hulls, so "
+            "pass one mesh obstacle per convex part")
     if not mesh.is_watertight:
         raise InputError(f"mesh obstacle {o.name!r} is not closed (some edges belong to one face only): MuJoCo "
                          "collides a mesh as a solid, so give it a closed surface (trimesh: mesh.fill_holes())")

@@ -234,6 +234,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         results = _plan_camp(scenes, options, device)
     for r in results:
         r.device = device
+        if r.success:   # the duration its exact check held the velocity limits over
+            r.duration = options.duration
     return results
 
 
@@ -451,12 +453,15 @@ def _plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> li
                        f"the coarse optimisation, so none reached the exact check (learning rate "
                        f"{options.learning_rate:g}: try a smaller PlanOptions.learning_rate)")
             if why is None:
-                r = min((reports[i] for i in mine), key=lambda r: -r.min_distance) if mine else None
+                checked = [reports[i] for i in mine if reports[i].collision_free is not None]
+                r = max(checked, key=lambda r: r.min_distance) if checked else None
                 why = "optimisation: no optimised candidate passed the exact check"
                 if r is not None and not r.collision_free:
                     why += f" (best: first collision {r.first_bad_geoms} at waypoint {r.first_bad_waypoint})"
                 elif r is not None and not r.within_limits:
-                    why += " (best: limits violated)"
+                    why += f" (best: limits violated: {r.limit_violation})"
+                elif r is None and mine:
+                    why += f" (limits violated: {reports[mine[0]].limit_violation})"
             results.append(PlanResult(False, None, planning_time, stage_times, why, counts[si],
                                       reports[mine[0]] if mine else None, launches))
     return results

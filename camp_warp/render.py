@@ -24,6 +24,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from camp_warp import checks
 from camp_warp.collision import forward_kinematics, site_positions
 from camp_warp.errors import CampError, InputError
 from camp_warp.export import Trajectory, in_robot_order
@@ -382,7 +383,9 @@ def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: i
     from PIL import Image
 
     frames = _frames(scene, trajectory, n_frames, width, height, camera)
-    out_dir = Path(out_dir)
+    out_dir = checks.path("out_dir", out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"out_dir {out_dir} is a file; the frames go into a folder")
     out_dir.mkdir(parents=True, exist_ok=True)
     for old in out_dir.glob("frame_*.png"):   # an earlier call's frames: the folder shows this trajectory only
         if old.stem[len("frame_"):].isdigit():
@@ -412,8 +415,8 @@ def render_animation(scene: Scene, trajectory, path, n_frames: int = 40, width: 
     # under 2/100 s: 0.002 to 50 frames per second.
     if isinstance(fps, bool) or not isinstance(fps, (int, float, np.integer, np.floating)) or not 0.002 <= fps <= 50:
         raise InputError(f"fps must be a number from 0.002 to 50 (a GIF's frame delays); got {fps!r}")
+    path = checks.path("path", path)
     frames = _frames(scene, trajectory, n_frames, width, height, camera)
-    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     images = [Image.fromarray(f) for f in frames]
     images[0].save(path, format="GIF", save_all=True, append_images=images[1:],
@@ -478,7 +481,7 @@ def plot_traces(scene: Scene, trajectory, path, n_samples: int = 200, width: int
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
 
-    path = Path(path)
+    path = checks.path("path", path)
     formats = FigureCanvasAgg(Figure()).get_supported_filetypes()
     if path.is_dir() or path.suffix.lower().lstrip(".") not in formats:
         raise InputError(f"plot_traces writes an image file named with its format's suffix, one of "

@@ -66,7 +66,7 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
         _name_geoms(path_or_spec)
         try:
             model = path_or_spec.compile()
-        except Exception as e:  # MuJoCo raises ValueError with its compiler's message
+        except ValueError as e:  # MuJoCo's parser and compiler raise ValueError with their message
             raise RobotModelError(f"MuJoCo rejected the MjSpec: {e}") from e
         return model, f"MjSpec {path_or_spec.modelname!r}", _portable_xml(path_or_spec)
     if isinstance(path_or_spec, str) and path_or_spec.lstrip().startswith("<"):
@@ -74,17 +74,17 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
             spec = mujoco.MjSpec.from_string(path_or_spec)
             _name_geoms(spec)
             return spec.compile(), "MJCF string", _portable_xml(spec)
-        except Exception as e:
+        except ValueError as e:   # MuJoCo's parser and compiler
             raise RobotModelError(f"MuJoCo rejected the MJCF string: {e}") from e
     if isinstance(path_or_spec, (str, Path)):
-        path = Path(path_or_spec)
+        path = checks.path("the robot model file", path_or_spec)
         if not path.is_file():
             raise RobotModelError(f"robot model file not found: {str(path)!r}")
         try:
             spec = mujoco.MjSpec.from_file(str(path))
             _name_geoms(spec)
             return spec.compile(), str(path), _portable_xml(spec)
-        except Exception as e:
+        except ValueError as e:   # MuJoCo's parser and compiler
             raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e
     raise RobotModelError(
         f"cannot load a robot from {type(path_or_spec).__name__}; pass a path to an MJCF file, an mujoco.MjSpec "
@@ -112,15 +112,17 @@ def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str
                                  f"{type(g).__name__}, which has no order that holds between runs")
     arm = list(arm_joints) if arm_joints is not None else None
     hand = list(hand_joints) if hand_joints is not None else None
-    given = [n for g in (arm, hand) if g is not None for n in g]
-    for n in given:
+    given = [(label, n) for label, g in (("arm_joints", arm), ("hand_joints", hand)) if g is not None for n in g]
+    for label, n in given:
+        if not isinstance(n, str):
+            raise JointNameError(f"{label}: joint names are strings; got {type(n).__name__} {n!r}")
         if n not in names:
-            raise JointNameError(f"joint {n!r} does not exist in the model; its joints are {names}")
+            raise JointNameError(f"{label}: joint {n!r} does not exist in the model; its joints are {names}")
         jtype = model.jnt_type[names.index(n)]
         if int(jtype) not in _SUPPORTED_JOINTS:
             raise JointNameError(
-                f"joint {n!r} is a {mujoco.mjtJoint(jtype).name} joint; arm and hand joints must be hinge or slide "
-                f"joints, such as {movable}"
+                f"{label}: joint {n!r} is a {mujoco.mjtJoint(jtype).name} joint; arm and hand joints must be hinge "
+                f"or slide joints, such as {movable}"
             )
     if arm is not None and hand is not None:
         both = sorted(set(arm) & set(hand))
@@ -154,6 +156,50 @@ def _robot_bodies(model, joint_ids) -> np.ndarray:
         raise RobotModelError(f"the arm and hand joints lie in separate body trees {names}; they must form one robot")
     root = roots.pop()
     return np.array([b for b in range(1, model.nbody) if root in _ancestors(model, b)], int)
+
+
+def _collides(model, g: int) -> bool:
+    return bool(model.geom_contype[g] or model.geom_conaffinity[g])
+
+
+def _check_links(model, bodies, body_dofs, hand_bodies, unchecked) -> tuple[str, ...]:
+    """The moving links (bodies) that carry geoms of which none collides (contype = conaffinity = 0): neither the
+    capsule model nor the exact check would see them, so a plan could pass them through an obstacle. An arm or a
+    hand with no collision geom at all is refused; a link without one only where ``unchecked`` names it. Returns the
+    names of the links accepted unchecked, in body order. A body with no geoms at all (a frame between two joints)
+    has nothing to check."""
+    geoms: dict[int, list[int]] = {}
+    for g in range(model.ngeom):
+        geoms.setdefault(int(model.geom_bodyid[g]), []).append(g)
+    moving = [int(b) for b in bodies if int(b) in geoms and body_dofs[b].any()]
+    name = {b: model.body(b).name or f"body{b}" for b in moving}
+    colliding = {b for b in moving if any(_collides(model, g) for g in geoms[b])}
+    for label, group in (("arm", [b for b in moving if b not in hand_bodies]),
+                         ("hand", [b for b in moving if b in hand_bodies])):
+        if group and not colliding & set(group):
+            raise RobotModelError(
+                f"the {label} has no collision geometry: every geom of its links {[name[b] for b in group]} has "
+                f"contype = conaffinity = 0, so neither the planner nor the exact check would see it. Give its "
+                f"collision geoms a contype or conaffinity (MuJoCo's default is 1)")
+    bare = [b for b in moving if b not in colliding]
+    names = list(unchecked)
+    for n in names:
+        if n not in name.values():
+            raise RobotModelError(f"unchecked_links: {n!r} is not a moving link of the robot with geoms; those are "
+                                  f"{list(name.values())}")
+        if n not in [name[b] for b in bare]:
+            raise RobotModelError(f"unchecked_links: link {n!r} has collision geoms, so it is checked; name only "
+                                  f"links without any ({[name[b] for b in bare] or 'this robot has none'})")
+    refused = [b for b in bare if name[b] not in names]
+    if refused:
+        detail = "; ".join(f"{name[b]}: {[model.geom(g).name for g in geoms[b]][:4]}" for b in refused[:8])
+        raise RobotModelError(
+            f"links {[name[b] for b in refused]} carry geoms but none that collide (contype = conaffinity = 0; "
+            f"{detail}): neither the planner nor the exact check would see them, so a plan could pass them through "
+            f"an obstacle. Give them collision geoms, or accept them unchecked with "
+            f"load_robot(..., unchecked_links={[name[b] for b in refused]}); every validation report then lists "
+            f"them")
+    return tuple(name[b] for b in bare)
 
 
 def _body_capsules(model, robot_bodies):
@@ -291,12 +337,31 @@ def _sites(model, robot_bodies, hand_bodies, capsule_body, capsule_p0, capsule_p
     return sites, tips, palm
 
 
+def _numeric_mismatch(nvalues: int, names: list[str]) -> str:
+    """Why a camp_velocity_limit numeric does not fit the model: it has one value per joint, so a joint was added
+    or removed without its value. Where the model is the default robot's with joints removed or added, they are
+    named."""
+    from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
+
+    default = list(ARM_JOINTS) + list(hand_joint_names())
+    missing = [n for n in default if n not in names]
+    extra = [n for n in names if n not in default]
+    diff = ""
+    if nvalues == len(default) and (missing or extra) and len(missing) + len(extra) < len(default):
+        diff = (f": the model lacks the default robot's joints {missing}" if missing else ":") + \
+            (f"{' and' if missing else ''} adds the joints {extra}" if extra else "")
+    return (f"the model's camp_velocity_limit numeric has {nvalues} values, one per joint in the model's joint order, "
+            f"but the model has {len(names)} joints{diff}. Remove (or add) the values of the joints removed (or "
+            f"added), or pass velocity_limit= (one value, or one per arm and hand joint)")
+
+
 def load_robot(
     path_or_spec=None,
     arm_joints: Sequence[str] | None = None,
     hand_joints: Sequence[str] | None = None,
     velocity_limit: float | Sequence[float] | None = None,
     seed: int = 0,
+    unchecked_links: Sequence[str] = (),
 ) -> Robot:
     """Loads an arm + hand robot.
 
@@ -309,12 +374,18 @@ def load_robot(
         velocity_limit: per-joint velocity limits (or one value for all); by default the model's
             ``camp_velocity_limit`` custom numeric, else pi rad/s.
         seed: seed of the configurations sampled to find self pairs that touch by construction.
+        unchecked_links: names of moving links (bodies) whose geoms all have contype = conaffinity = 0, accepted
+            although nothing checks them for collision; ``Robot.unchecked_links`` and every ``ValidationReport``
+            list them. Without it such a link is refused.
 
     Raises:
-        RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom.
+        RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom, an arm or hand without
+            collision geoms, a moving link without any that ``unchecked_links`` does not name.
         JointNameError: an unknown joint, a joint in both groups, a joint that is not a hinge or slide.
     """
     seed = checks.seed(seed)
+    if isinstance(unchecked_links, str) or not all(isinstance(n, str) for n in unchecked_links):
+        raise RobotModelError(f"unchecked_links takes a list of link (body) names; got {unchecked_links!r}")
     default = path_or_spec is None
     if default:
         from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
@@ -342,8 +413,7 @@ def load_robot(
         elif len(data) == model.njnt:
             velocity = data[joint_ids]
         else:
-            raise RobotModelError(f"the model's camp_velocity_limit numeric has {len(data)} values; it takes one per "
-                                  f"joint of the model ({model.njnt}, in the model's joint order)")
+            raise RobotModelError(_numeric_mismatch(len(data), all_names))
     else:
         try:
             velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()
@@ -373,12 +443,13 @@ def load_robot(
         anc = set(_ancestors(model, int(b)))
         body_dofs[b] = [int(model.jnt_bodyid[j]) in anc for j in joint_ids]
 
+    hand_bodies = sorted({b for b in bodies if any(body_dofs[b, len(arm):])} |
+                         {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
+    bare = _check_links(model, bodies, body_dofs, set(hand_bodies), unchecked_links)
     cb, cg, p0, p1, radius, ratios = _body_capsules(model, set(bodies.tolist()))
     rng = np.random.default_rng(seed)
     pairs = _self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, rng)
 
-    hand_bodies = sorted({b for b in bodies if any(body_dofs[b, len(arm):])} |
-                         {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
     sites, tips, palm = _sites(model, set(bodies.tolist()), set(hand_bodies), cb, p0, p1, radius)
 
     return Robot(
@@ -403,6 +474,7 @@ def load_robot(
         sites=sites,
         fingertip_sites=tips,
         palm_site=palm,
+        unchecked_links=bare,
         source="default" if default else source,
         mjcf=mjcf,
     )

@@ -10,6 +10,7 @@ Example (TOML; JSON takes the same keys)::
     arm_joints = ["shoulder_pan_joint", ...]   # q's order (required with mjcf)
     hand_joints = ["ffj0", ...]
     velocity_limit = 3.14          # optional: one value or one per joint [rad/s or m/s]
+    unchecked_links = ["camera"]   # optional: links without collision geoms, accepted unchecked (load_robot)
 
     [start]
     q = [0.0, ...]                 # all joints, in the robot's order, or:
@@ -46,18 +47,24 @@ from __future__ import annotations
 import datetime
 import json
 import os
+import struct
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from camp_warp import checks
-from camp_warp.errors import InputError, JointNameError
+from camp_warp.errors import CampError, InputError, JointNameError
 from camp_warp.export import write_atomically
 from camp_warp.io import check_obstacle, check_scene
 from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
 
 IK_SEEDS = 32              # IK restarts per target set
+# What trimesh's loaders raise on a file they cannot read: a damaged header or body, an unknown format, an
+# index past the end, a binary file read as text.
+_UNREADABLE_MESH = (OSError, ValueError, KeyError, IndexError, TypeError, AttributeError, NotImplementedError,
+                    EOFError, struct.error, zlib.error)
 IK_TOLERANCE = 0.005       # [m] largest accepted target error
 
 
@@ -108,21 +115,24 @@ def _robot(spec: dict | None, base: Path) -> Robot:
         return load_robot()
     if not isinstance(spec, dict):
         raise InputError(f"robot must be a table ([robot] with mjcf = \"path/to/model.xml\"), got {spec!r}")
-    unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit"}
+    unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit", "unchecked_links"}
     if unknown:
         raise InputError(f"[robot]: unknown keys {sorted(unknown)}")
-    for key in ("arm_joints", "hand_joints"):
+    for key in ("arm_joints", "hand_joints", "unchecked_links"):
         if key in spec and not (isinstance(spec[key], list) and all(isinstance(n, str) for n in spec[key])):
-            raise InputError(f"[robot] {key} must be a list of joint names, got {spec[key]!r}")
+            raise InputError(f"[robot] {key} must be a list of {'link' if key == 'unchecked_links' else 'joint'} "
+                         f"names, got {spec[key]!r}")
     limit = spec.get("velocity_limit")
     if limit is not None:
         limit = float(_numbers("[robot] velocity_limit", [limit])[0]) if np.ndim(limit) == 0 else \
             _numbers("[robot] velocity_limit", limit)
+    unchecked = spec.get("unchecked_links", ())
     if "mjcf" not in spec:   # the default robot, with its joints chosen or ordered as the file says
-        return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit)
+        return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit, unchecked_links=unchecked)
     if not isinstance(spec["mjcf"], str):
         raise InputError(f"[robot] mjcf must be a path, got {spec['mjcf']!r}")
-    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"), limit)
+    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"), limit,
+                      unchecked_links=unchecked)
 
 
 def _joint_order(spec) -> tuple[str, ...] | None:
@@ -175,7 +185,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
             raise InputError(f"{where}: mesh file {file} does not exist")
         try:
             mesh = trimesh.load(file, force="mesh")
-        except Exception as e:   # trimesh raises many types for unreadable files
+        except _UNREADABLE_MESH as e:   # what trimesh's loaders raise on damaged or foreign files
             raise InputError(f"{where}: trimesh could not read {file}: {e}") from e
         scale = checks.real(f"{where} scale", spec.get("scale", 1.0), strict=True)
         v = np.asarray(mesh.vertices, float) * scale
@@ -272,7 +282,16 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
         InputError: a missing or malformed file, a bad obstacle, unreachable targets.
         JointNameError, RobotModelError: from loading the robot, or a ``robot`` whose joints are not the file's.
     """
-    path = Path(path)
+    path = checks.path("scene file", path)
+    try:
+        return _load_scene(path, robot)
+    except CampError as e:   # each message names the file, whichever part of it was wrong
+        if str(path) in str(e):
+            raise
+        raise type(e)(f"scene file {path}: {e}") from e
+
+
+def _load_scene(path: Path, robot: Robot | None) -> Scene:
     data = _read(path)
     unknown = set(data) - {"name", "seed", "robot", "start", "goal", "witness", "obstacles", "info"}
     if unknown:
@@ -283,9 +302,12 @@ def load_scene(path, robot: Robot | None = None) -> Scene:
     else:
         recorded = _joint_order(data.get("robot"))
         if recorded is not None and recorded != tuple(robot.joint_names):
-            raise JointNameError(f"scene file {path}: its joint values are for the joints {list(recorded)}, in this "
-                                 f"order; the robot given has {list(robot.joint_names)}. Load it without robot= "
-                                 f"(the file's robot) or with a robot of the file's joints and order")
+            first = next((i for i, (a, b) in enumerate(zip(recorded, robot.joint_names)) if a != b),
+                         min(len(recorded), robot.n))
+            raise JointNameError(f"scene file {path}: its joint values are for the joints {list(recorded)} that its "
+                                 f"[robot] arm_joints and hand_joints list, in this order; the robot given has "
+                                 f"{list(robot.joint_names)} (they differ first at position {first}). Load it without "
+                                 f"robot= (the file's robot) or with a robot of the file's joints and order")
     task = data.get("name", path.stem)
     if not isinstance(task, str) or not task:
         raise InputError(f"scene file {path}: name must be a non-empty string (the scene's task name in results), "
@@ -342,7 +364,7 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
         mjcf: for a robot other than the default, its MJCF path as opened from the current folder (default: the
             file the robot was loaded from); it is recorded relative to the scene file's folder.
     """
-    path = Path(path)
+    path = checks.path("path", path)
     if path.suffix.lower() != ".json":
         raise InputError(f"save_scene writes .json files; got {path}")
     check_scene(scene)
@@ -367,6 +389,8 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
     spec["arm_joints"] = list(robot.arm_joint_names)
     spec["hand_joints"] = list(robot.hand_joint_names)
     spec["velocity_limit"] = list(map(float, robot.velocity_limit))
+    if robot.unchecked_links:
+        spec["unchecked_links"] = list(robot.unchecked_links)
     # The witness is written where it is not the start, which a file without [witness] gives.
     witness = None if scene.witness is None or np.array_equal(scene.witness, scene.q_start) else scene.witness
     for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", witness)):

@@ -46,6 +46,8 @@ class Robot:
     sites: dict[str, tuple[int, np.ndarray]]  # name -> (body id, position (3,) in the body frame)
     fingertip_sites: tuple[str, ...]
     palm_site: str
+    # Moving links without collision geoms, accepted through load_robot(unchecked_links=...): nothing checks them.
+    unchecked_links: tuple[str, ...] = ()
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -79,13 +81,15 @@ class Robot:
         return f"{self.model.geom(int(self.capsule_geom[i])).name or 'geom%d' % self.capsule_geom[i]}[{i}]"
 
     def __repr__(self) -> str:
+        bare = f", links not checked: {list(self.unchecked_links)}" if self.unchecked_links else ""
         return (f"Robot({self.source}: {self.n_arm} arm + {self.n_hand} hand joints, {self.ncapsule} capsules, "
-                f"{self.npair} self pairs)")
+                f"{self.npair} self pairs{bare})")
 
 
 OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane", "mesh")
 
 
+@checks.named_fields
 @dataclass(frozen=True, eq=False)   # arrays: == is identity, as for Scene and Robot (compare fields to compare)
 class Obstacle:
     """A static primitive obstacle.
@@ -150,6 +154,7 @@ class Scene:
         return f"Scene({self.task!r}, seed={self.seed}, {len(self.obstacles)} obstacles)"
 
 
+@checks.named_fields
 @dataclass(frozen=True)
 class ValidationOptions:
     """How ``validate`` checks a trajectory."""
@@ -175,12 +180,16 @@ class ValidationOptions:
 
 @dataclass(frozen=True)
 class ValidationReport:
-    """The exact check of one trajectory (MuJoCo collision on every densified configuration)."""
+    """The exact check of one trajectory (MuJoCo collision on every densified configuration).
 
-    env_collision_free: bool
-    self_collision_free: bool
-    collision_free: bool
-    min_distance: float            # [m] smallest of min_env_distance and min_self_distance
+    A trajectory with a step longer than its joint's whole range, or faster than its velocity limit, is invalid
+    whatever it touches: it is not densified, its collision fields are None and ``collision_unchecked`` says why.
+    """
+
+    env_collision_free: bool | None   # None: not checked (see collision_unchecked)
+    self_collision_free: bool | None
+    collision_free: bool | None
+    min_distance: float            # [m] smallest of min_env_distance and min_self_distance (NaN: not checked)
     min_env_distance: float        # [m] robot to environment; equals ``margin`` when nothing came that close
     min_self_distance: float       # [m] over the robot's self pairs; likewise bounded by ``margin``
     first_bad_index: int | None    # index of the first colliding configuration in the densified sequence
@@ -192,12 +201,18 @@ class ValidationReport:
     reaches_goal: bool             # starts at q_start and ends at q_goal
     n_checked: int                 # configurations checked
     backend: str                   # "mujoco" (CPU) or "mujoco_warp"
+    limit_violation: str | None = None      # the first joint or velocity limit broken, in words
+    collision_unchecked: str | None = None  # why the collision check did not run (None: it ran)
+    # Links of the robot that nothing checks (accepted with load_robot(unchecked_links=...)): a verdict of
+    # collision_free says nothing of them.
+    unchecked_links: tuple[str, ...] = ()
 
     @property
     def success(self) -> bool:
-        return self.collision_free and self.within_limits and self.reaches_goal
+        return bool(self.collision_free and self.within_limits and self.reaches_goal)
 
 
+@checks.named_fields
 @dataclass(frozen=True)
 class PlanOptions:
     """CAMP's settings; defaults are the paper's (section V) where it gives them.
@@ -311,6 +326,8 @@ class PlanResult:
     report: ValidationReport | None = None
     launches: dict[str, int] = field(default_factory=dict)   # kernel launches per stage, for the whole batch
     device: str = ""                   # the Warp device that planned it
+    # [s] the duration the trajectory was checked for (PlanOptions.duration): save_trajectory times it over this
+    duration: float | None = None
 
     @property
     def n_valid_initial(self) -> int:

@@ -163,7 +163,8 @@ def _check_trajectory(robot: Robot, trajectory) -> tuple[np.ndarray, np.ndarray 
     time = None
     if isinstance(trajectory, Trajectory):   # as load_trajectory returns it: its positions, in the robot's order
         t = trajectory                       # built in memory, it gets the checks that a loaded one had
-        t = checked_trajectory("the trajectory", t.joint_names, t.time, t.positions, t.task, t.seed, t.scene_hash)
+        t = checked_trajectory("the trajectory", t.joint_names, t.time, t.positions, t.task, t.seed, t.scene_hash,
+                               t.timing)
         time = t.time
         trajectory = in_robot_order(t, robot).positions
     traj = check_q(robot, trajectory, "trajectory")
@@ -326,12 +327,17 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
             raise InputError(f"items[{i}] is not a (Scene, trajectory) pair; got {type(item).__name__}")
         scene, trajectory = item
         traj, time = _check_trajectory(scene.robot, trajectory)
-        configs, seg = densify(scene.robot, traj, options.max_step, options.max_configurations)
-        prepared.append((scene, traj, time, configs, seg))
+        limits = _limits(scene.robot, traj, time, options)
+        if limits.unchecked is None:
+            configs, seg = densify(scene.robot, traj, options.max_step, options.max_configurations)
+        else:   # refused before densifying: its verdict is already INVALID
+            configs, seg = None, None
+        prepared.append((scene, traj, limits, configs, seg))
     # Group by scene object: one model, one batch.
     groups: dict[int, list[int]] = {}
-    for i, (scene, *_rest) in enumerate(prepared):
-        groups.setdefault(id(scene), []).append(i)
+    for i, (scene, _traj, _limits_, configs, _seg) in enumerate(prepared):
+        if configs is not None:
+            groups.setdefault(id(scene), []).append(i)
     measured: dict[int, tuple] = {}
     for idx in groups.values():
         scene = prepared[idx[0]][0]
@@ -342,13 +348,69 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         for k, i in enumerate(idx):
             measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)
     backend = "mujoco" if device == "cpu" else "mujoco_warp"
-    return [_report(prepared[i], measured[i], options, backend) for i in range(len(prepared))]
+    return [_report(prepared[i], measured.get(i), options, backend) for i in range(len(prepared))]
+
+
+@dataclass(frozen=True)
+class _Limits:
+    joint_ok: bool
+    velocity_ok: bool | None
+    violation: str | None    # the first limit the trajectory breaks, in words
+    unchecked: str | None    # why the collision check does not run (None: it runs)
+
+
+def _limits(robot: Robot, traj: np.ndarray, time: np.ndarray | None, options: ValidationOptions) -> _Limits:
+    """The joint and velocity limits, checked before anything is densified. A step longer than its joint's whole
+    range, or faster than its velocity limit, makes the trajectory invalid whatever it touches: it is not densified
+    (a 1000 rad jump would be hundreds of thousands of configurations) and its collisions are not checked."""
+    names = robot.joint_names
+    low, high = traj < robot.lower - 1e-9, traj > robot.upper + 1e-9
+    joint_ok = not bool(low.any() or high.any())
+    violation = None
+    if not joint_ok:
+        k, j = np.argwhere(low | high)[0]
+        bound = robot.lower[j] if low[k, j] else robot.upper[j]
+        violation = (f"joint {names[j]!r} at waypoint {k} is {float(traj[k, j]):.6g}, past its "
+                     f"{'lower' if low[k, j] else 'upper'} limit {float(bound):.6g}")
+    step = np.abs(np.diff(traj, axis=0))                          # (T - 1, n)
+    span = robot.upper - robot.lower
+    unchecked = None
+    too_long = step > span
+    if too_long.any():
+        k, j = np.argwhere(too_long)[0]
+        unchecked = (f"joint {names[j]!r} steps {float(step[k, j]):.6g} between waypoints {k} and {k + 1}, more "
+                     f"than its whole range {float(span[j]):.6g}")
+    velocity_ok = None
+    if options.duration is not None or time is not None:   # a given duration retimes the waypoints uniformly
+        dt = np.diff(time) if options.duration is None else np.full(len(traj) - 1, options.duration / (len(traj) - 1))
+        speed = step / dt[:, None]
+        over = speed > robot.velocity_limit + 1e-9
+        velocity_ok = not bool(over.any())
+        if not velocity_ok:
+            k, j = np.argwhere(over)[0]
+            fast = (f"joint {names[j]!r} moves at {float(speed[k, j]):.6g} between waypoints {k} and {k + 1}, over "
+                    f"its velocity limit {float(robot.velocity_limit[j]):.6g}")
+            violation = violation or fast
+            unchecked = unchecked or fast
+    violation = violation or unchecked
+    return _Limits(joint_ok, velocity_ok, violation, unchecked)
 
 
 def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationReport:
-    scene, traj, time, configs, seg = prep
-    vm, env, own, pair_env, pair_self = meas
+    scene, traj, limits, configs, seg = prep
     robot = scene.robot
+    reaches = bool(np.all(np.abs(traj[0] - scene.q_start) <= options.goal_tolerance)
+                   and np.all(np.abs(traj[-1] - scene.q_goal) <= options.goal_tolerance))
+    common = dict(within_limits=limits.joint_ok and limits.velocity_ok is not False,
+                  joint_limits_ok=limits.joint_ok, velocity_ok=limits.velocity_ok, reaches_goal=reaches,
+                  backend=backend, limit_violation=limits.violation, unchecked_links=robot.unchecked_links)
+    if meas is None:   # refused before densifying
+        nan = float("nan")
+        return ValidationReport(
+            env_collision_free=None, self_collision_free=None, collision_free=None, min_distance=nan,
+            min_env_distance=nan, min_self_distance=nan, first_bad_index=None, first_bad_waypoint=None,
+            first_bad_geoms=None, n_checked=0, collision_unchecked=limits.unchecked, **common)
+    vm, env, own, pair_env, pair_self = meas
     env_bad = env <= options.clearance
     self_bad = own <= options.clearance
     bad = env_bad | self_bad
@@ -359,13 +421,6 @@ def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationR
         geoms = (vm.model.geom(int(pair[0])).name, vm.model.geom(int(pair[1])).name)
     min_env = float(min(np.min(env), options.margin))
     min_self = float(min(np.min(own), options.margin))
-    joint_ok = bool(np.all(traj >= robot.lower - 1e-9) and np.all(traj <= robot.upper + 1e-9))
-    velocity_ok = None
-    if options.duration is not None or time is not None:   # a given duration retimes the waypoints uniformly
-        dt = np.diff(time) if options.duration is None else np.full(len(traj) - 1, options.duration / (len(traj) - 1))
-        velocity_ok = bool(np.all(np.abs(np.diff(traj, axis=0)) / dt[:, None] <= robot.velocity_limit + 1e-9))
-    reaches = bool(np.all(np.abs(traj[0] - scene.q_start) <= options.goal_tolerance)
-                   and np.all(np.abs(traj[-1] - scene.q_goal) <= options.goal_tolerance))
     return ValidationReport(
         env_collision_free=not bool(env_bad.any()),
         self_collision_free=not bool(self_bad.any()),
@@ -376,12 +431,8 @@ def _report(prep, meas, options: ValidationOptions, backend: str) -> ValidationR
         first_bad_index=first,
         first_bad_waypoint=int(seg[first]) if first is not None else None,
         first_bad_geoms=geoms,
-        within_limits=joint_ok and velocity_ok is not False,
-        joint_limits_ok=joint_ok,
-        velocity_ok=velocity_ok,
-        reaches_goal=reaches,
         n_checked=len(configs),
-        backend=backend,
+        **common,
     )
 
 

@@ -384,7 +384,7 @@ def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path,
     assert sorted(mine.key(t) for t in mine.trials) == [("wall_traversal", "camp", 0), ("wall_traversal", "camp", 1)]
     assert "2 trials of rrt_connect not taken" in capsys.readouterr().err
     settings = tables.TrialLog(tmp_path / "settings.json", {**base, "set": ["hand_step=0.2"], "batch_size": 20})
-    with pytest.raises(SystemExit, match="other settings"):
+    with pytest.raises(cw.InputError, match="other settings"):
         settings.reuse(tmp_path / "other.json", wanted)
     # A log that records every field takes trials from one that records only the changed ones: its own record of
     # the fields goes, since the trials taken were not planned under it; a resume keeps it that way.
@@ -395,7 +395,7 @@ def test_reuse_takes_only_the_methods_planned_with_the_same_batch_size(tmp_path,
     assert "options" not in tables.TrialLog(tmp_path / "recorded.json", full).config
     assert tables.method_batch_sizes(["rrt_connect=1", "chomp=4"], tables.METHODS) == {"chomp": 4, "rrt_connect": 1}
     for bad in ("rrt_connect", "rrt_connect=0", "nope=2", "chomp=x"):
-        with pytest.raises(SystemExit, match="METHOD=N"):
+        with pytest.raises(cw.InputError, match="METHOD=N"):
             tables.method_batch_sizes([bad], tables.METHODS)
 
 

@@ -45,6 +45,9 @@ def test_plan_saves_a_trajectory_that_validates(planned):
     scene = cached_scene("wall_traversal", 10)
     np.testing.assert_array_equal(traj.positions[0], scene.q_start)
     assert traj.task == "wall_traversal" and traj.seed == 10
+    # Timed over the duration it was planned and checked for (PlanOptions.duration), not at the velocity limits.
+    assert traj.timing == "planned" and traj.time[-1] == cw.PlanOptions().duration
+    assert "time stamps: planned, 10.000 s" in out.stdout
     ok = run("validate", str(d / "t.json"), "--task", "wall_traversal", "--seed", "10", "--device", "cpu")
     assert ok.returncode == 0 and ok.stdout.startswith("VALID"), ok.stdout + ok.stderr
     # The same trajectory through another seed's obstacles and goal is rejected, with the reason.

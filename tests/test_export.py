@@ -29,7 +29,7 @@ def shortest_duration(robot, q):
 
 
 def timed(tmp_path, robot, q, **kw):
-    return save_trajectory(tmp_path / "t.npz", q, robot, **kw)
+    return save_trajectory(tmp_path / "t.npz", q, robot, **{"duration": "fastest", **kw})
 
 
 def bits(a):
@@ -39,7 +39,7 @@ def bits(a):
 @pytest.mark.parametrize("suffix", FORMATS)
 def test_round_trip_is_exact(tmp_path, robot, scene, suffix):
     q = awkward_trajectory(robot, 1)
-    written = save_trajectory(tmp_path / f"traj{suffix}", q, robot, scene=scene)
+    written = save_trajectory(tmp_path / f"traj{suffix}", q, robot, scene=scene, duration="fastest")
     loaded = load_trajectory(tmp_path / f"traj{suffix}")
     assert isinstance(loaded, Trajectory)
     assert loaded.joint_names == robot.joint_names
@@ -60,19 +60,21 @@ def test_without_scene_no_task_or_seed(tmp_path, robot, suffix):
 
 def test_csv_and_json_layout(tmp_path, robot, scene):
     q = random_q(robot, 4, 3)
-    save_trajectory(tmp_path / "t.csv", q, robot, scene=scene)
+    save_trajectory(tmp_path / "t.csv", q, robot, scene=scene, duration="fastest")
     lines = (tmp_path / "t.csv").read_text().splitlines()
-    assert lines[:3] == ["# task: wall_traversal", "# seed: 0", f"# scene_hash: {scene_hash(scene)}"]
-    assert lines[3] == ",".join(("time",) + robot.joint_names)
-    assert len(lines) == 4 + len(q)
+    assert lines[:4] == ["# task: wall_traversal", "# seed: 0", f"# scene_hash: {scene_hash(scene)}",
+                         "# timing: fastest"]
+    assert lines[4] == ",".join(("time",) + robot.joint_names)
+    assert len(lines) == 5 + len(q)
+    lines = lines[:3] + lines[4:]
     (tmp_path / "bad.csv").write_text("\n".join(["# scene_hash: 12ab"] + lines[3:]))
-    with pytest.raises(cw.InputError, match="scene hash must be 64 hex digits"):
+    with pytest.raises(cw.InputError, match="scene_hash must be 64 hex digits"):
         load_trajectory(tmp_path / "bad.csv")
     (tmp_path / "upper.csv").write_text("\n".join([f"# scene_hash: {scene_hash(scene).upper()} "] + lines[3:]))
     assert load_trajectory(tmp_path / "upper.csv").scene_hash == scene_hash(scene)   # as typed by hand
-    save_trajectory(tmp_path / "t.json", q, robot)
+    save_trajectory(tmp_path / "t.json", q, robot, duration="fastest")
     doc = json.loads((tmp_path / "t.json").read_text())
-    assert set(doc) == {"joint_names", "time", "positions"}
+    assert set(doc) == {"joint_names", "time", "positions", "timing"}
     assert np.array(doc["positions"]).shape == q.shape
 
 
@@ -169,7 +171,8 @@ _BAD_TEXT = {
     "duplicate.csv": ("time,a,a\n0,1,2\n", "repeat"),
     "missing_key.json": ('{"joint_names": ["a"], "time": [0]}', "missing keys.*positions"),
     "ragged.json": ('{"joint_names": ["a", "b"], "time": [0, 1], "positions": [[1, 2], [3]]}', "row 1 has 1"),
-    "nan.json": ('{"joint_names": ["a"], "time": [0], "positions": [[NaN]]}', "NaN"),
+    "nan.json": ('{"joint_names": ["a"], "time": [0, 1], "positions": [[0], [NaN]]}',
+                 "positions hold a non-finite value at waypoint 1, joint 'a'"),
     "list.json": ("[1, 2]", "top level must be an object"),
     "broken.json": ('{"joint_names": [', "not valid JSON"),
     "rows_vs_time.json": ('{"joint_names": ["a"], "time": [0, 1], "positions": [[1]]}', "shape"),
@@ -203,7 +206,7 @@ def test_bad_npz_files(tmp_path, arrays, match):
 
 def test_a_csv_with_a_byte_order_mark_loads(tmp_path, robot):
     q = random_q(robot, 3, 5)
-    save_trajectory(tmp_path / "t.csv", q, robot)
+    save_trajectory(tmp_path / "t.csv", q, robot, duration="fastest")
     (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + (tmp_path / "t.csv").read_bytes())
     np.testing.assert_array_equal(load_trajectory(tmp_path / "bom.csv").positions, q)
 
@@ -223,7 +226,7 @@ def test_a_failed_write_leaves_the_old_file_whole(tmp_path, robot, scene, suffix
 
     q = random_q(robot, 6, 3)
     path = tmp_path / f"t{suffix}"
-    save_trajectory(path, q, robot, scene=scene)
+    save_trajectory(path, q, robot, scene=scene, duration="fastest")
     before = path.read_bytes()
     writer = export._WRITERS[suffix]
 
@@ -233,24 +236,26 @@ def test_a_failed_write_leaves_the_old_file_whole(tmp_path, robot, scene, suffix
 
     monkeypatch.setitem(export._WRITERS, suffix, half_then_fail)
     with pytest.raises(cw.InputError, match=f"t\\{suffix}: could not write the file: No space left on device"):
-        save_trajectory(path, q[::-1], robot, scene=scene)
+        save_trajectory(path, q[::-1], robot, scene=scene, duration="fastest")
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == [path.name]
     (tmp_path / f"d{suffix}").mkdir()
     monkeypatch.setitem(export._WRITERS, suffix, writer)
     with pytest.raises(cw.InputError, match="could not write the file: Is a directory"):
-        save_trajectory(tmp_path / f"d{suffix}", q, robot)
-    save_trajectory(tmp_path / "new" / "deeper" / f"t{suffix}", q, robot)   # missing folders are made
+        save_trajectory(tmp_path / f"d{suffix}", q, robot, duration="fastest")
+    save_trajectory(tmp_path / "new" / "deeper" / f"t{suffix}", q, robot, duration="fastest")   # folders are made
     np.testing.assert_array_equal(load_trajectory(tmp_path / "new" / "deeper" / f"t{suffix}").positions, q)
 
 
 def test_task_names_round_trip_or_are_refused(tmp_path, robot, scene):
     q = random_q(robot, 4, 4)
     for suffix in FORMATS:
-        save_trajectory(tmp_path / f"p{suffix}", q, robot, scene=dataclasses.replace(scene, task="  two  words "))
+        save_trajectory(tmp_path / f"p{suffix}", q, robot, scene=dataclasses.replace(scene, task="  two  words "),
+                        duration="fastest")
         assert load_trajectory(tmp_path / f"p{suffix}").task == "  two  words "
     with pytest.raises(cw.InputError, match="line break.*write .json or .npz"):
-        save_trajectory(tmp_path / "n.csv", q, robot, scene=dataclasses.replace(scene, task="a\nb"))
-    save_trajectory(tmp_path / "n.json", q, robot, scene=dataclasses.replace(scene, task="a\nb"))
+        save_trajectory(tmp_path / "n.csv", q, robot, scene=dataclasses.replace(scene, task="a\nb"),
+                        duration="fastest")
+    save_trajectory(tmp_path / "n.json", q, robot, scene=dataclasses.replace(scene, task="a\nb"), duration="fastest")
     assert load_trajectory(tmp_path / "n.json").task == "a\nb"
 
 

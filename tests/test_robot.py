@@ -281,7 +281,7 @@ def test_bad_inputs(tmp_path):
             np.testing.assert_array_equal(r.velocity_limit, [1.5, 2.5])
         else:
             with pytest.raises(cw.RobotModelError, match=rf"camp_velocity_limit numeric has {len(data.split())} "
-                                                         r"values; it takes one per joint of the model \(2"):
+                                                         r"values, one per joint .* the model has 2 joints"):
                 cw.load_robot(mjcf, arm_joints=["j1"], hand_joints=["j2"])
 
 

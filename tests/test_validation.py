@@ -239,10 +239,9 @@ def test_bad_input(robot):
     for wrong in ({}, {"clearance": 0.01}, cw.PlanOptions()):   # {} used to stand for the defaults
         with pytest.raises(cw.InputError, match="options must be a ValidationOptions"):
             cw.validate(sc, np.stack([sc.q_start] * 2), wrong, device="cpu")
-    # A trajectory that would densify past the limit is refused before its configurations are built (these would
-    # take hundreds of GB).
-    with pytest.raises(cw.InputError, match=r"densifies to \d{10} configurations \(limit 2000000\)"):
-        cw.validate(sc, np.stack([sc.q_start, sc.q_start + 1e6]), device="cpu")
+    # A trajectory that would densify past the limit is refused before its configurations are built.
+    with pytest.raises(cw.InputError, match=r"densifies to \d+ configurations \(limit 50\)"):
+        cw.validate(sc, np.stack([sc.q_start, sc.q_goal]), cw.ValidationOptions(max_configurations=50), device="cpu")
     with pytest.raises(cw.InputError, match="validate takes a Scene and a trajectory; got a str"):
         cw.validate("wall_traversal", np.stack([sc.q_start] * 2), device="cpu")
     with pytest.raises(cw.InputError, match=r"items\[0\] is not a \(Scene, trajectory\) pair"):
