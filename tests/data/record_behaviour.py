@@ -1,0 +1,228 @@
+"""Records the planner's behaviour files at commit 89eed8e: ``behaviour_89eed8e.npz`` and ``behaviour_89eed8e.json``
+beside this script, which ``tests/test_behaviour.py`` compares the current code against, bit for bit.
+
+Run it with the code of commit 89eed8e first on the path (a git worktree of that commit whose ``camp_warp/`` holds
+the links ``kernels -> ../kernels``, ``robots -> ../robots`` and ``scenes -> ../scenes``, which the installed
+package maps through package-dir)::
+
+    git -C /work/main worktree add /tmp/base89 89eed8e
+    for d in kernels robots scenes; do ln -s ../$d /tmp/base89/camp_warp/$d; done
+    PYTHONPATH=/tmp/base89 python tests/data/record_behaviour.py
+    git -C /work/main worktree remove --force /tmp/base89
+
+It refuses to run when ``camp_warp`` (or any of its modules, in this process or in a guide worker) is imported
+from elsewhere than that checkout, or when the checkout is not at 89eed8e or has changed tracked files.
+
+What it records (every search iteration-limited, so nothing depends on wall-clock limits; each is computed twice
+and must repeat bit for bit before anything is written):
+
+1. ``camp_warp.guides.plan_guides`` on four task scenes (seed 0, default robot), four guides each, in two worker
+   processes: every guide's path (None or a float64 array).
+2. ``plan_batch(method="rrt_connect")``, the 22-D RRT-Connect baseline, on two task scenes in one batch, in this
+   process (``guide_processes=1``: with several processes an instance may stop early once a lower-numbered one has
+   found a path, so the ``n_found`` count would depend on timing): success, trajectory, counts.
+3. ``plan`` (CAMP) on the CPU, one call per scene: success, trajectory, counts.
+
+Layout of the npz (plain arrays, no pickles; a None is an absent array beside a False flag)::
+
+    scene/<task>/<seed>/q_start, q_goal              float64 (n,)
+    guides/<task>/found                              bool (n_guides,)
+    guides/<task>/<g>/path                           float64 (M, n_arm), only where found[g]
+    rrt_connect/<task>/success, camp/<task>/success  bool ()
+    .../has_trajectory                               bool ()
+    .../trajectory                                   float64 (T, n), only where has_trajectory
+    .../counts/names, .../counts/values              str (k,), int64 (k,): the counts dict, sorted by name
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+COMMIT = "89eed8e"
+HERE = Path(__file__).resolve().parent
+NPZ = HERE / f"behaviour_{COMMIT}.npz"
+JSON = HERE / f"behaviour_{COMMIT}.json"
+
+SETTINGS = {
+    "guides": {
+        "tasks": ["wall_traversal", "multi_sphere_avoidance", "ball_in_box_pregrasp", "display_button_press"],
+        "scene_seed": 0,
+        "call": "camp_warp.guides.plan_guides(scenes, PlanOptions(**options)) on all four scenes at once",
+        "options": {"n_guides": 4, "guide_iterations": 3000, "guide_processes": 2, "seed": 0},
+    },
+    "rrt_connect": {
+        "tasks": ["wall_traversal", "multi_sphere_avoidance"],
+        "scene_seed": 0,
+        "device": "cpu",
+        "call": "camp_warp.plan_batch(scenes, PlanOptions(**options), method='rrt_connect', device=device, "
+                "baseline=BaselineOptions(**baseline)) on both scenes at once",
+        "options": {"n_guides": 2, "guide_iterations": 2000, "guide_processes": 1, "n_waypoints": 100, "seed": 0},
+        "baseline": {},
+    },
+    "camp": {
+        "tasks": ["wall_traversal", "ball_in_box_pregrasp"],
+        "scene_seed": 0,
+        "device": "cpu",
+        "call": "camp_warp.plan(scene, PlanOptions(**options), device=device), one call per scene",
+        "options": {"n_guides": 2, "guide_processes": 1, "guide_iterations": 3000, "hand_rounds": 10,
+                    "coarse_iterations": 40, "fine_iterations": 60, "n_waypoints": 100, "seed": 0},
+    },
+}
+
+
+# --- the three recordings (the test recomputes the same with the current code) -------------------------------------
+
+
+def guide_arrays(results, tasks) -> dict[str, np.ndarray]:
+    out = {}
+    for task, guides in zip(tasks, results):
+        out[f"guides/{task}/found"] = np.array([g.path is not None for g in guides])
+        for g, r in enumerate(guides):
+            if r.path is not None:
+                out[f"guides/{task}/{g}/path"] = np.asarray(r.path)
+    return out
+
+
+def result_arrays(prefix: str, task: str, r) -> dict[str, np.ndarray]:
+    names = sorted(r.counts)
+    out = {f"{prefix}/{task}/success": np.array(bool(r.success)),
+           f"{prefix}/{task}/has_trajectory": np.array(r.trajectory is not None),
+           f"{prefix}/{task}/counts/names": np.array(names, dtype=str),
+           f"{prefix}/{task}/counts/values": np.array([int(r.counts[k]) for k in names], dtype=np.int64)}
+    if r.trajectory is not None:
+        out[f"{prefix}/{task}/trajectory"] = np.asarray(r.trajectory)
+    return out
+
+
+def record(scene) -> dict[str, np.ndarray]:
+    import camp_warp as cw
+    from camp_warp.guides import plan_guides
+
+    out = {}
+    s = SETTINGS["guides"]
+    scenes = [scene(t, s["scene_seed"]) for t in s["tasks"]]
+    out.update(guide_arrays(plan_guides(scenes, cw.PlanOptions(**s["options"])), s["tasks"]))
+
+    s = SETTINGS["rrt_connect"]
+    scenes = [scene(t, s["scene_seed"]) for t in s["tasks"]]
+    results = cw.plan_batch(scenes, cw.PlanOptions(**s["options"]), method="rrt_connect", device=s["device"],
+                            baseline=cw.BaselineOptions(**s["baseline"]))
+    for t, r in zip(s["tasks"], results):
+        out.update(result_arrays("rrt_connect", t, r))
+
+    s = SETTINGS["camp"]
+    for t in s["tasks"]:
+        out.update(result_arrays("camp", t, cw.plan(scene(t, s["scene_seed"]), cw.PlanOptions(**s["options"]),
+                                                    device=s["device"])))
+    return out
+
+
+# --- checks of what is imported -------------------------------------------------------------------------------------
+
+
+def module_files() -> dict[str, str]:
+    return {name: getattr(m, "__file__", None) or "" for name, m in sys.modules.items()
+            if name == "camp_warp" or name.startswith("camp_warp.")}
+
+
+def _worker_module_files(_):
+    import camp_warp.collision  # noqa: F401
+    import camp_warp.guides  # noqa: F401
+    import camp_warp.kernels  # noqa: F401
+
+    return module_files()
+
+
+def check_imports(root: Path, workers: bool) -> None:
+    files = module_files()
+    if workers:   # the guide workers (spawned) import the same code
+        from camp_warp.guides import _map
+
+        for more in _map(SETTINGS["guides"]["options"]["guide_processes"], _worker_module_files, [0, 1]):
+            files.update({f"worker:{k}": v for k, v in more.items()})
+    stray = {k: v for k, v in files.items() if v and not Path(v).resolve().is_relative_to(root)}
+    if stray or not files:
+        sys.exit(f"camp_warp modules from outside {root}: {stray}")
+    for name in ("camp_warp", "camp_warp.kernels", "camp_warp.robots", "camp_warp.scenes"):
+        print(f"  {name}: {files[name]}")
+    if workers:
+        print(f"  and {sum(k.startswith('worker:') for k in files)} camp_warp modules of the guide workers")
+
+
+def git(root: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(root), *args], check=True, capture_output=True, text=True).stdout.strip()
+
+
+def main() -> None:
+    import camp_warp as cw
+    import camp_warp.kernels
+    import camp_warp.robots
+    import camp_warp.scenes  # noqa: F401
+
+    root = Path(cw.__file__).resolve().parent.parent
+    commit = git(root, "rev-parse", "HEAD")
+    if not commit.startswith(COMMIT):
+        sys.exit(f"{root} is at {commit}, not {COMMIT}: put a checkout of {COMMIT} first on PYTHONPATH")
+    dirty = git(root, "status", "--porcelain", "--untracked-files=no")
+    if dirty:
+        sys.exit(f"{root} has changed tracked files:\n{dirty}")
+    check_imports(root, workers=False)
+
+    cache = {}
+
+    def scene(task, seed):
+        if (task, seed) not in cache:
+            cache[task, seed] = cw.make_scene(task, seed)
+        return cache[task, seed]
+
+    t0 = time.perf_counter()
+    runs = []
+    for k in range(2):
+        t = time.perf_counter()
+        runs.append(record(scene))
+        print(f"run {k + 1}: {time.perf_counter() - t:.1f} s")
+    a, b = runs
+    if a.keys() != b.keys():
+        sys.exit(f"the two runs recorded different arrays: {sorted(a.keys() ^ b.keys())}")
+    differ = [k for k in a if a[k].dtype != b[k].dtype or a[k].shape != b[k].shape or a[k].tobytes() != b[k].tobytes()]
+    if differ:
+        sys.exit(f"the two runs differ in {differ}")
+    check_imports(root, workers=True)
+    arrays = dict(a)
+    for (task, seed), sc in sorted(cache.items()):
+        arrays[f"scene/{task}/{seed}/q_start"] = np.asarray(sc.q_start, np.float64)
+        arrays[f"scene/{task}/{seed}/q_goal"] = np.asarray(sc.q_goal, np.float64)
+    for k, v in arrays.items():
+        assert v.dtype != object, k
+
+    from importlib.metadata import version
+
+    resolved = {name: {"options": dataclasses.asdict(cw.PlanOptions(**s["options"]))} for name, s in SETTINGS.items()}
+    resolved["rrt_connect"]["baseline"] = dataclasses.asdict(cw.BaselineOptions(**SETTINGS["rrt_connect"]["baseline"]))
+    meta = {
+        "commit": commit,
+        "commit_subject": git(root, "log", "-1", "--format=%s", commit),
+        "npz": NPZ.name,
+        "settings": SETTINGS,
+        # The full options these settings gave at the commit (defaults included), for the test to check.
+        "resolved": json.loads(json.dumps(resolved)),
+        "environment": {"python": sys.version.split()[0], "platform": sys.platform,
+                        **{p: version(p) for p in ("numpy", "warp-lang", "ompl", "mujoco", "mujoco-warp", "scipy")}},
+        "recorded": {"runs": 2, "identical": True, "seconds": round(time.perf_counter() - t0, 1)},
+    }
+    np.savez_compressed(NPZ, **arrays)
+    JSON.write_text(json.dumps(meta, indent=2) + "\n")
+    with np.load(NPZ, allow_pickle=False) as z:   # plain arrays only
+        assert sorted(z.files) == sorted(arrays)
+    print(f"wrote {NPZ} ({NPZ.stat().st_size} bytes, {len(arrays)} arrays) and {JSON}")
+
+
+if __name__ == "__main__":
+    main()
