@@ -11,10 +11,9 @@ import pytest
 from PIL import Image
 
 import camp_warp as cw
+import tables  # benchmarks/tables/: pyproject.toml's [tool.pytest.ini_options] puts benchmarks/ on the path
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-sys.path.insert(0, str(BENCH))
-import tables  # noqa: E402
 
 TINY = ["--set", "n_guides=2", "--set", "guide_processes=1", "--set", "guide_iterations=1500", "--set",
         "hand_rounds=8", "--set", "coarse_iterations=30", "--set", "fine_iterations=40", "--set", "n_waypoints=100",
@@ -540,7 +539,7 @@ def test_code_hash_covers_the_subpackages_wherever_they_lie(tmp_path, monkeypatc
     # it: the same files give the same hash either way, and a kernel's or a robot model's change shows.
     import types
 
-    monkeypatch.setattr(tables, "PACKAGES", ("fakepkg", "fakepkg.kernels"))
+    monkeypatch.setattr(tables.hashes, "PACKAGES", ("fakepkg", "fakepkg.kernels"))   # where code_hash reads it
     hashes = []
     for inside in (True, False):
         pkg = tmp_path / str(inside) / "pkg"
