@@ -47,7 +47,8 @@ from camp_warp.geometry import quat_to_mat
 from camp_warp.guides import (
     MAIN_GUARD_HINT, RRTConnectSetup, init_warp_quietly, scene_key, simplification_wall, start_pool, worker_count,
 )
-from camp_warp.io import mesh_planes, put_obstacles, put_robot
+from camp_warp.io import put_obstacles, put_robot
+from camp_warp.obstacles import mesh_planes
 from camp_warp.scenes.tasks import POSTURES
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Scene, ValidationOptions
 from camp_warp.validation import lever_bounds, validate_batch

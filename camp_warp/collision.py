@@ -80,12 +80,12 @@ def forward_kinematics(robot: Robot, q, device: str | None = None) -> dict[str, 
     m = robot.model
     key = f"geom_frames:{device}"
     if key not in robot._cache:
-        from camp_warp.io import _wquat
+        from camp_warp.io import wquat
 
         robot._cache[key] = (
             wp.array(m.geom_bodyid.astype(np.int32), dtype=int, device=device),
             wp.array(m.geom_pos.astype(np.float32), dtype=wp.vec3, device=device),
-            wp.array(_wquat(m.geom_quat), dtype=wp.quat, device=device),
+            wp.array(wquat(m.geom_quat), dtype=wp.quat, device=device),
         )
     gb, gp, gq = robot._cache[key]
     nb = qd.shape[0]
@@ -275,7 +275,7 @@ class KinematicsProbe:
         self._world = self._own = None
         if scene is not None and scene.obstacles:
             self._item = wp.zeros(self.batch, dtype=int, device=device)
-            d, _, g, cmd = world_distance_device(ra, _scene_obstacles(scene, device), self._item, self._kin,
+            d, _, g, cmd = world_distance_device(ra, scene_obstacles(scene, device), self._item, self._kin,
                                                  robot.ncapsule, True, True, exact_creases=exact_creases)
             self._world = (d, g)
             self._cmds.append(cmd)
@@ -301,7 +301,8 @@ class KinematicsProbe:
         return fk, world, own
 
 
-def _scene_obstacles(scene: Scene, device: str) -> ObstacleArrays:
+def scene_obstacles(scene: Scene, device: str) -> ObstacleArrays:
+    """The scene's obstacles on ``device``, made once and kept with the scene."""
     key = f"obstacles:{device}"
     if key not in scene._cache:
         scene._cache[key] = put_obstacles([scene.obstacles], device)
@@ -327,7 +328,7 @@ def world_distance(scene: Scene, q, device: str | None = None, grad: bool = Fals
     device = resolve_device(device)
     robot = scene.robot
     ra = put_robot(robot, device)
-    obs = _scene_obstacles(scene, device)
+    obs = scene_obstacles(scene, device)
     qd, batch = _q_device(robot, q, device)
     kin = forward_kinematics_device(ra, qd, robot.ncapsule)
     item_scene = wp.zeros(qd.shape[0], dtype=int, device=device)

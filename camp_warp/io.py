@@ -14,10 +14,11 @@ import warp as wp
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
 from camp_warp import checks
-from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
+from camp_warp.obstacles import OBSTACLE_TYPES, Obstacle, check_obstacle
+from camp_warp.types import Robot, Scene
 
 
-def _wquat(q_mj: np.ndarray) -> np.ndarray:
+def wquat(q_mj: np.ndarray) -> np.ndarray:
     """MuJoCo (w, x, y, z) to Warp (x, y, z, w)."""
     q = np.asarray(q_mj, float).reshape(-1, 4)
     return np.ascontiguousarray(q[:, [1, 2, 3, 0]], dtype=np.float32)
@@ -80,7 +81,7 @@ def put_robot(robot: Robot, device: str | None = None) -> RobotArrays:
         nbody=m.nbody,
         body_parent=arr(m.body_parentid.astype(np.int32), int),
         body_pos=arr(m.body_pos.astype(np.float32), wp.vec3),
-        body_quat=arr(_wquat(m.body_quat), wp.quat),
+        body_quat=arr(wquat(m.body_quat), wp.quat),
         body_jntadr=arr(np.array(jadr, np.int32), int),
         body_jntnum=arr(np.array(jnum, np.int32), int),
         jnt_type=arr(np.array(jtype, np.int32), int),
@@ -131,93 +132,6 @@ def check_scene(scene: Scene) -> None:
         check_obstacle(o)
 
 
-MAX_COORDINATE = 1e6   # [m] largest obstacle position, size or quaternion entry
-
-
-def check_obstacle(o: Obstacle) -> np.ndarray | None:
-    """Rejects an obstacle that cannot be collided with; returns a mesh obstacle's face planes (``mesh_planes``),
-    which the check computes anyway, and None for a primitive."""
-    if not isinstance(o.name, str):
-        raise InputError(f"an obstacle's name must be a string; got {o.name!r}")
-    if o.type not in OBSTACLE_TYPES:
-        raise InputError(f"obstacle {o.name!r} has type {o.type!r}; supported: {OBSTACLE_TYPES}")
-    for label, v, n in (("pos", o.pos, 3), ("quat", o.quat, 4), ("size", o.size, 3)):
-        try:
-            a = np.asarray(v, float)
-        except (TypeError, ValueError):
-            a = None
-        if a is None or a.shape != (n,) or not np.all(np.isfinite(a)):
-            raise InputError(f"obstacle {o.name!r}: {label} must be {n} finite numbers, got {v!r}")
-        if np.any(np.abs(a) > MAX_COORDINATE):
-            raise InputError(f"obstacle {o.name!r}: {label} {v!r} holds a value beyond +-{MAX_COORDINATE:g} (metres "
-                             f"for pos and size): the planner's float32 kernels and MuJoCo lose all precision there")
-    if np.linalg.norm(o.quat) < 1e-9:
-        raise InputError(f"obstacle {o.name!r}: quat is zero")
-    try:
-        rgba = np.asarray(o.rgba, float)
-    except (TypeError, ValueError):
-        rgba = None
-    if rgba is None or rgba.shape != (4,) or not np.all((rgba >= 0) & (rgba <= 1)):
-        raise InputError(f"obstacle {o.name!r}: rgba must be four numbers in [0, 1], got {o.rgba!r}")
-    if o.type == "mesh":
-        return mesh_planes(o)
-    if o.type != "plane" and np.any(np.asarray(o.size)[:{"box": 3, "sphere": 1}.get(o.type, 2)] <= 0):
-        raise InputError(f"obstacle {o.name!r}: a {o.type} needs positive sizes, got {o.size!r}")
-    return None
-
-
-def mesh_planes(o: Obstacle) -> np.ndarray:
-    """Face planes (P, 4) as (n, d) with n . x <= d inside, of a convex mesh obstacle; rejects non-convex ones."""
-    import trimesh
-
-    v = np.asarray(o.vertices, float) if o.vertices is not None else None
-    if v is None or v.ndim != 2 or v.shape[1] != 3 or len(v) < 4 or not np.all(np.isfinite(v)):
-        raise InputError(f"mesh obstacle {o.name!r} needs vertices (V >= 4, 3) of finite numbers")
-    if np.any(np.abs(v) > MAX_COORDINATE):
-        raise InputError(f"mesh obstacle {o.name!r}: a vertex lies beyond +-{MAX_COORDINATE:g} m")
-    f = None if o.faces is None else np.asarray(o.faces)
-    if f is not None and f.dtype.kind == "f" and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
-        f = f.astype(np.int64)   # whole numbers, as a text file read with np.loadtxt gives them
-    if f is None or f.ndim != 2 or f.shape[1] != 3 or len(f) < 4 or f.dtype.kind not in "iu":
-        raise InputError(f"mesh obstacle {o.name!r} needs faces (F >= 4, 3) of vertex indices (whole numbers); got "
-                         f"{'none' if f is None else f'shape {f.shape}, dtype {f.dtype}'}")
-    if f.min() < 0 or f.max() >= len(v):
-        raise InputError(f"mesh obstacle {o.name!r}: faces index vertices {f.min()}..{f.max()}, but there are "
-                         f"{len(v)} vertices (indices 0..{len(v) - 1})")
-    centred = v - v.mean(axis=0)
-    if np.linalg.matrix_rank(centred, tol=1e-9 * max(1.0, np.abs(centred).max())) < 3:
-        raise InputError(f"mesh obstacle {o.name!r} is flat (its vertices span no volume); MuJoCo collides a mesh "
-                         "as a solid: give it a thickness, or use a thin box")
-    mesh = trimesh.Trimesh(vertices=v, faces=f.astype(np.int64), process=True)
-    hull = mesh.convex_hull
-    _, per_edge = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
-    if np.any(per_edge > 2) and np.all(per_edge % 2 == 0):   # closed, but solids meet along an edge
-        raise InputError(
-            f"mesh obstacle {o.name!r} is not convex: {int(np.sum(per_edge > 2))} edge(s) belong to more than "
-            "two faces, as where two solids touch along an edge. MuJoCo collides meshes as their convex hulls, so "
-            "pass one mesh obstacle per convex part")
-    if not mesh.is_watertight:
-        raise InputError(f"mesh obstacle {o.name!r} is not closed (some edges belong to one face only): MuJoCo "
-                         "collides a mesh as a solid, so give it a closed surface (trimesh: mesh.fill_holes())")
-    if not mesh.is_winding_consistent:
-        raise InputError(f"mesh obstacle {o.name!r}: its faces are not wound consistently (some face the inside, "
-                         "some the outside); orient them all outward (trimesh: mesh.fix_normals())")
-    if mesh.volume < 0 and abs(-mesh.volume - hull.volume) <= 1e-3 * hull.volume:
-        raise InputError(f"mesh obstacle {o.name!r}: its faces are wound inward (volume {mesh.volume:.4g} m^3); "
-                         "reverse the order of each face's vertices (trimesh: mesh.invert())")
-    if abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
-        raise InputError(
-            f"mesh obstacle {o.name!r} is not convex (volume {mesh.volume:.4g} vs its convex hull {hull.volume:.4g} "
-            "m^3): MuJoCo collides meshes as their convex hulls, so split it into convex parts (for example with "
-            "trimesh's convex_decomposition) and pass one mesh obstacle per part")
-    n = hull.face_normals
-    d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
-    planes = np.c_[n, d]
-    # Merge coplanar triangles: one plane per face of the polytope.
-    _, keep = np.unique(np.round(planes, 9), axis=0, return_index=True)
-    return planes[np.sort(keep)]
-
-
 def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | None = None) -> ObstacleArrays:
     """Packs the obstacles of several scenes into one set of arrays."""
     device = resolve_device(device)
@@ -242,7 +156,7 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
         start=wp.array(np.array(start, np.int32), dtype=int, device=device),
         type=wp.array(np.array(types, np.int32).reshape(n), dtype=int, device=device),
         pos=wp.array(np.array(pos, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
-        quat=wp.array(_wquat(np.array(quat).reshape(n, 4)), dtype=wp.quat, device=device),
+        quat=wp.array(wquat(np.array(quat).reshape(n, 4)), dtype=wp.quat, device=device),
         size=wp.array(np.array(size, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
         plane_start=wp.array(np.array(plane_start, np.int32), dtype=int, device=device),
         planes=wp.array(np.array(planes, np.float32).reshape(-1, 4), dtype=wp.vec4, device=device),

@@ -101,7 +101,7 @@ def _closest_contacts(scene: Scene, q: np.ndarray) -> tuple[float, float, str, s
     obstacle, and which two capsules, they are between: what a message about a start or goal in collision names."""
     import warp as wp
 
-    from camp_warp.collision import _scene_obstacles, forward_kinematics_device, world_distance_device
+    from camp_warp.collision import forward_kinematics_device, scene_obstacles, world_distance_device
 
     robot = scene.robot
     env, own, env_where, own_where = np.inf, np.inf, "", ""
@@ -109,7 +109,7 @@ def _closest_contacts(scene: Scene, q: np.ndarray) -> tuple[float, float, str, s
         ra = put_robot(robot, "cpu")
         kin = forward_kinematics_device(ra, wp.array(np.asarray(q, np.float32)[None], dtype=float, device="cpu"),
                                         robot.ncapsule)
-        d, nearest, _ = world_distance_device(ra, _scene_obstacles(scene, "cpu"),
+        d, nearest, _ = world_distance_device(ra, scene_obstacles(scene, "cpu"),
                                               wp.zeros(1, dtype=int, device="cpu"), kin, robot.ncapsule, False)
         d, nearest = d.numpy()[0], nearest.numpy()[0]
         c = int(np.argmin(d))

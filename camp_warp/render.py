@@ -28,7 +28,6 @@ from camp_warp import checks
 from camp_warp.collision import forward_kinematics, site_positions
 from camp_warp.errors import CampError, InputError
 from camp_warp.export import Trajectory, in_robot_order
-from camp_warp.scene_io import scene_spec
 from camp_warp.types import Robot, Scene
 
 _GL_HELP = (
@@ -114,7 +113,7 @@ def _render_model(scene: Scene, width: int, height: int) -> mujoco.MjModel:
     key = f"render_model:{width}x{height}"
     if key in scene._cache:
         return scene._cache[key]
-    spec = scene_spec(scene)
+    spec = scene.spec()
     spec.visual.global_.offwidth = max(width, spec.visual.global_.offwidth)
     spec.visual.global_.offheight = max(height, spec.visual.global_.offheight)
     spec.add_texture(name="camp_render_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,

@@ -57,8 +57,9 @@ import numpy as np
 from camp_warp import checks
 from camp_warp.errors import CampError, InputError, JointNameError
 from camp_warp.export import write_atomically
-from camp_warp.io import check_obstacle, check_scene
-from camp_warp.types import OBSTACLE_TYPES, Obstacle, Robot, Scene
+from camp_warp.io import check_scene
+from camp_warp.obstacles import OBSTACLE_TYPES, Obstacle, check_obstacle
+from camp_warp.types import Robot, Scene
 
 IK_SEEDS = 32              # IK restarts per target set
 # What trimesh's loaders raise on a file they cannot read: a damaged header or body, an unknown format, an

@@ -11,6 +11,7 @@ import numpy as np
 
 from camp_warp import checks
 from camp_warp.errors import InputError
+from camp_warp.obstacles import OBSTACLE_TYPES, Obstacle, spec_with_obstacles  # noqa: F401
 
 GEOM_CAPSULE_SOURCES = ("capsule", "sphere", "cylinder", "box", "mesh")
 
@@ -86,30 +87,6 @@ class Robot:
                 f"{self.npair} self pairs{bare})")
 
 
-OBSTACLE_TYPES = ("box", "sphere", "capsule", "cylinder", "plane", "mesh")
-
-
-@checks.named_fields
-@dataclass(frozen=True, eq=False)   # arrays: == is identity, as for Scene and Robot (compare fields to compare)
-class Obstacle:
-    """A static primitive obstacle.
-
-    ``size`` by type: box (hx, hy, hz) half-extents; sphere (r, 0, 0); capsule (r, half_length, 0) along local z;
-    cylinder (r, half_height, 0) along local z; plane (0, 0, 0), the half-space below local z = 0 is solid;
-    mesh: ``vertices`` (V, 3) and ``faces`` (F, 3) in the local frame, convex (MuJoCo collides a mesh as its convex
-    hull, so a non-convex mesh is rejected: split it into convex parts, one obstacle each).
-    """
-
-    type: str
-    pos: np.ndarray      # (3,) world position
-    quat: np.ndarray     # (4,) world orientation, MuJoCo order (w, x, y, z)
-    size: np.ndarray     # (3,)
-    name: str = ""
-    rgba: tuple[float, float, float, float] = (0.95, 0.55, 0.65, 0.6)
-    vertices: np.ndarray | None = None   # (V, 3) mesh vertices, local frame
-    faces: np.ndarray | None = None      # (F, 3) mesh triangles
-
-
 @dataclass(frozen=True, eq=False)
 class Scene:
     """A planning problem: a robot, obstacles, a start and a goal for all joints, and the task's witness."""
@@ -129,11 +106,17 @@ class Scene:
         state["_cache"] = {}
         return state
 
+    def spec(self) -> mujoco.MjSpec:
+        """Robot + obstacles as one ``mujoco.MjSpec``: the robot's MJCF with every obstacle a static collidable geom
+        of the world body (what validation and rendering load)."""
+        if not self.robot.mjcf:
+            raise InputError("this robot was loaded from an MjModel, which keeps no MJCF; load it from a file or "
+                             "MjSpec")
+        return spec_with_obstacles(self.robot.mjcf, self.obstacles)
+
     def to_mjcf(self) -> str:
         """Robot + obstacles as one MJCF string (joint names exactly ``robot.joint_names``)."""
-        from camp_warp.scene_io import scene_to_mjcf
-
-        return scene_to_mjcf(self)
+        return self.spec().to_xml()
 
     def obstacle_hash(self) -> str:
         """sha256 (hex) of every obstacle's type, name, pose and size, rounded to 1e-9 m: equal hashes, equal

@@ -24,7 +24,6 @@ from camp_warp.errors import CampError, InputError
 from camp_warp.export import Trajectory, checked_trajectory, in_robot_order
 from camp_warp.io import check_q
 from camp_warp.robot import qpos_from_q
-from camp_warp.scene_io import scene_spec
 from camp_warp.types import Robot, Scene, ValidationOptions, ValidationReport
 
 _ROBOT_CONTYPE, _ROBOT_CONAFFINITY = 1, 2
@@ -114,7 +113,7 @@ def validation_model(scene: Scene, margin: float) -> _ValidationModel:
     if key in scene._cache:
         return scene._cache[key]
     robot = scene.robot
-    spec = scene_spec(scene)
+    spec = scene.spec()
     # The check collides every pair it is given, whatever the robot's file sets for its own simulation: contacts or
     # constraints disabled, margins overridden, sleeping bodies or a small arena would each hide contacts.
     spec.option.disableflags &= ~int(_DSBL.mjDSBL_CONTACT | _DSBL.mjDSBL_CONSTRAINT)

@@ -14,7 +14,7 @@ import trimesh
 
 import camp_warp as cw
 from camp_warp import cli, validation
-from camp_warp.io import check_obstacle
+from camp_warp.obstacles import check_obstacle
 from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
 from conftest import cached_scene
 

@@ -373,7 +373,7 @@ def test_non_convex_mesh_is_rejected(robot):
 def test_malformed_meshes_are_named_before_trimesh_or_mujoco_reads_them():
     import trimesh
 
-    from camp_warp.io import check_obstacle
+    from camp_warp.obstacles import check_obstacle
 
     box = trimesh.creation.box((0.1, 0.2, 0.3))
     v, f = box.vertices, box.faces
