@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 import camp_warp as cw
-import camp_warp.planner as planner
+import camp_warp.camp.pipeline as pipeline
 from camp_warp.cli import run_script
 from camp_warp.optimize import TrajectoryOptimizer
 from camp_warp.types import ValidationOptions
@@ -42,14 +42,14 @@ class _Recorder(TrajectoryOptimizer):
 
 def record_problems(scenes, options, device):
     """The coarse-stage optimisers of CAMP on ``scenes`` (the first one built per plan), with their start."""
-    planner.TrajectoryOptimizer = _Recorder
+    pipeline.TrajectoryOptimizer = _Recorder
     try:
         _Recorder.made.clear()
         cw.plan_batch(scenes, options, device=device)
         args, kwargs, opt = _Recorder.made[0]
         w_start = opt.w0.numpy().astype(float)
     finally:
-        planner.TrajectoryOptimizer = TrajectoryOptimizer
+        pipeline.TrajectoryOptimizer = TrajectoryOptimizer
     return args, kwargs, w_start
 
 

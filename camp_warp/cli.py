@@ -1,7 +1,8 @@
 """The ``camp-warp`` command line: demo, plan, validate, render, bench.
 
-Exit codes: 0 success; 1 the plan failed or the trajectory is invalid; 2 bad input (a message on stderr says what).
-Progress goes to stderr, one line per planning stage; ``--quiet`` silences it.
+Exit codes: 0 success; 1 the plan failed or the trajectory is invalid; 2 bad input (a message on stderr says what);
+130 interrupted (Ctrl-C: one line, the worker processes stopped). Progress goes to stderr, one line per planning
+stage; ``--quiet`` silences it.
 """
 
 from __future__ import annotations
@@ -163,8 +164,10 @@ def _plan(args) -> int:
     import camp_warp as cw
     from camp_warp.errors import InputError
 
-    if args.method not in cw.planner.METHODS:
-        raise InputError(f"unknown method {args.method!r}; available: {', '.join(cw.planner.METHODS)}")
+    from camp_warp.methods import METHODS
+
+    if args.method not in METHODS:
+        raise InputError(f"unknown method {args.method!r}; available: {', '.join(METHODS)}")
     _check_out(args)
     options = _options(args)
     device = _device(args)
@@ -303,7 +306,24 @@ def _bench(args) -> int:
     if not script.is_file():
         raise InputError(f"benchmark {args.name!r} not found under {root} (the benchmarks live in the source "
                          f"checkout; available: {', '.join(BENCHMARKS)})")
-    return subprocess.call([sys.executable, str(script), *args.rest])
+    # The script dies with this process, whatever kills it (a benchmark left behind would keep planning).
+    child = subprocess.Popen([sys.executable, str(script), *args.rest], preexec_fn=_die_with_parent)
+    while True:
+        try:
+            return child.wait()
+        except KeyboardInterrupt:   # the terminal sent it to the script too: it stops and says so itself
+            continue
+
+
+def _die_with_parent() -> None:
+    """In a child before it runs: SIGKILL when this (its parent) process ends (Linux; elsewhere nothing)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
 
 
 _FASTEST = ("time the saved trajectory as fast as its velocity limits allow (some joint at its limit) instead of "
@@ -392,6 +412,8 @@ def main(argv=None) -> int:
     except CampError as e:   # a CampError's message is meant for the user
         print(f"camp-warp: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted("camp-warp")
 
 
 def run_script(main) -> int:
@@ -404,7 +426,18 @@ def run_script(main) -> int:
     except CampError as e:
         print(f"{Path(sys.argv[0]).name}: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return interrupted(Path(sys.argv[0]).name)
     return code if isinstance(code, int) else 0
+
+
+def interrupted(name: str) -> int:
+    """After Ctrl-C: the worker processes stopped at once, one line, the shell's exit code for SIGINT (130)."""
+    from camp_warp import workers
+
+    workers.shutdown(kill=True)
+    print(f"{name}: interrupted", file=sys.stderr)
+    return 130
 
 
 if __name__ == "__main__":

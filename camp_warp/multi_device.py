@@ -1,6 +1,6 @@
 """``plan_batch`` over several devices: the scenes in contiguous shards, one worker process per device.
 
-Each worker runs the whole single-device ``plan_batch`` on its shard, arm guides included, with its share of the
+Each worker runs the whole single-device plan (``methods.plan_on_device``) on its shard, arm guides included, with its share of the
 host's CPU cores for OMPL. Every scene's random streams depend on the scene and the seed only (``scene_key``), not
 on the batch around it, so a scene gets the same plan on whichever shard it lands. Results come back in input
 order; an error on one device fails that device's scenes, with the error in their ``failure``, and no others.
@@ -8,14 +8,16 @@ order; an error on one device fails that device's scenes, with the error in thei
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 import traceback
 from collections.abc import Sequence
 from dataclasses import replace
 
+from camp_warp import workers
 from camp_warp.device import init_warp, resolve_device
 from camp_warp.errors import CampError, InputError
+from camp_warp.inputs import check_inputs
+from camp_warp.methods import plan_on_device
 from camp_warp.types import PlanOptions, PlanResult, Scene
 
 
@@ -79,25 +81,29 @@ def warp_settings() -> dict:
 def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, settings: dict):
     import warp as wp
 
-    from camp_warp.planner import plan_batch
-
     for key, value in settings.items():
         setattr(wp.config, key, value)
     try:
-        return plan_batch(scenes, options, method, device=device, baseline=baseline), None
+        return plan_on_device(scenes, options, method, resolve_device(device), baseline), None
     except Exception as e:  # the error travels back as text: exceptions of other libraries may not pickle
         return None, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
 
 
 def _child(conn, *job) -> None:
-    """A device's worker process: says it has started (its arguments unpickled), then sends its shard's outcome."""
+    """A device's worker process: says it has started (its arguments unpickled), then sends its shard's outcome;
+    it ends with its parent, whatever ended that, and leaves an interrupt to its parent, which stops it."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    workers.watch_parent(os.getppid())
     conn.send(("started", None))
     conn.send(("done", _worker(*job)))
     conn.close()
 
 
-SHARD_HINT = ("The device workers are started with 'spawn', which imports the main script again: in a script, call "
-              "plan_batch(..., devices=...) under `if __name__ == \"__main__\":`.")
+SHARD_HINT = ("The device workers are spawned processes that import camp_warp and start Warp on their device (not "
+              "the caller's script); see the error of that device's worker, or run plan_batch(..., device=NAME) "
+              "on it alone.")
 
 
 def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, devices, baseline=None
@@ -108,24 +114,19 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     fails its own scenes only; one that dies before it starts (a script that plans at import) raises, with the
     fix. An interrupt (Ctrl-C) stops every worker at once.
     """
-    import warp as wp
     from multiprocessing.connection import wait
 
-    from camp_warp.planner import _check_inputs, plan_batch
-
     scenes = list(scenes)
-    _check_inputs(scenes, options)
+    check_inputs(scenes, options)
     names = resolve_devices(devices)
     parts = shards(len(scenes), len(names))
     if len(parts) == 1:
-        return plan_batch(scenes, options, method, device=names[0], baseline=baseline)
-    if getattr(mp.current_process(), "_inheriting", False):
-        raise CampError(SHARD_HINT)
+        return plan_on_device(scenes, options, method, resolve_device(names[0]), baseline)
     if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches
         options = replace(options, guide_processes=max(1, (os.cpu_count() or 1) // len(parts)))
     settings = warp_settings()
-    ctx = mp.get_context("spawn")
-    workers = []   # (process, receiving end) per shard
+    ctx = workers.context()
+    children = []   # (process, receiving end) per shard
     outcomes: list = [None] * len(parts)
     started = [False] * len(parts)
     try:
@@ -135,15 +136,15 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
                                                     baseline, settings), name=f"camp-warp {names[k]}")
             proc.start()
             send.close()
-            workers.append((proc, receive))
-        pending = {workers[k][1]: k for k in range(len(parts))}
+            children.append((proc, receive))
+        pending = {children[k][1]: k for k in range(len(parts))}
         while pending:
             for conn in wait(list(pending)):
                 k = pending[conn]
                 try:
                     tag, payload = conn.recv()
                 except EOFError:   # the process ended without a result
-                    proc = workers[k][0]
+                    proc = children[k][0]
                     proc.join()
                     if not started[k]:
                         raise CampError(f"the worker process for device {names[k]} died while starting (exit code "
@@ -158,7 +159,7 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
                     del pending[conn]
     finally:   # after the results, or on an error or interrupt: no worker outlives the call
         done = all(o is not None for o in outcomes)
-        for proc, conn in workers:
+        for proc, conn in children:
             if done:
                 proc.join(timeout=10.0)   # it has sent its result and is exiting
             if proc.is_alive():

@@ -62,3 +62,22 @@ def cached_scene(task, seed):
     s = _SCENES[task, seed]
     return dataclasses.replace(s, q_start=s.q_start.copy(), q_goal=s.q_goal.copy(), witness=s.witness.copy(),
                                obstacles=copy.deepcopy(s.obstacles), info=copy.deepcopy(s.info))
+
+
+# Small CAMP settings for tests that plan: few guides, iteration-limited (reproducible) searches, short stages.
+SMALL = cw.PlanOptions(n_guides=2, guide_iterations=3000, guide_processes=1, hand_rounds=10, coarse_iterations=40,
+                       fine_iterations=60, n_waypoints=100)
+IDENTITY = np.array([1.0, 0, 0, 0])
+
+
+def constructed_scene(robot, obstacles, q_start, q_goal):
+    """A scene built by hand (its witness is its start)."""
+    return cw.Scene("constructed", 0, robot, tuple(obstacles), q_start, q_goal, q_start)
+
+
+def batch_checker(robot, scene):
+    """The hand search's checker for one scene, on the CPU."""
+    from camp_warp.checkers import BatchChecker
+    from camp_warp.io import put_obstacles, put_robot
+
+    return BatchChecker(robot, put_robot(robot, "cpu"), put_obstacles([scene.obstacles], "cpu"))

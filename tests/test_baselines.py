@@ -10,15 +10,15 @@ from conftest import cached_scene
 from camp_warp.baselines import (
     BASELINES,
     BaselineOptions,
-    _search,
-    _SearchJob,
     astar,
     obstacle_sdf,
     plan_batch_p_then_a_then_h,
     plan_batch_rrt_connect,
     resample_polyline,
 )
-from camp_warp.guides import simplification_wall
+from camp_warp.baselines.search import SearchJob as _SearchJob
+from camp_warp.baselines.search import _search
+from camp_warp.workers import simplification_wall
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
 from camp_warp.types import Obstacle, Scene
 

@@ -16,7 +16,7 @@ import pytest
 
 # Planner entry points: the only places these tests name the planner's modules (update here when they move).
 import camp_warp as cw
-from camp_warp.guides import plan_guides
+from camp_warp.camp.guides import plan_guides
 
 make_scene = cw.make_scene
 PlanOptions = cw.PlanOptions

@@ -96,15 +96,15 @@ def _exit_in_worker(when):
     if multiprocessing.current_process().name != "MainProcess":
         if when == "start":
             os._exit(3)
-        import camp_warp.planner
+        import camp_warp.multi_device
 
-        camp_warp.planner.plan_batch = lambda *args, **kwargs: os._exit(3)
+        camp_warp.multi_device.plan_on_device = lambda *args, **kwargs: os._exit(3)
     return _ExitInWorker(when)
 
 
 def test_a_worker_that_dies_fails_its_own_scenes_only(robot):
     """Each device has its own process: one that dies while planning fails its scenes and no others; one that
-    dies before it starts (as a script that plans at import does) raises, and says how to fix a script."""
+    dies before it starts raises, naming the device."""
     import dataclasses
 
     good = cw.make_scene("wall_traversal", 10, robot=robot)
@@ -113,12 +113,12 @@ def test_a_worker_that_dies_fails_its_own_scenes_only(robot):
     assert not out[0].success and out[0].failure == "device cpu: the worker process died (exit code 3)"
     assert out[1].success
     early = dataclasses.replace(good, info={"probe": _ExitInWorker("start")})
-    with pytest.raises(cw.CampError, match=r"died while starting \(exit code 3\).*if __name__ == \"__main__\""):
+    with pytest.raises(cw.CampError, match=r"device cpu died while starting \(exit code 3\)"):
         cw.plan_batch([good, early], SMALL, devices=["cpu", "cpu"])
 
 
 class _ReportWarpSettings:
-    """In a device worker, plan_batch is replaced by one that fails every scene with the worker's Warp settings."""
+    """In a device worker, the plan is replaced by one that fails every scene with the worker's Warp settings."""
 
     def __reduce__(self):
         return (_report_warp_settings, ())
@@ -130,7 +130,7 @@ def _report_warp_settings():
     if multiprocessing.current_process().name != "MainProcess":
         import warp as wp
 
-        import camp_warp.planner
+        import camp_warp.multi_device
 
         def report(scenes, *args, **kwargs):
             from camp_warp.device import init_warp
@@ -139,7 +139,7 @@ def _report_warp_settings():
             seen = f"max_unroll={wp.config.max_unroll} quiet={wp.config.quiet} cache={wp.config.kernel_cache_dir}"
             return [cw.PlanResult(False, None, 0.0, {}, seen) for _ in scenes]
 
-        camp_warp.planner.plan_batch = report
+        camp_warp.multi_device.plan_on_device = report
     return _ReportWarpSettings()
 
 

@@ -1,0 +1,193 @@
+"""Arm guides: OMPL RRT-Connect in the arm space with the fingers removed, in the worker processes.
+
+A state is valid when the arm and palm capsules (every capsule whose body no hand joint moves) are clear of the
+obstacles and of each other: a necessary condition for a non-empty hand fiber (``checkers.ArmChecker``). Edges
+are checked by one batched call per edge (``rrt_connect``'s motion validator), at a fixed joint resolution.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from camp_warp import workers
+from camp_warp.checkers import ArmChecker
+from camp_warp.inputs import scene_key
+from camp_warp.rrt_connect import RRTConnectSetup
+from camp_warp.types import PlanOptions, Scene
+
+
+@dataclass
+class GuideResult:
+    path: np.ndarray | None   # (M, n_arm) simplified path, or None
+    solve_time: float         # [s] inside OMPL's solve
+    simplify_time: float      # [s]
+    seed: int
+    worker: int = 0           # pid of the process that ran the search
+    ended: float = 0.0        # time.time() when the search (simplification included) returned
+
+
+APPROACH_CLEARANCE = 0.02   # [m] an end closer than this to an obstacle (whole robot) is left along the fingers ...
+APPROACH_ROOM = 0.03        # [m] ... until the palm and the straight fingers are this far from every obstacle
+APPROACH_MAX = 0.40         # [m] longest retreat
+APPROACH_STEP = 0.005       # [m] palm step of the straight retreat
+
+
+def finger_axis(robot) -> np.ndarray:
+    """(3,) the direction the fingers point, in the palm site's body frame, from the hand at its zero posture
+    (straight fingers): of the fingers' root-to-tip directions, the one that agrees best with the others (so the
+    parallel fingers outvote the thumb)."""
+    from camp_warp.collision import kinematics_numpy
+
+    na = robot.n_arm
+    q = np.clip(np.zeros((1, robot.n)), robot.lower, robot.upper)
+    kin = kinematics_numpy(robot, q, "cpu")
+    parent = robot.model.body_parentid
+    dirs = []
+    for name in robot.fingertip_sites:
+        b, local = robot.sites[name]
+        root = b
+        while parent[root] != root and robot.body_dofs[parent[root], na:].any():
+            root = parent[root]
+        v = kin["xpos"][0, b] + kin["xmat"][0, b] @ local - kin["xpos"][0, root]
+        if np.linalg.norm(v) > 1e-6:
+            dirs.append(v / np.linalg.norm(v))
+    if not dirs:
+        return np.array([0.0, 0.0, 1.0])
+    dirs = np.array(dirs)
+    axis = dirs[np.argmax((dirs @ dirs.T).sum(axis=1))]
+    return kin["xmat"][0, robot.sites[robot.palm_site][0]].T @ axis
+
+
+def retreat_line(scene: Scene, q_end: np.ndarray) -> np.ndarray:
+    """(k, n_arm) arm configurations that move the palm straight back along the fingers from ``q_end``, its
+    orientation held, until the hand (palm and straight fingers) is APPROACH_ROOM from every obstacle; ``[0]`` is the
+    end's arm. Empty of moves (k = 1) when the end has room (whole-robot clearance >= APPROACH_CLEARANCE). It stops
+    early where IK misses the palm's line by more than a millimetre, a joint jumps, or after APPROACH_MAX.
+
+    A palm-only guide may reach a tight end from any side, while the fingers ahead of the palm must come in along
+    their own length (through a slot, into a tube or a box): the straight retreat is that approach, and the
+    guide search connects to its far end (``approach_path``).
+    """
+    from camp_warp.collision import kinematics_numpy, world_distance
+    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
+
+    robot = scene.robot
+    na = robot.n_arm
+    q_end = np.asarray(q_end, float)
+    if not scene.obstacles or world_distance(scene, q_end[None], device="cpu").min() >= APPROACH_CLEARANCE:
+        return q_end[None, :na].copy()
+    palm_body, local = robot.sites[robot.palm_site]
+    kin = kinematics_numpy(robot, q_end[None], "cpu")
+    rot = kin["xmat"][0, palm_body]
+    p0 = kin["xpos"][0, palm_body] + rot @ local
+    axis = rot @ finger_axis(robot)
+    body = robot.body_names[palm_body]
+    keep = [AxisTarget(body, np.eye(3)[k], rot[:, k], weight=1.0) for k in (0, 2)]
+    active = np.zeros(robot.n, bool)
+    active[:na] = True
+    straight = np.clip(np.zeros(robot.n_hand), robot.lower[na:], robot.upper[na:])
+    hand = robot.body_dofs[robot.capsule_body][:, na:].any(axis=1) | (robot.capsule_body == palm_body)
+    out, q = [q_end[:na].copy()], q_end.copy()
+    for i in range(1, int(np.ceil(APPROACH_MAX / APPROACH_STEP)) + 1):
+        target = PointTarget(robot.palm_site, p0 - i * APPROACH_STEP * axis)
+        res = solve_ik(robot, q[None], [target], keep, active=active, iterations=6, device="cpu")
+        nxt = res.q[0]
+        if res.error[0] > 1e-3 or res.axis_error[0] > 1e-4 or np.abs(nxt[:na] - q[:na]).max() > 0.1:
+            break
+        out.append(nxt[:na].copy())
+        q = nxt
+        if world_distance(scene, np.r_[nxt[:na], straight][None], device="cpu")[0, hand].min() >= APPROACH_ROOM:
+            break
+    return np.array(out)
+
+
+def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolution: float = 0.02,
+                  line: np.ndarray | None = None) -> np.ndarray:
+    """The straight retreat from ``q_end`` (``retreat_line``, or ``line`` when given) up to its first segment that
+    leaves the checker's free space, checked in one batch at the edge ``resolution``."""
+    path = retreat_line(scene, q_end) if line is None else np.asarray(line, float)
+    n = np.maximum(1, np.ceil(np.abs(np.diff(path, axis=0)).max(axis=1) / resolution).astype(int))
+    seg = np.repeat(np.arange(len(path) - 1), n)
+    u = np.concatenate([np.arange(1, k + 1) / k for k in n]) if len(n) else np.zeros(0)
+    ok = checker.valid(path[seg] + u[:, None] * (path[seg + 1] - path[seg])) if len(seg) else np.ones(0, bool)
+    bad = seg[~ok]
+    return path[: (bad.min() + 1 if len(bad) else len(path))]
+
+
+def guide_margins(options: PlanOptions) -> np.ndarray:
+    """(n_guides,) arm-and-palm clearance kept by each guide instance, from ``guide_margin`` down to 0."""
+    n = options.n_guides
+    return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
+
+
+def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
+               lines: tuple[np.ndarray, np.ndarray] | None = None) -> GuideResult:
+    import time
+
+    robot = scene.robot
+    na = robot.n_arm
+    # Capped where the start or the goal itself sits closer than the margin to an obstacle.
+    probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
+    ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
+    checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
+    lo = np.maximum(robot.lower[:na], -np.pi)
+    hi = np.minimum(robot.upper[:na], np.pi)
+    # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
+    lines = lines or (None, None)
+    lead = approach_path(scene, scene.q_start, checker, options.guide_resolution, lines[0])
+    tail = approach_path(scene, scene.q_goal, checker, options.guide_resolution, lines[1])
+    ends = np.concatenate([lead, tail])
+    lo = np.minimum(lo, ends.min(axis=0))
+    hi = np.maximum(hi, ends.max(axis=0))
+    resolution = options.guide_resolution
+
+    def motion(a, b):
+        n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
+        return bool(checker.valid(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
+
+    search = RRTConnectSetup(lo, hi, seed, lambda x: checker.valid(x[None])[0], motion, options.guide_range,
+                             lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
+                             resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
+    t0 = time.perf_counter()
+    found = search.solve(options.guide_iterations, float(options.guide_time_limit))
+    solve_time = time.perf_counter() - t0
+    if not found:
+        return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time())
+    t0 = time.perf_counter()
+    states = search.simplified("ompl")
+    states = np.concatenate([lead, states[1:-1], tail[::-1]])
+    return GuideResult(states, solve_time, time.perf_counter() - t0, seed, os.getpid(), time.time())
+
+
+def _worker(args):
+    return _solve_one(*args)
+
+
+def _line_worker(args):
+    return retreat_line(*args)
+
+
+def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
+    """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes.
+
+    The straight retreats from each scene's start and goal (margin-independent IK) are solved first, once per end,
+    in the same workers; each search then cuts them to its own margin.
+    """
+    margins = guide_margins(options)
+    ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
+    nproc = workers.worker_count(len(scenes) * options.n_guides, options.guide_processes)
+    lines = workers.run(nproc, _line_worker, ends)
+    jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
+             float(margins[g]), (lines[2 * i], lines[2 * i + 1]))
+            for i, s in enumerate(scenes) for g in range(options.n_guides)]
+    results = workers.run(nproc, _worker, jobs)
+    out, k = [], 0
+    for _ in scenes:
+        out.append(results[k: k + options.n_guides])
+        k += options.n_guides
+    return out
+
+

@@ -1,0 +1,120 @@
+"""The capsule-model checks (camp_warp/checkers.py) against float64 NumPy."""
+
+
+import numpy as np
+import pytest
+from conftest import cached_scene, devices
+
+import camp_warp as cw
+from camp_warp.collision import world_distance
+from camp_warp.checkers import BatchChecker
+from camp_warp.io import put_obstacles, put_robot
+
+
+@pytest.mark.parametrize("device", devices())
+def test_checker_reductions_match_float64_numpy(device):
+    """The device-side reductions of the hand search's checker against float64 NumPy on the per-capsule and
+    per-pair distances and gradients: the free verdict, and one repulsion step (penalty gradient, step cap,
+    limits), on random configurations around a cluttered scene's start, many of them colliding."""
+    sc = cached_scene("multi_sphere_avoidance", 2)
+    robot = sc.robot
+    rng = np.random.default_rng(7)
+    q = np.clip(sc.q_start + rng.normal(0, 0.3, (300, robot.n)), robot.lower - 0.05, robot.upper + 0.05)
+    q[:100] = np.clip(q[:100], robot.lower, robot.upper)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    d, g = world_distance(sc, q, device=device, grad=True)
+    ds, gs = cw.self_distance(robot, q, device=device, grad=True)
+    d, g, ds, gs = (np.asarray(a, np.float64) for a in (d, g, ds, gs))
+    within = np.all((q >= robot.lower) & (q <= robot.upper), axis=1)
+    ref = within & (d.min(axis=1) > check.margin) & (ds.min(axis=1) > 0)
+    assert 20 < ref.sum() < 280                          # both verdicts occur
+    np.testing.assert_array_equal(check.free(q, np.zeros(len(q), int)), ref)
+
+    q0 = np.clip(q, robot.lower, robot.upper)
+    d, g = world_distance(sc, q0, device=device, grad=True)
+    ds, gs = cw.self_distance(robot, q0, device=device, grad=True)
+    push = 2 * np.einsum("bc,bcj->bj", np.maximum(0.008 - d, 0), g.astype(float))
+    push += 2 * np.einsum("bc,bcj->bj", np.maximum(0.002 - ds, 0), gs.astype(float))
+    # The hand alone under the default step cap, then every joint under a cap that most pushes reach.
+    for joints, max_step in ((np.arange(robot.n_arm, robot.n), 0.08), (np.arange(robot.n), 0.002)):
+        fixed = np.setdiff1d(np.arange(robot.n), joints)
+        move = push.copy()
+        move[:, fixed] = 0
+        norm = np.abs(move).max(axis=1, keepdims=True)
+        move *= np.minimum(1.0, max_step / np.maximum(norm, 1e-12))
+        expect = np.clip(q0 + move, robot.lower, robot.upper)
+        got = check.repel(q0, np.zeros(len(q0), int), joints, iterations=1, max_step=max_step)
+        assert (norm[:, 0] > 0).sum() > 50                   # many samples are pushed
+        np.testing.assert_allclose(got, expect, atol=2e-5)
+        kept = np.clip(q0.astype(np.float32), robot.lower, robot.upper)
+        np.testing.assert_array_equal(got[:, fixed], kept[:, fixed])
+        assert np.all((got >= robot.lower) & (got <= robot.upper))      # the exact limits, not float32 copies
+    assert (norm[:, 0] > max_step).sum() > 50                # ... and many capped
+
+
+@pytest.mark.parametrize("device", devices())
+def test_nearest_node_matches_numpy_argmin_with_ties(device):
+    """The hand search's nearest-node launch against NumPy's argmin of the max-norm gap, block by block: random
+    blocks of 1 to 40 nodes, with duplicated nodes and targets on a node, so that equal gaps occur."""
+    robot = cw.load_robot()
+    sc = cw.make_scene("wall_traversal", 0, robot=robot)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    rng = np.random.default_rng(3)
+    targets, nodes = [], []
+    for _ in range(25):
+        n = int(rng.integers(1, 41))
+        block = np.round(rng.uniform(-1, 1, (n, 16)), 1)          # coarse values: many equal gaps
+        block[rng.integers(0, n, n // 3)] = block[0]                # duplicated nodes
+        t = np.round(rng.uniform(-1, 1, (int(rng.integers(1, 65)), 16)), 1)
+        t[: len(t) // 4] = block[rng.integers(0, n, len(t) // 4)]   # targets on a node
+        targets.append(t)
+        nodes.append(block)
+    got = check.nearest(targets, nodes)
+    ties = 0
+    for t, b, k in zip(targets, nodes, got):
+        gap = np.abs(t[:, None, :] - b[None, :, :]).max(axis=2)
+        np.testing.assert_array_equal(k, gap.argmin(axis=1))
+        ties += int(((gap == gap.min(axis=1, keepdims=True)).sum(axis=1) > 1).sum())
+    assert ties > 20                                                # the first-on-ties rule was exercised
+
+
+@pytest.mark.parametrize("device", devices())
+def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
+    """The connect step's launch against float64 NumPy: per random block pair (1 to 48 rows each side, coarse
+    values and some duplicated rows, so that distances tie), the kept distances equal the smallest of NumPy's
+    distance matrix bit for bit, and their indices a stable sort's (equal distances by flat index)."""
+    from camp_warp.kernels.search import CLOSEST_KEPT
+
+    robot = cw.load_robot()
+    sc = cw.make_scene("wall_traversal", 0, robot=robot)
+    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    rng = np.random.default_rng(5)
+    blocks_a, blocks_b, pairs = [], [], []
+    for _ in range(12):
+        for blocks in (blocks_a, blocks_b):
+            n = int(rng.integers(1, 49))
+            x = np.round(rng.uniform(-1, 1, (n, 16)), 1)       # coarse values: many equal distances
+            if rng.random() < 0.5:
+                x[rng.integers(0, n, n // 2)] = x[0]           # duplicated rows: equal distances
+            blocks.append(x)
+    for _ in range(40):
+        pairs.append((int(rng.integers(0, 12)), int(rng.integers(0, 12))))
+    blocks_a.append(np.round(rng.uniform(-1, 1, (1, 16)), 1))    # blocks of 1 and 2 rows: fewer pairs than kept
+    blocks_b += [np.round(rng.uniform(-1, 1, (n, 16)), 1) for n in (1, 2)]
+    pairs += [(12, 12), (12, 13), (12, 0)]
+    start_a = np.r_[0, np.cumsum([len(x) for x in blocks_a])[:-1]]
+    start_b = np.r_[0, np.cumsum([len(x) for x in blocks_b])[:-1]]
+    pa, pb = np.array(pairs).T
+    flat, gap = check.closest_pairs(np.concatenate(blocks_a), np.concatenate(blocks_b), start_a[pa],
+                                    [len(blocks_a[k]) for k in pa], start_b[pb], [len(blocks_b[k]) for k in pb])
+    tied = short = 0
+    for p, (ka, kb) in enumerate(pairs):
+        d = np.abs(blocks_a[ka][:, None] - blocks_b[kb][None]).max(axis=2).ravel()
+        m = min(CLOSEST_KEPT, d.size)
+        np.testing.assert_array_equal(gap[p, :m], np.sort(d)[:m])
+        np.testing.assert_array_equal(d[flat[p, :m]], gap[p, :m])
+        assert np.all(np.isinf(gap[p, m:])) and np.all(flat[p, m:] == -1)
+        np.testing.assert_array_equal(flat[p, :m], np.argsort(d, kind="stable")[:m])
+        tied += int(np.any(np.diff(gap[p, :m]) == 0))
+        short += m < CLOSEST_KEPT
+    assert tied > 10 and short >= 2                              # the tie rule and the padding were exercised

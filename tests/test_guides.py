@@ -1,0 +1,74 @@
+"""The arm guides (camp_warp/camp/guides.py): valid, reproducible, tight ends left along the fingers."""
+
+import dataclasses
+
+import numpy as np
+from conftest import SMALL, cached_scene
+
+import camp_warp as cw
+from camp_warp.collision import kinematics_numpy, site_positions, world_distance
+from camp_warp.camp.guides import APPROACH_ROOM, approach_path, finger_axis, guide_margins, plan_guides
+from camp_warp.camp.layering import layer_path
+from camp_warp.checkers import ArmChecker
+
+
+def test_guides_are_valid_and_reproducible():
+    sc = cached_scene("ball_in_box_pregrasp", 1)
+    a = plan_guides([sc], SMALL)[0]
+    b = plan_guides([sc], SMALL)[0]
+    assert any(g.path is not None for g in a)
+    check = ArmChecker(sc, sc.q_start[6:])
+    for g, h in zip(a, b):
+        if g.path is None:
+            continue
+        np.testing.assert_array_equal(g.path, h.path)
+        np.testing.assert_allclose(g.path[0], sc.q_start[:6])
+        np.testing.assert_allclose(g.path[-1], sc.q_goal[:6])
+        dense = layer_path(g.path, 200)
+        assert check.valid(dense).all()
+        layers = layer_path(g.path, 20)
+        chords = np.linalg.norm(np.diff(layers, axis=0), axis=1)
+        length = np.linalg.norm(np.diff(g.path, axis=0), axis=1).sum()
+        # Layers are equally spaced along the path: chords never exceed the spacing (shorter only at corners).
+        assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
+
+
+def test_finger_axis_is_the_straight_fingers_direction(robot):
+    axis = finger_axis(robot)
+    q = np.zeros((1, robot.n))
+    kin = kinematics_numpy(robot, q, "cpu")
+    axis_world = kin["xmat"][0, robot.sites[robot.palm_site][0]] @ axis
+    assert np.isclose(np.linalg.norm(axis), 1.0)
+    # With the fingers straight, each long finger's pip joint, and its tip, lie on a line along the axis.
+    for finger in ("index", "middle", "ring", "little"):
+        pip = kin["janchor"][0, robot.joint_names.index(f"{finger}_pip")]
+        tip = site_positions(robot, q, [f"{finger}_tip"], device="cpu")[0, 0]
+        assert (tip - pip) @ axis_world / np.linalg.norm(tip - pip) > np.cos(np.radians(2.0))
+
+
+def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
+    sc = cw.make_scene("narrow_passage_traversal", 0, robot=robot)
+    check = ArmChecker(sc, sc.q_start[6:], margin=0.002)
+    assert len(approach_path(sc, sc.q_start, check)) == 1        # the start has room: nothing to leave
+    path = approach_path(sc, sc.q_goal, check)
+    np.testing.assert_array_equal(path[0], sc.q_goal[:6])
+    q = np.repeat(sc.q_goal[None], len(path), axis=0)
+    q[:, :6] = path
+    palm = site_positions(robot, q, [robot.palm_site], device="cpu")[:, 0]
+    kin = kinematics_numpy(robot, q, "cpu")
+    rot = kin["xmat"][:, robot.sites[robot.palm_site][0]]
+    axis = rot[0] @ finger_axis(robot)
+    back = (palm[0] - palm) @ axis
+    lateral = np.linalg.norm((palm - palm[0]) + back[:, None] * axis, axis=1)
+    palm_body = robot.sites[robot.palm_site][0]
+    hand = robot.body_dofs[robot.capsule_body][:, 6:].any(axis=1) | (robot.capsule_body == palm_body)
+    straight = world_distance(sc, np.c_[path[-2:], np.zeros((2, robot.n_hand))], device="cpu")[:, hand].min(axis=1)
+    assert straight[1] >= APPROACH_ROOM > straight[0]        # out just as far as the straight hand has room
+    assert np.all(np.diff(back) > 0) and lateral.max() < 1e-3   # straight back along the fingers
+    assert np.abs(rot - rot[0]).max() < 0.02                      # the palm keeps its orientation
+    dense = layer_path(path, 4 * len(path))
+    assert check.valid(dense).all()
+    # The guides end with that retreat, reversed, and the guide margins run from guide_margin down to zero.
+    g = plan_guides([sc], dataclasses.replace(SMALL, n_guides=1, guide_margin=0.002))[0][0]
+    np.testing.assert_allclose(g.path[-len(path):], path[::-1])
+    np.testing.assert_allclose(guide_margins(cw.PlanOptions(n_guides=3, guide_margin=0.004)), [0.004, 0.002, 0.0])

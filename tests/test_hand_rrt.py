@@ -1,0 +1,38 @@
+"""The layered Hand-RRT (camp_warp/camp/hand_rrt.py)."""
+
+import dataclasses
+
+import numpy as np
+from conftest import IDENTITY, SMALL, batch_checker, constructed_scene
+
+import camp_warp as cw
+from camp_warp.camp.hand_rrt import layered_hand_search
+from camp_warp.scenes.tasks import HOME_ARM, POSTURES
+from camp_warp.types import Obstacle
+
+
+def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
+    start = np.r_[HOME_ARM, POSTURES["relaxed"]]
+    goal = np.r_[HOME_ARM, POSTURES["flat"]]
+    mid = 0.5 * (start + goal)
+    tip = cw.site_positions(robot, mid, ["index_tip"], device="cpu")[0]
+    pebble = Obstacle("sphere", tip, IDENTITY, np.array([0.008, 0, 0]), "pebble")
+    sc = constructed_scene(robot, [pebble], start, goal)
+    check = batch_checker(robot, sc)
+    n_layers = 12
+    layers = np.tile(HOME_ARM, (1, n_layers, 1))
+    s = np.linspace(0, 1, n_layers)[:, None]
+    linear = np.concatenate([layers[0], (1 - s) * start[6:] + s * goal[6:]], axis=1)
+    assert check.free(linear[[0, -1]], np.zeros(2, int)).all()
+    assert not check.free(linear, np.zeros(n_layers, int)).all()   # holding the arm, the straight hand path hits
+    opts = dataclasses.replace(SMALL, n_layers=n_layers, hand_rounds=20)
+    hands = layered_hand_search(layers, np.zeros(1, int), start[None, 6:], goal[None, 6:], robot, check, opts,
+                                [np.random.default_rng(0)])
+    q = hands[0]
+    assert q is not None and q.shape == (n_layers, 22)
+    np.testing.assert_allclose(q[0], start)
+    np.testing.assert_allclose(q[-1], goal)
+    assert check.free(q, np.zeros(n_layers, int)).all()
+    assert np.abs(np.diff(q[:, 6:], axis=0)).max() <= opts.hand_step + 1e-9
+    # The arm stays within its offset bound of the guide.
+    assert np.abs(q[:, :6] - layers[0]).max() <= opts.arm_offset_bound + 1e-9

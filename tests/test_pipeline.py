@@ -1,0 +1,86 @@
+"""CAMP end to end (camp_warp/camp/pipeline.py): exact check, batches, launches, limits, failures."""
+
+import dataclasses
+import time
+
+import numpy as np
+from conftest import SMALL, cached_scene
+
+import camp_warp as cw
+
+
+def test_plan_wall_traversal_passes_the_exact_check():
+    sc = cached_scene("wall_traversal", 10)
+    t0 = time.perf_counter()
+    res = cw.plan(sc, SMALL, device="cpu")
+    wall = time.perf_counter() - t0
+    assert res.success, res.failure
+    assert res.trajectory.shape == (100, 22) and res.trajectory.dtype == np.float64
+    np.testing.assert_array_equal(res.trajectory[0], sc.q_start)
+    np.testing.assert_array_equal(res.trajectory[-1], sc.q_goal)
+    again = cw.validate(sc, res.trajectory, cw.ValidationOptions(duration=SMALL.duration), device="cpu")
+    assert again.success
+    assert res.counts["n_valid_initial"] >= 1 and res.failure is None
+    assert set(res.stage_times) >= {"guides", "hand_search", "arm_relaxation", "encode", "coarse", "fine",
+                                    "validation"}
+    # The paper's P.T.: neither the exact check nor the guides' path simplification is on its clock.
+    assert res.stage_times["guides_simplify"] > 0
+    assert 0 < res.planning_time <= wall - res.stage_times["validation"] - res.stage_times["guides_simplify"]
+
+
+def test_plan_batch_equals_planning_alone():
+    scenes = [cached_scene("wall_traversal", s) for s in (11, 12)]
+    together = cw.plan_batch(scenes, SMALL, device="cpu")
+    assert all(r.success for r in together), [r.failure for r in together]
+    for sc, r in zip(scenes, together):
+        alone = cw.plan(sc, SMALL, device="cpu")
+        assert alone.success and alone.counts == r.counts
+        np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
+
+
+def test_launches_per_stage_do_not_grow_with_the_batch():
+    """Four scenes plan with as many kernel launches per stage (after the guides) as one: no loop over scenes.
+    The four are copies of one scene, so their searches behave alike and any per-scene loop would show as a
+    four-fold count."""
+    one = [cached_scene("wall_traversal", 10)]
+    four = [cached_scene("wall_traversal", 10) for _ in range(4)]
+    a = cw.plan_batch(one, SMALL, device="cpu")[0]
+    b = cw.plan_batch(four, SMALL, device="cpu")
+    assert a.success and all(r.success for r in b)
+    after = {s: n for s, n in a.launches.items() if s != "guides"}
+    assert all(after.get(s, 0) > 0 for s in ("layering", "hand_search", "shortcut", "coarse", "ranking", "fine"))
+    assert after == {s: n for s, n in b[0].launches.items() if s != "guides"}
+
+
+def test_time_limit_stops_the_plan_with_a_named_failure():
+    sc = cached_scene("wall_traversal", 10)
+    res = cw.plan(sc, dataclasses.replace(SMALL, time_limit=1e-3), device="cpu")
+    assert not res.success and res.trajectory is None
+    assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")
+    assert "hand_search" not in res.stage_times         # nothing after the guides ran
+    assert res.counts["n_guides_found"] == 2            # what the guides found is counted all the same
+
+
+def test_candidates_that_all_diverge_are_named_as_such():
+    """A learning rate that sends every candidate to NaN: the failure says so, not that the exact check failed."""
+    sc = cached_scene("wall_traversal", 10)
+    res = cw.plan(sc, dataclasses.replace(SMALL, learning_rate=1e30), device="cpu")
+    assert not res.success and res.counts["n_dropped_invalid"] == res.counts["n_candidates"] > 0
+    assert res.failure.startswith(f"optimisation: all {res.counts['n_candidates']} candidates became NaN or infinite")
+
+
+def test_waypoints_held_at_a_float32_joint_limit_pass_the_exact_check(robot):
+    # The optimiser clamps waypoints to float32 copies of the limits, some of which round outward: a waypoint held
+    # there would fail the exact check by a few 1e-9 rad unless the planner clips it to the exact limits.
+    from camp_warp.camp.pipeline import pinned
+
+    sc = cached_scene("wall_traversal", 0)
+    out = np.flatnonzero(robot.upper.astype(np.float32) > robot.upper + 1e-9)
+    assert out.size
+    q = np.linspace(sc.q_start, sc.q_goal, 30).astype(np.float32)
+    q[10:20, out] = robot.upper[out].astype(np.float32)
+    assert not cw.validate(sc, q.astype(float), device="cpu").joint_limits_ok
+    fixed = pinned(sc, q)
+    assert fixed.dtype == np.float64 and cw.validate(sc, fixed, device="cpu").joint_limits_ok
+    np.testing.assert_array_equal(fixed[[0, -1]], [sc.q_start, sc.q_goal])
+    np.testing.assert_allclose(fixed, q, atol=1e-6)
