@@ -194,9 +194,13 @@ def _load_any(path: str):
         if not Path(path).is_file():
             raise InputError(f"trajectory file {path} does not exist")
         try:
-            return np.load(path, allow_pickle=False)
+            q = np.load(path, allow_pickle=False)
         except (ValueError, OSError, EOFError) as e:   # not an .npy file, truncated, or pickled objects
             raise InputError(f"trajectory file {path}: not a NumPy array file ({e})") from e
+        if not isinstance(q, np.ndarray) or q.dtype.kind not in "fiu":
+            raise InputError(f"trajectory file {path}: its array must hold real numbers (T, joints); got "
+                             f"{getattr(q, 'dtype', type(q).__name__)}")
+        return q
     return load_trajectory(path)
 
 

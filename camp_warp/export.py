@@ -1,9 +1,9 @@
 """Trajectory files: time-stamped joint positions as ``.npz``, ``.csv`` or ``.json``, written and read back exactly.
 
 Every format holds the joint names, a time stamp per waypoint and the (T, n) float64 positions, how the time stamps
-were chosen (``timing``: "planned", "given" or "fastest", see ``save_trajectory``), and, when the trajectory was
-planned for a scene, the scene's task, seed and hash (``scene_hash``: its obstacles, start, goal and robot limits,
-which tell an edited copy of a task's scene from the scene itself). Text formats write each float as
+were chosen (``timing``: "planned", "default", "given" or "fastest", see ``save_trajectory``), and, when the
+trajectory was planned for a scene, the scene's task, seed and hash (``scene_hash``: its obstacles, start, goal and
+robot limits, which tell an edited copy of a task's scene from the scene itself). Text formats write each float as
 its shortest exact decimal (Python's ``repr``), so all three formats reload bit for bit.
 
 - ``.npz``: arrays ``joint_names`` (n,) str, ``time`` (T,), ``positions`` (T, n), and 0-d ``timing``, ``task``,
@@ -37,9 +37,11 @@ from camp_warp.errors import InputError, JointNameError
 from camp_warp.types import Robot, Scene
 
 FORMATS = (".npz", ".csv", ".json")
-# How a file's time stamps were chosen: over the duration the plan was checked for (PlanResult.duration, else
-# PlanOptions' default), over a duration the caller gave, or the shortest uniform timing within the velocity limits.
-TIMINGS = ("planned", "given", "fastest")
+# How a file's time stamps were chosen: over the duration a PlanResult was planned and checked for (its duration,
+# else PlanOptions' default), over PlanOptions' default duration for a bare array (nothing says how it was planned),
+# over a duration the caller gave, or the shortest uniform timing within the velocity limits.
+TIMINGS = ("planned", "default", "given", "fastest")
+_SEED_LIMIT = 2 ** 63   # seeds are recorded as 64-bit integers (an .npz file's int64): 0 <= seed < 2**63
 _KEYS = ("joint_names", "time", "positions", "timing", "task", "seed", "scene_hash")   # of .json and .npz files
 
 # The shortest timing is stretched by this factor so that, after the time stamps are rounded to float64, no
@@ -125,9 +127,26 @@ def scene_hash(scene: Scene) -> str:
     return h.hexdigest()
 
 
+def _robot(name: str, robot) -> Robot:
+    if not isinstance(robot, Robot):
+        raise InputError(f"{name} must be a Robot (from load_robot()); got {type(robot).__name__} {robot!r}")
+    return robot
+
+
+def _real(where: str, value) -> np.ndarray:
+    """``value`` as a float64 array; a complex one is refused (NumPy would drop its imaginary part with only a
+    warning). Raises TypeError or ValueError where it is no numeric array at all."""
+    a = np.asarray(value)
+    if np.iscomplexobj(a):
+        raise InputError(f"{where} must hold real numbers; got complex values (dtype {a.dtype})")
+    return np.array(a, dtype=np.float64)
+
+
 def _positions(robot: Robot, trajectory) -> np.ndarray:
     try:
-        q = np.array(trajectory, dtype=np.float64)
+        q = _real("a trajectory", trajectory)
+    except InputError:
+        raise
     except (TypeError, ValueError) as e:
         raise InputError(f"a trajectory must be a numeric array (T, {robot.n}): {e}") from e
     if q.ndim != 2 or q.shape[0] < 2 or q.shape[1] != robot.n:
@@ -175,18 +194,19 @@ def _timing(trajectory, duration) -> tuple[object, float | str, str]:
     from camp_warp.types import PlanOptions, PlanResult
 
     positions = trajectory
-    planned = PlanOptions.duration
+    planned, timing = PlanOptions.duration, "default"   # a bare array: nothing says how it was planned
     if isinstance(trajectory, PlanResult):
         if trajectory.trajectory is None:
             raise InputError(f"the plan failed ({trajectory.failure}): it has no trajectory to save")
         positions = trajectory.trajectory
         planned = trajectory.duration if trajectory.duration is not None else planned
+        timing = "planned"
     if duration is None:
-        return positions, planned, "planned"
+        return positions, planned, timing
     if isinstance(duration, str):
         if duration != "fastest":
-            raise InputError(f"duration takes a number of seconds, \"fastest\" or None (the planned duration); "
-                             f"got {duration!r}")
+            raise InputError(f"duration takes a number of seconds, \"fastest\" or None (the planned or default "
+                             f"duration); got {duration!r}")
         return positions, duration, "fastest"
     if isinstance(duration, bool) or not isinstance(duration, (int, float, np.floating, np.integer)) or \
             not (math.isfinite(duration) and duration > 0):
@@ -203,21 +223,24 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | str | None
         trajectory: joint positions (T, n) in the order of ``robot.joint_names``, e.g. ``PlanResult.trajectory``,
             or the ``PlanResult`` itself (its trajectory, over the duration it was planned and checked for).
         robot: the robot the trajectory is for (joint names and velocity limits).
-        duration: how the waypoints are timed, uniformly spaced. None (the default): over the planned duration, a
-            ``PlanResult``'s own or else ``PlanOptions.duration``'s default (10 s); the file records
-            ``timing="planned"``. A number of seconds: over that (``timing="given"``). ``"fastest"``: the shortest
-            uniform timing within ``robot.velocity_limit``, set by the largest per-step change of each joint, which
-            runs some joint at its limit (``timing="fastest"``).
+        duration: how the waypoints are timed, uniformly spaced. None (the default): a ``PlanResult`` over the
+            duration it was planned for (its own, else ``PlanOptions.duration``'s default), recorded as
+            ``timing="planned"``; a bare array, which does not say how it was planned, over ``PlanOptions.duration``'s
+            default (10 s), recorded as ``timing="default"``. A number of seconds: over that (``timing="given"``).
+            ``"fastest"``: the shortest uniform timing within ``robot.velocity_limit``, set by the largest per-step
+            change of each joint, which runs some joint at its limit (``timing="fastest"``).
         scene: if given, its task, seed and hash are recorded.
 
     Returns:
         The ``Trajectory`` that was written.
 
     Raises:
-        InputError: an unknown suffix, a malformed trajectory, or a ``duration`` under which a joint would exceed
-            its velocity limit (the message names the joint, its speed, the excess, and the shortest duration).
+        InputError: an unknown suffix, a malformed (or complex) trajectory, a ``robot`` that is not a ``Robot``, a
+            scene seed past 2**63 - 1, or a ``duration`` under which a joint would exceed its velocity limit (the
+            message names the joint, its speed, the excess, and the shortest duration).
     """
     path = checks.path("path", path)
+    _robot("save_trajectory: robot", robot)
     suffix = _suffix(path)
     if scene is not None:
         from camp_warp.io import check_scene
@@ -237,8 +260,9 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | str | None
     if suffix == ".csv" and out.task is not None and len(out.task.splitlines()) > 1:
         raise InputError(f"{path}: the task name {out.task!r} has a line break, which a CSV comment line cannot "
                          f"hold; write .json or .npz")
-    if suffix == ".npz" and out.seed is not None and not -2 ** 63 <= out.seed < 2 ** 63:
-        raise InputError(f"{path}: the seed {out.seed} does not fit the .npz file's 64-bit integer; write .json")
+    if out.seed is not None and not 0 <= out.seed < _SEED_LIMIT:
+        raise InputError(f"{path}: the scene's seed {out.seed} does not fit the 64-bit integer that a trajectory "
+                         f"file's seed field holds (0 <= seed < 2**63)")
     write_atomically(path, lambda f: _WRITERS[suffix](f, out), binary=suffix == ".npz")
     return out
 
@@ -300,10 +324,14 @@ def load_trajectory(path, robot: Robot | None = None) -> Trajectory:
 
     Raises:
         InputError: an unknown suffix, a missing file, or a malformed one (missing keys or columns, ragged rows,
-            non-numeric or non-finite values, time stamps that do not increase); the message names the file.
+            non-numeric, complex or non-finite values, time stamps that do not increase, a seed outside
+            0 <= seed < 2**63, nesting too deep to read); the message names the file. A ``robot`` that is not a
+            ``Robot``.
         JointNameError: with ``robot``, a joint in the file that the robot lacks, or a robot joint the file lacks.
     """
     path = checks.path("path", path)
+    if robot is not None:
+        _robot("load_trajectory: robot", robot)
     suffix = _suffix(path)
     if not path.is_file():
         raise InputError(f"{path}: no such trajectory file")
@@ -375,8 +403,11 @@ def _read_csv(path: Path):
         key, sep, value = line[1:].partition(":")
         if sep and key.strip() in ("task", "seed", "scene_hash", "timing"):   # "# task: NAME": NAME as written, spaces and all
             meta[key.strip()] = value[1:] if value.startswith(" ") else value
-    rows = [(body_start + i + 1, r) for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
-            if r]
+    try:
+        rows = [(body_start + i + 1, r)
+                for i, r in enumerate(csv.reader(io.StringIO("\n".join(lines[body_start:])))) if r]
+    except csv.Error as e:   # a field over csv.field_size_limit() characters, a stray quote in strict mode
+        raise InputError(f"{path}: not readable as CSV: {e}") from None
     if not rows:
         raise InputError(f"{path}: no header row; expected 'time,<joint names...>'")
     header_line, header = rows[0]
@@ -419,6 +450,9 @@ def _read_json(path: Path):
         doc = json.loads(path.read_text(encoding="utf-8"))
     except (UnicodeDecodeError, ValueError) as e:
         raise InputError(f"{path}: not valid JSON: {e}") from e
+    except RecursionError:   # "[[[[..." nested deeper than Python's parser recurses
+        raise InputError(f"{path}: not a trajectory file: its JSON is nested too deeply to read (a trajectory "
+                         f"file holds lists of numbers, two deep)") from None
     if not isinstance(doc, dict):
         raise InputError(f"{path}: the top level must be an object with keys joint_names, time, positions; "
                          f"got {type(doc).__name__}")
@@ -465,16 +499,26 @@ def _is_number(x) -> bool:
 
 def checked_trajectory(path, names, time, positions, task=None, seed=None, scene=None, timing=None) -> Trajectory:
     """A ``Trajectory`` of these fields after the checks every file format shares (names, shapes, finiteness,
-    strictly increasing time, the scene hash's form, the timing's name); ``path`` names the source in the
-    messages."""
+    strictly increasing time, real numbers, a seed 0 <= seed < 2**63, the scene hash's form, the timing's name);
+    ``path`` names the source in the messages."""
     names = tuple(names)
     if not names or any(not n for n in names):
         raise InputError(f"{path}: joint_names must be non-empty; got {list(names)}")
     dup = sorted({n for n in names if names.count(n) > 1})
     if dup:
         raise InputError(f"{path}: joint_names repeat: {dup}")
-    time = np.asarray(time, dtype=np.float64)
-    positions = np.asarray(positions, dtype=np.float64)
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))
+                             or not 0 <= seed < _SEED_LIMIT):
+        raise InputError(f"{path}: seed must be an integer with 0 <= seed < 2**63 (a scene's seed, as a 64-bit "
+                         f"integer); got {seed!r}")
+    seed = None if seed is None else int(seed)
+    try:
+        time = _real(f"{path}: time", time)
+        positions = _real(f"{path}: positions", positions)
+    except InputError:
+        raise
+    except (TypeError, ValueError) as e:
+        raise InputError(f"{path}: time and positions must be numeric arrays: {e}") from e
     if time.ndim != 1 or time.shape[0] < 2:
         raise InputError(f"{path}: a trajectory has at least two waypoints, so time must have shape (T >= 2,); got "
                          f"{time.shape}")

@@ -164,11 +164,15 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
 
 
 def check_q(robot: Robot, q, name: str = "q") -> np.ndarray:
-    """Validates a configuration array (..., n): shape and finiteness. Returns it as float64."""
+    """Validates a configuration array (..., n): real numbers, shape and finiteness. Returns it as float64."""
     try:
-        a = np.asarray(q, dtype=float)
+        raw = np.asarray(q)
+        complex_ = np.iscomplexobj(raw)   # NumPy would drop the imaginary part with only a warning
+        a = None if complex_ else np.asarray(raw, dtype=float)
     except (TypeError, ValueError) as e:
         raise InputError(f"{name} must be a numeric array of shape (..., {robot.n}): {e}") from e
+    if complex_:
+        raise InputError(f"{name} must hold real numbers (joint positions); got complex values (dtype {raw.dtype})")
     if a.ndim == 0 or a.shape[-1] != robot.n:
         raise InputError(
             f"{name} has shape {a.shape}; expected (..., {robot.n}) for this robot's {robot.n} joints "

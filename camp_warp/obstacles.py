@@ -138,9 +138,23 @@ def spec_with_obstacles(mjcf: str, obstacles) -> mujoco.MjSpec:
     mesh obstacle that ``check_obstacle`` refuses (a non-convex one, which MuJoCo would replace by its hull) is
     refused here too."""
     spec = mujoco.MjSpec.from_string(mjcf)
+    # Obstacle geoms are named obstacle_<i>_<name> (obstacle_<i> without a name), so no two obstacles share one. A
+    # robot geom or mesh may already hold that name (MuJoCo would refuse the scene for a repeated name): the
+    # obstacle's then gets a suffix _1, _2, ... until it is unique; it keeps its obstacle_<i> prefix.
+    geom_names = {g.name for g in spec.geoms}
+    mesh_names = {m.name for m in spec.meshes}
+
+    def unique(base: str, taken: set) -> str:
+        name, k = base, 0
+        while name in taken:
+            k += 1
+            name = f"{base}_{k}"
+        taken.add(name)
+        return name
+
     for i, o in enumerate(obstacles):
         g = spec.worldbody.add_geom()
-        g.name = f"obstacle_{i}_{o.name}" if o.name else f"obstacle_{i}"
+        g.name = unique(f"obstacle_{i}_{o.name}" if o.name else f"obstacle_{i}", geom_names)
         g.type = _OBSTACLE_GEOMS[o.type]
         g.pos = np.asarray(o.pos, float)
         g.quat = np.asarray(o.quat, float)
@@ -150,7 +164,7 @@ def spec_with_obstacles(mjcf: str, obstacles) -> mujoco.MjSpec:
         if o.type == "mesh":
             check_obstacle(o)
             mesh = spec.add_mesh()
-            mesh.name = f"{g.name}_mesh"
+            mesh.name = unique(f"{g.name}_mesh", mesh_names)
             mesh.uservert = np.asarray(o.vertices, float).ravel().tolist()
             mesh.userface = np.asarray(o.faces, int).ravel().tolist()
             g.meshname = mesh.name

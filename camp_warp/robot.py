@@ -110,6 +110,9 @@ def _resolve_groups(model, arm_joints, hand_joints) -> tuple[list[str], list[str
         if isinstance(g, (set, frozenset)):
             raise JointNameError(f"{label} takes the joint names in q order (a list or tuple); got a "
                                  f"{type(g).__name__}, which has no order that holds between runs")
+        if g is not None and (isinstance(g, (bytes, dict)) or not hasattr(g, "__iter__")):
+            raise JointNameError(f"{label} takes a list of joint names in q order (or None); got "
+                                 f"{type(g).__name__} {g!r}")
     arm = list(arm_joints) if arm_joints is not None else None
     hand = list(hand_joints) if hand_joints is not None else None
     given = [(label, n) for label, g in (("arm_joints", arm), ("hand_joints", hand)) if g is not None for n in g]
@@ -167,15 +170,17 @@ def _check_links(model, bodies, body_dofs, hand_bodies, unchecked) -> tuple[str,
     capsule model nor the exact check would see them, so a plan could pass them through an obstacle. An arm or a
     hand with no collision geom at all is refused; a link without one only where ``unchecked`` names it. Returns the
     names of the links accepted unchecked, in body order. A body with no geoms at all (a frame between two joints)
-    has nothing to check."""
+    has nothing to check. A link belongs to the hand where it or one of its ancestors is in ``hand_bodies``: a body
+    welded to the palm (a cover, a camera mount) has no hand joint of its own, but it is part of the hand."""
     geoms: dict[int, list[int]] = {}
     for g in range(model.ngeom):
         geoms.setdefault(int(model.geom_bodyid[g]), []).append(g)
     moving = [int(b) for b in bodies if int(b) in geoms and body_dofs[b].any()]
     name = {b: model.body(b).name or f"body{b}" for b in moving}
     colliding = {b for b in moving if any(_collides(model, g) for g in geoms[b])}
-    for label, group in (("arm", [b for b in moving if b not in hand_bodies]),
-                         ("hand", [b for b in moving if b in hand_bodies])):
+    in_hand = {b for b in moving if any(a in hand_bodies for a in _ancestors(model, b))}   # _ancestors(b) holds b
+    for label, group in (("arm", [b for b in moving if b not in in_hand]),
+                         ("hand", [b for b in moving if b in in_hand])):
         if group and not colliding & set(group):
             raise RobotModelError(
                 f"the {label} has no collision geometry: every geom of its links {[name[b] for b in group]} has "
@@ -384,8 +389,11 @@ def load_robot(
         JointNameError: an unknown joint, a joint in both groups, a joint that is not a hinge or slide.
     """
     seed = checks.seed(seed)
-    if isinstance(unchecked_links, str) or not all(isinstance(n, str) for n in unchecked_links):
-        raise RobotModelError(f"unchecked_links takes a list of link (body) names; got {unchecked_links!r}")
+    if isinstance(unchecked_links, (str, bytes, dict, set, frozenset)) or not hasattr(unchecked_links, "__iter__") \
+            or not all(isinstance(n, str) for n in unchecked_links):
+        raise RobotModelError(f"unchecked_links takes a list of link (body) names (() for none); got "
+                              f"{type(unchecked_links).__name__} {unchecked_links!r}")
+    unchecked_links = tuple(unchecked_links)   # a generator is read once
     default = path_or_spec is None
     if default:
         from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names

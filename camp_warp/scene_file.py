@@ -88,6 +88,9 @@ def _read(path: Path) -> dict[str, Any]:
             data = json.loads(text)
     except (ValueError, TypeError) as e:   # tomllib.TOMLDecodeError and json.JSONDecodeError are ValueErrors
         raise InputError(f"scene file {path}: {e}") from e
+    except RecursionError:                 # "[[[[..." nested deeper than the parser recurses
+        raise InputError(f"scene file {path}: nested too deeply to read (a scene file holds tables and lists of "
+                         f"numbers a few levels deep)") from None
     if not isinstance(data, dict):         # TOML is always a table; JSON may hold a list or a number
         raise InputError(f"scene file {path}: the file must hold one JSON object (name, seed, robot, start, goal, "
                          f"obstacles); got a {type(data).__name__}")

@@ -119,6 +119,11 @@ def validation_model(scene: Scene, margin: float) -> _ValidationModel:
     spec.option.disableflags &= ~int(_DSBL.mjDSBL_CONTACT | _DSBL.mjDSBL_CONSTRAINT)
     spec.option.enableflags &= ~int(_ENBL.mjENBL_OVERRIDE | _ENBL.mjENBL_SLEEP)
     spec.memory = spec.nconmax = spec.njmax = -1
+    # A <contact><exclude> of the robot's file filters body pairs: one with the world body would hide every
+    # obstacle (a world geom) from that link. Robot-robot contacts go only through the explicit self pairs below
+    # (the planner's list, which already leaves the excluded pairs out), so no exclude is needed here.
+    for e in list(spec.excludes):
+        spec.delete(e)
     robot_names = {robot.model.geom(int(g)).name for g in robot.capsule_geom}
     for g in spec.geoms:
         if g.contype == 0 and g.conaffinity == 0:
@@ -360,8 +365,11 @@ class _Limits:
 
 def _limits(robot: Robot, traj: np.ndarray, time: np.ndarray | None, options: ValidationOptions) -> _Limits:
     """The joint and velocity limits, checked before anything is densified. A step longer than its joint's whole
-    range, or faster than its velocity limit, makes the trajectory invalid whatever it touches: it is not densified
-    (a 1000 rad jump would be hundreds of thousands of configurations) and its collisions are not checked."""
+    range, a waypoint farther outside its joint's range than the range is wide, or a step faster than its velocity
+    limit, makes the trajectory invalid whatever it touches: it is not densified (a 1000 rad jump, or a walk to
+    1000 rad in small steps, would be hundreds of thousands of configurations) and its collisions are not checked.
+    Every other trajectory, one that leaves its joint range by less than the range's width included, is densified
+    and checked."""
     names = robot.joint_names
     low, high = traj < robot.lower - 1e-9, traj > robot.upper + 1e-9
     joint_ok = not bool(low.any() or high.any())
@@ -374,11 +382,17 @@ def _limits(robot: Robot, traj: np.ndarray, time: np.ndarray | None, options: Va
     step = np.abs(np.diff(traj, axis=0))                          # (T - 1, n)
     span = robot.upper - robot.lower
     unchecked = None
-    too_long = step > span
+    too_long = step > span + 2e-9                                 # the 1e-9 either side that the joint check allows
     if too_long.any():
         k, j = np.argwhere(too_long)[0]
         unchecked = (f"joint {names[j]!r} steps {float(step[k, j]):.6g} between waypoints {k} and {k + 1}, more "
                      f"than its whole range {float(span[j]):.6g}")
+    too_far = (traj < robot.lower - span) | (traj > robot.upper + span)
+    if unchecked is None and too_far.any():
+        k, j = np.argwhere(too_far)[0]
+        unchecked = (f"joint {names[j]!r} at waypoint {k} is {float(traj[k, j]):.6g}, farther outside its range "
+                     f"[{float(robot.lower[j]):.6g}, {float(robot.upper[j]):.6g}] than the range is wide "
+                     f"({float(span[j]):.6g})")
     velocity_ok = None
     if options.duration is not None or time is not None:   # a given duration retimes the waypoints uniformly
         dt = np.diff(time) if options.duration is None else np.full(len(traj) - 1, options.duration / (len(traj) - 1))

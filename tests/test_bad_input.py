@@ -3,9 +3,11 @@ trajectory that breaks its limits by far is invalid before it is densified."""
 
 import ast
 import dataclasses
+import json
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,7 @@ import trimesh
 
 import camp_warp as cw
 from camp_warp import cli, validation
+from camp_warp.io import check_q
 from camp_warp.obstacles import check_obstacle
 from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
 from conftest import cached_scene
@@ -128,7 +131,11 @@ def test_saved_files_are_timed_over_the_planned_duration_unless_asked(tmp_path):
         assert back.timing == planned.timing == "planned" and back.time[-1] == 7.5
         np.testing.assert_array_equal(back.time, np.linspace(0, 7.5, 30))
     default = cw.save_trajectory(tmp_path / "a.json", q, robot)           # an array: PlanOptions' duration
-    assert default.timing == "planned" and default.duration == cw.PlanOptions().duration
+    assert default.timing == "default" and default.duration == cw.PlanOptions().duration
+    assert cw.load_trajectory(tmp_path / "a.json").timing == "default"
+    # A PlanResult without a duration of its own was planned over PlanOptions' default: "planned".
+    undated = cw.save_trajectory(tmp_path / "u.json", cw.PlanResult(True, q, 1.0, {}, None), robot)
+    assert undated.timing == "planned" and undated.duration == cw.PlanOptions().duration
     given = cw.save_trajectory(tmp_path / "g.json", q, robot, duration=12.0)
     assert given.timing == "given" and given.duration == 12.0
     fastest = cw.save_trajectory(tmp_path / "f.json", q, robot, duration="fastest")
@@ -143,7 +150,7 @@ def test_saved_files_are_timed_over_the_planned_duration_unless_asked(tmp_path):
         cw.save_trajectory(tmp_path / "x.json", cw.PlanResult(False, None, 1.0, {}, "guides: none"), robot)
     # A file that names a timing it does not know is refused.
     (tmp_path / "odd.json").write_text((tmp_path / "f.json").read_text().replace('"fastest"', '"brisk"'))
-    with pytest.raises(cw.InputError, match=r"timing must be one of \('planned', 'given', 'fastest'\)"):
+    with pytest.raises(cw.InputError, match=r"timing must be one of \('planned', 'default', 'given', 'fastest'\)"):
         cw.load_trajectory(tmp_path / "odd.json")
     # The command line writes the planned duration, and the fastest timing with --fastest.
     args = type("Args", (), {"out": str(tmp_path / "cli.csv"), "fastest": False})()
@@ -271,11 +278,246 @@ def _raises_camp_error(handler: ast.ExceptHandler) -> bool:
 def test_no_catch_all_handler_turns_any_exception_into_a_camp_error():
     """A CampError says what the user gave wrong; one made of any exception would say it of a bug too."""
     found = []
-    for path in sorted((ROOT / "camp_warp").glob("*.py")) + sorted((ROOT / "benchmarks").glob("*.py")):
+    paths = sorted((ROOT / "camp_warp").rglob("*.py")) + sorted((ROOT / "benchmarks").rglob("*.py"))
+    assert any(p.parent.name == "tables" for p in paths)     # subpackages (benchmarks/tables) are scanned too
+    for path in paths:
         for node in ast.walk(ast.parse(path.read_text())):
-            if isinstance(node, ast.ExceptHandler):
-                broad = node.type is None or (isinstance(node.type, ast.Name)
-                                              and node.type.id in ("Exception", "BaseException"))
-                if broad and _raises_camp_error(node):
-                    found.append(f"{path.name}:{node.lineno}")
+            if isinstance(node, ast.ExceptHandler) and _broad(node.type) and _raises_camp_error(node):
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
     assert not found, found
+
+
+def _broad(kind) -> bool:
+    """A bare ``except:``, ``except Exception`` (or BaseException), or a tuple that holds one of them."""
+    if kind is None:
+        return True
+    if isinstance(kind, ast.Tuple):
+        return any(_broad(k) for k in kind.elts)
+    name = kind.id if isinstance(kind, ast.Name) else kind.attr if isinstance(kind, ast.Attribute) else None
+    return name in ("Exception", "BaseException")
+
+
+def test_the_catch_all_scan_sees_tuples():
+    tree = ast.parse("try:\n    pass\nexcept (Exception, KeyError):\n    raise cw.InputError('x')\n"
+                     "try:\n    pass\nexcept (KeyError, ValueError):\n    raise InputError('x')\n")
+    handlers = [n for n in ast.walk(tree) if isinstance(n, ast.ExceptHandler)]
+    assert [_broad(h.type) for h in handlers] == [True, False]
+
+
+def _with_contact(xml: str, contact: str) -> str:
+    return xml.replace("</mujoco>", f"<contact>{contact}</contact></mujoco>")
+
+
+def _palm_probe(robot, default, radius=0.006, name="probe"):
+    """A configuration and a small sphere at the palm's surface (its palm_center site): only the palm touches it."""
+    q = cached_scene("wall_traversal", 0).q_start
+    at = cw.site_positions(default, q, ["palm_center"], device="cpu")[0]
+    sphere = cw.Obstacle("sphere", at, np.array([1.0, 0, 0, 0]), np.array([radius, 0, 0]), name)
+    return cw.Scene("probe", 0, robot, (sphere,), q, q, q), np.stack([q, q])
+
+
+def _palm_and(geoms, obstacle) -> bool:
+    """Whether a collision's geom pair (in either order) is a palm geom and the obstacle's geom."""
+    return obstacle in geoms and any(g.startswith(("palm_col", "obstacle_0_probe")) and g != obstacle for g in geoms)
+
+
+def test_an_exclude_with_the_world_does_not_hide_obstacles_from_the_exact_check():
+    """The false verdict: <exclude body1="world" body2="palm"/> filtered every obstacle (a world geom) out of the
+    palm's contacts, so a sphere in the palm validated as collision-free."""
+    default = cw.load_robot()
+    robot = _load(_with_contact(XML, '<exclude body1="world" body2="palm"/>'))
+    assert robot.model.nexclude == 1
+    scene, traj = _palm_probe(robot, default)
+    seen = cw.validate(dataclasses.replace(scene, robot=default), traj, device="cpu")
+    assert seen.collision_free is False and _palm_and(seen.first_bad_geoms, "obstacle_0_probe")
+    rep = cw.validate(scene, traj, device="cpu")
+    assert rep.collision_free is False and rep.env_collision_free is False
+    assert _palm_and(rep.first_bad_geoms, "obstacle_0_probe")
+    assert validation.validation_model(scene, 0.01).model.nexclude == 0
+    # Self pairs still follow the robot's excludes: the planner's pair list leaves the excluded body pair out.
+    pair = _load(_with_contact(XML, '<exclude body1="index_distal" body2="middle_distal"/>'))
+    names = [pair.body_names[b] for b in pair.capsule_body]
+    assert not any({names[a], names[b]} == {"index_distal", "middle_distal"} for a, b in pair.self_pairs)
+    assert any({default.body_names[default.capsule_body[a]], default.body_names[default.capsule_body[b]]}
+               == {"index_distal", "middle_distal"} for a, b in default.self_pairs)
+
+
+def test_a_body_welded_to_the_palm_belongs_to_the_hand():
+    """A palm cover (no joint of its own) with the only collision geom of the hand: the hand has collision geometry,
+    and the palm and fingers without any are refused by name (not as a hand without collision geometry, which
+    happened while the cover was classed as arm)."""
+    xml = _without_collision(XML, after="palm")
+    site = '<site name="palm_center" pos="0.015 0 0.05"/>'
+    xml = xml.replace(site, site + '<body name="palm_cover" pos="0.02 0 0.05">'
+                                   '<geom name="palm_cover_col" type="sphere" size="0.02"/></body>')
+    with pytest.raises(cw.RobotModelError) as e:
+        _load(xml)
+    message = str(e.value)
+    assert "the hand has no collision geometry" not in message and "the arm" not in message
+    assert message.startswith("links ['palm', 'thumb_metacarpal', ") and "carry geoms but none that collide" in message
+    assert "palm_cover" not in message.split("carry geoms")[0]
+    # Accepted by name, the hand is checked through its cover alone.
+    bare = message[len("links "): message.index("]") + 1]
+    robot = _load(xml, unchecked_links=ast.literal_eval(bare))
+    assert "palm_cover" not in robot.unchecked_links and len(robot.unchecked_links) == 12
+    # A cover without collision geoms either: the hand has none.
+    with pytest.raises(cw.RobotModelError, match="the hand has no collision geometry: every geom of its links "
+                                                 r"\['palm', .*'palm_cover'.*\]"):
+        _load(xml.replace('<geom name="palm_cover_col"', '<geom contype="0" conaffinity="0" name="palm_cover_col"'))
+
+
+def test_a_sweep_over_the_whole_range_within_the_joint_tolerance_is_checked():
+    """The joint check allows 1e-9 either side of the range; so does the step rule: lower - 5e-10 to upper + 5e-10
+    in one step (a step 1e-9 longer than the range) is densified and checked."""
+    scene = cached_scene("wall_traversal", 0)
+    free = dataclasses.replace(scene, obstacles=())
+    robot = scene.robot
+    j = robot.joint_names.index("index_mcp")
+    traj = np.stack([scene.q_start, scene.q_start])
+    traj[0, j], traj[1, j] = robot.lower[j] - 5e-10, robot.upper[j] + 5e-10
+    rep = cw.validate(free, traj, device="cpu")
+    assert rep.joint_limits_ok and rep.collision_unchecked is None and rep.n_checked > 2
+    assert rep.collision_free is not None
+    traj[1, j] = robot.upper[j] + 1e-6                     # past the tolerance: refused as before
+    assert cw.validate(free, traj, device="cpu").n_checked == 0
+
+
+def test_a_walk_far_outside_the_joint_range_in_small_steps_is_invalid_before_densifying(monkeypatch):
+    """201 waypoints taking joint 0 to 1000 rad in 5 rad steps (each shorter than its range) densified to 760k
+    configurations (52 s); a waypoint farther outside its range than the range is wide now refuses the check."""
+    scene = cached_scene("wall_traversal", 0)
+    robot = scene.robot
+    calls = []
+    real = validation.densify
+    monkeypatch.setattr(validation, "densify", lambda *a, **k: calls.append(1) or real(*a, **k))
+    walk = np.tile(scene.q_start, (201, 1))
+    walk[:, 0] = np.arange(201) * 5.0
+    rep = cw.validate(scene, walk, device="cpu")
+    assert not calls and rep.n_checked == 0 and not rep.success and not rep.joint_limits_ok
+    assert rep.collision_free is None and rep.env_collision_free is None
+    span = robot.upper[0] - robot.lower[0]
+    assert rep.collision_unchecked.startswith("joint 'shoulder_pan' at waypoint 4 is 20, farther outside its range")
+    assert f"than the range is wide ({span:.6g})" in rep.collision_unchecked
+    # Outside its range by less than the range is wide: densified (2 mm) and checked, as before.
+    free = dataclasses.replace(scene, obstacles=())
+    j = robot.n - 1
+    near = np.tile(scene.q_start, (3, 1))
+    near[:, j] = robot.upper[j] + np.array([0.0, 0.9, 0.0]) * (robot.upper[j] - robot.lower[j])
+    rep = cw.validate(free, near, device="cpu")
+    assert calls and rep.collision_unchecked is None and not rep.joint_limits_ok
+    assert rep.n_checked == len(real(robot, near, 0.002)[0]) > 3
+
+
+def test_deep_nesting_and_long_csv_fields_are_refused_by_file(tmp_path):
+    for suffix, text in ((".json", "[" * 100000), (".toml", "a = " + "[" * 100000)):
+        (tmp_path / f"deep{suffix}").write_text(text)
+        with pytest.raises(cw.InputError, match=re.escape(f"scene file {tmp_path / f'deep{suffix}'}: nested too "
+                                                          "deeply")):
+            cw.load_scene(tmp_path / f"deep{suffix}")
+    (tmp_path / "deep.json").write_text("[" * 100000)
+    with pytest.raises(cw.InputError, match=re.escape(f"{tmp_path / 'deep.json'}: not a trajectory file: its JSON "
+                                                      "is nested too deeply")):
+        cw.load_trajectory(tmp_path / "deep.json")
+    (tmp_path / "long.csv").write_text("time,shoulder_pan\n" + "1" * 140000 + ",0\n1,0\n")
+    with pytest.raises(cw.InputError, match=re.escape(f"{tmp_path / 'long.csv'}: not readable as CSV: field larger")):
+        cw.load_trajectory(tmp_path / "long.csv")
+
+
+def test_arguments_of_the_wrong_type_are_named():
+    for kw, error, name in ((dict(arm_joints=3), cw.JointNameError, "arm_joints"),
+                            (dict(hand_joints=2.5), cw.JointNameError, "hand_joints"),
+                            (dict(unchecked_links=None), cw.RobotModelError, "unchecked_links"),
+                            (dict(unchecked_links=3), cw.RobotModelError, "unchecked_links"),
+                            (dict(unchecked_links=[3]), cw.RobotModelError, "unchecked_links")):
+        with pytest.raises(error, match=f"{name} takes a list of"):
+            cw.load_robot(**kw)
+    assert cw.load_robot(unchecked_links=(n for n in ())).unchecked_links == ()   # any iterable of names
+
+
+def test_a_trajectory_call_without_a_robot_is_refused(tmp_path):
+    scene = cached_scene("wall_traversal", 0)
+    q = np.stack([scene.q_start, scene.q_goal])
+    with pytest.raises(cw.InputError, match="save_trajectory: robot must be a Robot .*got NoneType None"):
+        cw.save_trajectory(tmp_path / "t.json", q, None)
+    cw.save_trajectory(tmp_path / "t.json", q, scene.robot)
+    with pytest.raises(cw.InputError, match="load_trajectory: robot must be a Robot .*got str 'abc'"):
+        cw.load_trajectory(tmp_path / "t.json", robot="abc")
+
+
+def test_a_robot_geom_named_like_an_obstacle_geom_does_not_clash(tmp_path):
+    """A robot geom named obstacle_0_probe (and a robot mesh named like an obstacle's) made the scene's MJCF fail
+    to compile with a bare ValueError ("repeated name"): the obstacle's geom takes a suffix instead."""
+    from camp_warp import render
+
+    default = cw.load_robot()
+    xml = XML.replace('<geom name="palm_col0"', '<geom name="obstacle_0_probe"')
+    xml = xml.replace("</mujoco>", '<asset><mesh name="obstacle_1_box_mesh" vertex="0 0 0 1 0 0 0 1 0 0 0 1"/>'
+                                   '</asset></mujoco>')
+    robot = _load(xml)
+    scene, traj = _palm_probe(robot, default, radius=0.02)
+    box = trimesh.creation.box([0.05, 0.05, 0.05])
+    box.apply_translation([2.0, 0, 0])
+    scene = dataclasses.replace(scene, obstacles=scene.obstacles + (_mesh(box, "box"),))
+    names = [g.name for g in scene.spec().geoms]
+    assert names.count("obstacle_0_probe") == 1 and "obstacle_0_probe_1" in names and "obstacle_1_box" in names
+    assert "obstacle_1_box_mesh_1" in [m.name for m in scene.spec().meshes]
+    rep = cw.validate(scene, traj, device="cpu")
+    assert rep.collision_free is False and "obstacle_0_probe_1" in rep.first_bad_geoms
+    model = render._render_model(scene, 64, 48)                # the rendering model compiles, obstacles and all
+    assert {"obstacle_0_probe_1", "obstacle_1_box"} <= {model.geom(g).name for g in range(model.ngeom)}
+    # Without a clash the names are as before.
+    plain = [g.name for g in dataclasses.replace(scene, robot=default).spec().geoms]
+    assert "obstacle_0_probe" in plain and "obstacle_0_probe_1" not in plain
+
+
+def test_complex_values_are_refused(tmp_path):
+    scene = cached_scene("wall_traversal", 0)
+    q = np.stack([scene.q_start, scene.q_goal])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")     # no ComplexWarning: refused before any conversion
+        with pytest.raises(cw.InputError, match="trajectory must hold real numbers"):
+            cw.validate(scene, q.astype(complex), device="cpu")
+        with pytest.raises(cw.InputError, match="q must hold real numbers"):
+            check_q(scene.robot, q[0] + 0j)
+        with pytest.raises(cw.InputError, match="a trajectory must hold real numbers"):
+            cw.save_trajectory(tmp_path / "c.json", q.astype(complex), scene.robot)
+        t = cw.save_trajectory(tmp_path / "t.json", q, scene.robot)
+        with pytest.raises(cw.InputError, match="positions must hold real numbers"):
+            cw.validate(scene, dataclasses.replace(t, positions=t.positions + 1j), device="cpu")
+        np.savez(tmp_path / "c.npz", joint_names=np.array(t.joint_names), time=t.time, positions=t.positions + 0j)
+        with pytest.raises(cw.InputError, match=re.escape(f"{tmp_path / 'c.npz'}: 'positions' must be numeric")):
+            cw.load_trajectory(tmp_path / "c.npz")
+    # A complex .npy given to the command line is refused (exit 2), not read as its real part.
+    np.save(tmp_path / "c.npy", q.astype(complex))
+    out = subprocess.run([sys.executable, "-m", "camp_warp", "validate", str(tmp_path / "c.npy"), "--task",
+                          "wall_traversal", "--device", "cpu"], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 2 and "must hold real numbers" in out.stderr, out.stdout + out.stderr
+
+
+def test_a_trajectory_file_seed_must_be_a_64_bit_scene_seed(tmp_path):
+    scene = cached_scene("wall_traversal", 0)
+    q = np.stack([scene.q_start, scene.q_goal])
+    cw.save_trajectory(tmp_path / "t.json", q, scene.robot, scene=scene)
+    cw.save_trajectory(tmp_path / "t.csv", q, scene.robot, scene=scene)
+    doc = json.loads((tmp_path / "t.json").read_text())
+    for seed in (10 ** 30, 2 ** 63, -1):
+        doc["seed"] = seed
+        (tmp_path / "s.json").write_text(json.dumps(doc))
+        with pytest.raises(cw.InputError, match=re.escape(f"{tmp_path / 's.json'}: seed must be an integer with 0 <= "
+                                                          f"seed < 2**63") + f".*got {seed}"):
+            cw.load_trajectory(tmp_path / "s.json")
+    (tmp_path / "s.csv").write_text((tmp_path / "t.csv").read_text().replace("# seed: 0", "# seed: -5"))
+    with pytest.raises(cw.InputError, match=re.escape(f"{tmp_path / 's.csv'}: seed must be") + ".*got -5"):
+        cw.load_trajectory(tmp_path / "s.csv")
+    doc["seed"] = 2 ** 63 - 1                                 # the largest that fits
+    (tmp_path / "s.json").write_text(json.dumps(doc))
+    assert cw.load_trajectory(tmp_path / "s.json").seed == 2 ** 63 - 1
+    # What cannot be read back is not written either.
+    with pytest.raises(cw.InputError, match=r"seed 18446744073709551616 does not fit .*0 <= seed < 2\*\*63"):
+        cw.save_trajectory(tmp_path / "big.json", q, scene.robot, scene=dataclasses.replace(scene, seed=2 ** 64))
+
+
+def test_a_complex_npy_trajectory_is_refused_naming_the_file(tmp_path, capsys):
+    np.save(tmp_path / "c.npy", np.zeros((3, 22), complex))
+    assert cli.main(["validate", str(tmp_path / "c.npy"), "--task", "wall_traversal", "--device", "cpu"]) == 2
+    assert f"{tmp_path / 'c.npy'}: its array must hold real numbers" in capsys.readouterr().err

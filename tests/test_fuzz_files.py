@@ -1,6 +1,7 @@
-"""Fuzzing of scene files and trajectory files: truncated, overwritten, renamed, swapped, NaN, huge and mistyped
-contents. Every case ends in a CampError whose message names the file (and, where one field was changed, that
-field), or loads and gets a verdict (a Scene checked by ``validate``, a ValidationReport) — never another exception.
+"""Fuzzing of scene files and trajectory files: truncated, overwritten, renamed, swapped, NaN, huge, mistyped and
+deeply nested contents, and CSV fields too long to read. Every case ends in a CampError whose message names the file
+(and, where one field was changed, that field), or loads and gets a verdict (a Scene checked by ``validate``, a
+ValidationReport) — never another exception.
 
 Seeded, and bounded in time: each test stops drawing cases once its budget is spent (a slow machine checks fewer).
 """
@@ -138,6 +139,35 @@ def _mutate_doc(rng, doc):
     return doc, "swapped", {_field(path), other}
 
 
+# Mutations of a document's text: each takes the generator and the document and returns the file's bytes, written by
+# ``text(doc)`` (the format's writer); a refusal must name the file.
+_SENTINEL = "__camp_warp_fuzz__"
+
+
+def _with_value(rng, doc, text, value: str) -> bytes:
+    """The document's text with one leaf replaced by ``value``, written as is."""
+    doc, _ = _set_leaf(rng, doc, (_SENTINEL,))
+    written = text(doc)
+    quoted = json.dumps(_SENTINEL)
+    return (written.replace(quoted, value, 1) if quoted in written else written.replace(_SENTINEL, value, 1)).encode()
+
+
+def _deep(text):
+    """One value nested thousands of lists deep (a parser that recurses per level runs out of stack), or a few
+    dozen (which parses, and is then no number)."""
+    def deep_nesting(rng, doc):
+        depth = int(rng.choice([50, 2000, 100000]))
+        return _with_value(rng, doc, text, "[" * depth + "1" + "]" * depth)
+    return deep_nesting
+
+
+def _long_field(text):
+    """One value longer than the csv module reads in a field (131072 characters)."""
+    def long_field(rng, doc):
+        return _with_value(rng, doc, text, "1" * int(rng.integers(131073, 300000)))
+    return long_field
+
+
 def _check(message: str, file, names=None):
     assert str(file) in message, message
     if names is not None:
@@ -194,16 +224,23 @@ def _load_scene_or_refuse(path, robot, names=None):
     return "verdict"
 
 
-def _run_cases(tmp_path, suffix, seed, base: bytes, doc, write, names_kept, outcome) -> dict[str, int]:
-    """Draws the cases: 40 % the file's bytes damaged, the rest its document changed and written by
-    ``write(path, doc)`` (``names_kept(kind)``: whether a refusal must name the changed field). ``outcome(path,
-    names, rng)`` loads each; returns how many of each kind were refused and how many got a verdict."""
+def _run_cases(tmp_path, suffix, seed, base: bytes, doc, write, names_kept, outcome,
+               text_mutations=()) -> dict[str, int]:
+    """Draws the cases: 40 % the file's bytes damaged, 15 % (where there are ``text_mutations``) its text changed,
+    the rest its document changed and written by ``write(path, doc)`` (``names_kept(kind)``: whether a refusal must
+    name the changed field). ``outcome(path, names, rng)`` loads each; returns how many of each kind were refused
+    and how many got a verdict."""
     seen: dict[str, int] = {}
     for case, rng in _budget(seed):
         path = tmp_path / f"case{case}{suffix}"
-        if rng.random() < 0.4:
+        draw = rng.random()
+        if draw < 0.4:
             mutation = BYTE_MUTATIONS[int(rng.integers(0, len(BYTE_MUTATIONS)))]
             path.write_bytes(mutation(rng, base))
+            kind, names = mutation.__name__, None
+        elif text_mutations and draw < 0.55:
+            mutation = text_mutations[int(rng.integers(0, len(text_mutations)))]
+            path.write_bytes(mutation(rng, doc))
             kind, names = mutation.__name__, None
         else:
             mutated, kind, names = _mutate_doc(rng, doc)
@@ -211,7 +248,10 @@ def _run_cases(tmp_path, suffix, seed, base: bytes, doc, write, names_kept, outc
             write(path, mutated)
         key = f"{kind}: {outcome(path, names, rng)}"
         seen[key] = seen.get(key, 0) + 1
-    assert sum(v for k, v in seen.items() if k.endswith("refused")) >= 10, seen
+    # The budget may stop a slow machine after a few cases: the share refused, not a count, is what is checked.
+    drawn = sum(seen.values())
+    refused = sum(v for k, v in seen.items() if k.endswith("refused"))
+    assert drawn >= 1 and 10 * refused >= drawn, seen
     return seen
 
 
@@ -226,7 +266,8 @@ def test_fuzzed_scene_files_are_refused_by_name_or_get_a_verdict(tmp_path, suffi
     print(_run_cases(tmp_path, suffix, [7, len(suffix)], text(doc).encode(), doc,
                      lambda path, d: path.write_text(text(d)), lambda kind: True,
                      lambda path, names, rng: _load_scene_or_refuse(path, scene.robot if rng.random() < 0.5 else None,
-                                                                    names)))
+                                                                    names),
+                     (_deep(text),)))
 
 
 # Trajectory files.
@@ -283,6 +324,8 @@ def test_fuzzed_trajectory_files_are_refused_by_name_or_get_a_verdict(tmp_path, 
     # document's: only a changed value (NaN, huge), and a renamed array, must be named as the field.
     kept = {".json": ("nan", "huge", "wrong type", "renamed", "swapped"), ".csv": ("nan", "huge"),
             ".npz": ("nan", "huge", "renamed")}[suffix]
+    text = {".json": (_deep(lambda d: json.dumps(d, allow_nan=True)),), ".csv": (_long_field(_csv),),
+            ".npz": ()}[suffix]
     print(_run_cases(tmp_path, suffix, [11, len(suffix)], (tmp_path / f"base{suffix}").read_bytes(),
                      _trajectory_doc(t), writers[suffix], lambda kind: kind in kept,
-                     lambda path, names, rng: _load_trajectory_or_refuse(path, scene, names)))
+                     lambda path, names, rng: _load_trajectory_or_refuse(path, scene, names), text))

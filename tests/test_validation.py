@@ -60,7 +60,7 @@ def test_robot_inside_each_obstacle_fails(task):
         q = res.q[np.argmin(inside)]
         assert inside.min() < 0, (task, o.name)
         rep = cw.validate(sc, np.stack([q, q]), device="cpu")
-        assert not rep.env_collision_free and not rep.collision_free, (task, o.name)
+        assert rep.env_collision_free is False and rep.collision_free is False, (task, o.name)
         assert rep.first_bad_index == 0 and any(n.startswith("obstacle_") for n in rep.first_bad_geoms)
 
 
@@ -77,7 +77,7 @@ def test_passing_through_an_obstacle_is_rejected_at_the_right_index(robot):
     box = Obstacle("box", palm, np.array([1.0, 0, 0, 0]), np.array([0.03, 0.03, 0.03]), "block")
     sc = _free_scene(robot, [box], qa, qb)
     rep = cw.validate(sc, traj, device="cpu")
-    assert not rep.collision_free and rep.reaches_goal
+    assert rep.collision_free is False and rep.reaches_goal
     configs, seg = densify(robot, traj, 0.002)
     ref = _reference(sc, configs)
     first = int(np.argmax(ref <= 0))
@@ -97,7 +97,7 @@ def test_a_touch_between_waypoints_is_caught(robot):
     traj = np.stack([qa, qb])
     assert (cw.world_distance(sc, traj, device="cpu").min(axis=1) > 0.02).all()   # both waypoints are free
     rep = cw.validate(sc, traj, device="cpu")
-    assert not rep.env_collision_free
+    assert rep.env_collision_free is False
     assert 0 < rep.first_bad_index < rep.n_checked - 1 and rep.first_bad_waypoint == 0
 
 
@@ -176,7 +176,7 @@ def test_free_trajectory_is_accepted_and_limits_are_checked(robot):
     rep = cw.validate(free, beyond, device="cpu")
     assert not rep.joint_limits_ok and not rep.within_limits
     # The same scene with its real obstacles: the straight line collides (the task is constrained).
-    assert not cw.validate(sc, traj, device="cpu").collision_free
+    assert cw.validate(sc, traj, device="cpu").collision_free is False
 
 
 def test_required_clearance(robot):
@@ -185,7 +185,7 @@ def test_required_clearance(robot):
     rep = cw.validate(dataclasses.replace(sc, q_start=sc.witness, q_goal=sc.witness), traj, device="cpu")
     assert rep.collision_free and 0 < rep.min_env_distance <= 0.010
     strict = cw.validate(sc, traj, cw.ValidationOptions(clearance=0.011), device="cpu")
-    assert not strict.collision_free
+    assert strict.collision_free is False
 
 
 def test_self_collision_uses_the_pair_list(robot):
@@ -195,7 +195,7 @@ def test_self_collision_uses_the_pair_list(robot):
     d = cw.self_distance(robot, q, device="cpu")
     assert d.min() < 0
     rep = cw.validate(dataclasses.replace(sc, q_start=q, q_goal=q), np.stack([q, q]), device="cpu")
-    assert not rep.self_collision_free and rep.env_collision_free
+    assert rep.self_collision_free is False and rep.env_collision_free
     _, own = measure(sc, q[None], device="cpu")
     assert abs(own[0] - d.min()) < 1e-4
 
@@ -272,7 +272,7 @@ def test_a_colliding_line_stays_invalid_under_the_accepted_options():
     line = np.linspace(sc.q_start, sc.q_goal, 2)
     for opts in (cw.ValidationOptions(), cw.ValidationOptions(max_step=0.05), cw.ValidationOptions(duration=100.0)):
         rep = cw.validate(sc, line, opts, device="cpu")
-        assert not rep.collision_free and not rep.success and rep.min_env_distance < 0
+        assert rep.collision_free is False and not rep.success and rep.min_env_distance < 0
 
 
 def test_mujoco_warp_path_matches_mujoco_on_warp_cpu():
