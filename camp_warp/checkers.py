@@ -1,23 +1,19 @@
-"""Collision checks of configurations and motions on the capsule model, for every search.
-
-- ``ArmChecker``: the arm and palm of one scene with the hand held (the arm guides' OMPL checks), on the CPU.
-- ``BatchChecker``: configurations of many scenes in one launch, reduced on the device (the hand search).
-- ``CapsuleChecker``: full configurations and motions densified by robot-point motion (the baselines).
-- ``violation``: the largest constraint violation per candidate (the ranking after the coarse stage).
+"""Collision checks on the capsule model, for every search: ``Checker`` (one interface, a CPU probe backend for
+OMPL's one-at-a-time checks and a batch backend for the hand search), ``violation`` (the largest constraint
+violation per candidate, for the ranking after the coarse stage), and the hand search's nearest-node queries.
 """
 
 from __future__ import annotations
 
-from typing import Sequence
 
 import numpy as np
 import warp as wp
 
 from camp_warp.collision import DistanceProbe, forward_kinematics_device, self_distance_device, world_distance_device
 from camp_warp.device import launch
-from camp_warp.io import ObstacleArrays, RobotArrays, put_obstacles, put_robot
+from camp_warp.io import ObstacleArrays, put_robot
 from camp_warp.kernels import search as ks
-from camp_warp.types import Robot, Scene
+from camp_warp.types import Robot
 from camp_warp.validation import lever_bounds
 
 
@@ -26,138 +22,180 @@ def arm_capsule_mask(robot) -> np.ndarray:
     return ~robot.body_dofs[robot.capsule_body][:, robot.n_arm:].any(axis=1)
 
 
-class ArmChecker:
-    """Batched validity of arm configurations for one scene (hand at a fixed posture, fingers ignored), on the CPU,
-    where the guide searches run."""
-
-    def __init__(self, scene: Scene, hand: np.ndarray, margin: float = 0.0):
-        from camp_warp.collision import DistanceProbe
-        from camp_warp.io import put_obstacles, put_robot
-
-        self.scene = scene
-        self.robot = scene.robot
-        self.hand = np.asarray(hand, float)
-        self.margin = margin
-        mask = arm_capsule_mask(self.robot)
-        self.caps = np.flatnonzero(mask)
-        pairs = self.robot.self_pairs
-        # Only the arm and palm are measured: obstacle distances up to the last of their capsules, and their pairs.
-        # The checks read only whether a distance clears the margin; ``clearance`` has its own exact probe.
-        self._probe_args = (self.robot, put_robot(self.robot, "cpu"), put_obstacles([scene.obstacles], "cpu"))
-        self._probe_kw = dict(capsules=int(self.caps[-1]) + 1 if len(self.caps) else 0,
-                              pairs=np.flatnonzero(mask[pairs[:, 0]] & mask[pairs[:, 1]]))
-        self.probe = DistanceProbe(*self._probe_args, **self._probe_kw, exact_below=margin)
-        self._exact: DistanceProbe | None = None
-        self.calls = 0
-
-    def _distances(self, arm: np.ndarray, probe: DistanceProbe | None = None) -> tuple[np.ndarray, np.ndarray]:
-        q = np.empty((len(arm), self.robot.n), np.float32)
-        q[:, : self.robot.n_arm] = arm
-        q[:, self.robot.n_arm:] = self.hand
-        return (probe or self.probe)(q)
-
-    def clearance(self, arm: np.ndarray) -> np.ndarray:
-        """(B,) smallest distance of the arm and palm capsules to the obstacles."""
-        from camp_warp.collision import DistanceProbe
-
-        if self._exact is None:
-            self._exact = DistanceProbe(*self._probe_args, **self._probe_kw)
-        return self._distances(arm, self._exact)[0][:, self.caps].min(axis=1)
-
-    def valid(self, arm: np.ndarray) -> np.ndarray:
-        """(B,) bool for arm configurations (B, n_arm)."""
-        arm = np.atleast_2d(arm)
-        within = np.all((arm >= self.robot.lower[: self.robot.n_arm]) & (arm <= self.robot.upper[: self.robot.n_arm]),
-                        axis=1)
-        d, ds = self._distances(arm)
-        self.calls += 1
-        env_ok = d[:, self.caps].min(axis=1) > self.margin
-        own_ok = ds.min(axis=1) > 0.0 if ds.shape[1] else np.ones(len(arm), bool)
-        return within & env_ok & own_ok
+NODE_MARGIN = 0.002   # [m] the hand search's nodes keep this clearance, for robustness against the exact check
+BACKENDS = ("probe", "batch")
 
 
-NODE_MARGIN = 0.002   # [m] nodes keep this clearance from obstacles, for robustness against the exact check
+class Checker:
+    """Collision checks on the capsule model, for every search: configurations of one or many scenes (``free``,
+    ``distances``, ``clearance``), straight motions (``motion_free``) and the push out of collision (``repel``).
 
+    A configuration is free when it is within the joint limits, every checked capsule keeps more than ``margin``
+    from the obstacles of its scene and no checked self pair touches. One interface, two backends:
 
-class BatchChecker:
-    """Collision-free test for configurations of many scenes in one launch (capsule model).
+    - ``"probe"``: on Warp's CPU device, with the arrays kept and the launches replayed (``collision.DistanceProbe``),
+      for the many small checks of OMPL's searches (one state or one edge at a time); reductions on the host.
+    - ``"batch"``: launches per call on the obstacles' device, ``free``'s verdict reduced there (``kernels/search``)
+      so that only (B,) values come back, for the hand search's batches of thousands.
 
-    Every call reads back only per-configuration values ((B,) verdicts, (B, n) configurations): the per-capsule
-    and per-pair distances and gradients are reduced on the device (``kernels/search.py``).
+    Both read the same kernels: their verdicts agree (``tests/test_checkers.py``).
+
+    Args:
+        robot: the robot; ``obs`` the obstacles of its scenes (``io.put_obstacles``), on the checker's device;
+            ``scene_index`` of each call says whose obstacles a configuration meets (default: the first scene's).
+        margin: [m] the clearance from obstacles a free configuration keeps (more than).
+        capsules: (ncapsule,) bool, the capsules checked (default: all): against the obstacles, and the self pairs
+            between two of them.
+        hand: a hand configuration (n_hand,) held fixed: every input is then an arm configuration (B, n_arm), and
+            only the arm's joint limits are checked (the arm guides').
+        step: [m] for ``motion_free``: the largest motion of any robot point between the checked configurations
+            (joint steps bounded by each joint's lever arm, as the exact check densifies).
+        exact_below: obstacle distances above it are only known to be above it (cheaper; ``free`` reads no more):
+            ``None`` for ``margin``; ``distances`` and ``clearance`` are always exact.
+        backend: ``"probe"`` or ``"batch"`` (see above); the probe runs on the CPU only.
     """
 
-    def __init__(self, robot: Robot, ra: RobotArrays, obs: ObstacleArrays, margin: float = NODE_MARGIN):
-        self.robot, self.ra, self.obs, self.margin = robot, ra, obs, margin
+    def __init__(self, robot: Robot, obs: ObstacleArrays, margin: float = 0.0, capsules: np.ndarray | None = None,
+                 hand: np.ndarray | None = None, step: float | None = None, exact_below: float | None = None,
+                 backend: str = "batch"):
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+        if backend == "probe" and obs.device != "cpu":
+            raise ValueError(f"the probe backend runs on Warp's cpu device, not {obs.device!r}")
+        self.robot, self.obs, self.backend = robot, obs, backend
+        self.ra = put_robot(robot, obs.device)
+        self.margin = float(margin)
+        self.mask = np.ones(robot.ncapsule, bool) if capsules is None else np.asarray(capsules, bool)
+        self.caps = np.flatnonzero(self.mask)
+        pairs = robot.self_pairs
+        self.pairs = np.flatnonzero(self.mask[pairs[:, 0]] & self.mask[pairs[:, 1]]) if len(pairs) else \
+            np.zeros(0, int)
+        self.hand = None if hand is None else np.asarray(hand, float)
+        self.step = None if step is None else float(step)
+        self.lever = lever_bounds(robot) if step is not None else None
+        self.exact_below = self.margin if exact_below is None else float(exact_below)
         self.launches = 0
-        dev = ra.device
-        self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
-        self._upper = wp.array(robot.upper.astype(np.float32), dtype=float, device=dev)
+        self.calls = 0
+        self._probes: dict[float, DistanceProbe] = {}
+        if backend == "batch":
+            dev = obs.device
+            self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
+            self._upper = wp.array(robot.upper.astype(np.float32), dtype=float, device=dev)
 
-    def _put(self, q: np.ndarray, scene_index: np.ndarray) -> tuple[wp.array, wp.array]:
+    @classmethod
+    def exact(cls, scenes, margin: float, step: float, device: str) -> "Checker":
+        """Whole-robot configurations of ``scenes`` against exact obstacle distances (the baselines'): the probe on
+        the CPU, the batch backend elsewhere."""
+        from camp_warp.io import put_obstacles
+
+        return cls(scenes[0].robot, put_obstacles([s.obstacles for s in scenes], device), margin, step=step,
+                   exact_below=np.inf, backend="probe" if device == "cpu" else "batch")
+
+    # -- configurations
+    def _full(self, q: np.ndarray) -> np.ndarray:
+        """Whole-robot configurations (B, n) of inputs, the held hand appended."""
+        if self.hand is None:
+            return q
+        out = np.empty((len(q), self.robot.n), np.float32)
+        out[:, : self.robot.n_arm] = q
+        out[:, self.robot.n_arm:] = self.hand
+        return out
+
+    def _within(self, q: np.ndarray) -> np.ndarray:
+        k = q.shape[1]
+        return np.all((q >= self.robot.lower[:k]) & (q <= self.robot.upper[:k]), axis=1)
+
+    def _probe(self, exact_below: float) -> DistanceProbe:
+        """A probe of the checked capsules (obstacle distances of the first ones up to the last checked, and their
+        pairs), kept per ``exact_below``."""
+        if exact_below not in self._probes:
+            last = int(self.caps[-1]) + 1 if len(self.caps) else 0
+            partial = len(self.caps) < self.robot.ncapsule
+            self._probes[exact_below] = DistanceProbe(
+                self.robot, self.ra, self.obs, capsules=last if partial else None,
+                pairs=self.pairs if partial else None, exact_below=exact_below)
+        return self._probes[exact_below]
+
+    def _put(self, q: np.ndarray, scene_index) -> tuple[wp.array, wp.array]:
         dev = self.ra.device
         qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=dev)
-        item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
+        if scene_index is None:
+            item = wp.zeros(len(q), dtype=int, device=dev)
+        else:
+            item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=dev)
         return qd, item
 
-    def free(self, q: np.ndarray, scene_index: np.ndarray) -> np.ndarray:
-        """(B,) bool for configurations q (B, n) of scenes ``scene_index`` (B,)."""
-        if len(q) == 0:
-            return np.zeros(0, bool)
-        r, dev = self.robot, self.ra.device
+    def _measure(self, q: np.ndarray, scene_index, exact_below: float, own: bool = True
+                 ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Obstacle distances (B, measured capsules) and self distances (B, checked pairs; with ``own``) of
+        whole-robot configurations q."""
+        if self.backend == "probe":
+            return self._probe(exact_below)(q, scene_index)
+        r = self.robot
         qd, item = self._put(q, scene_index)
         kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False, exact_below=self.margin)
-        ds, _ = self_distance_device(self.ra, kin, r.npair, False)
-        ok = wp.empty(len(q), dtype=int, device=dev)
-        launch(ks.clear_kernel, dim=len(q), inputs=[d, self.margin, ds, r.npair], outputs=[ok], device=dev)
-        self.launches += 5
-        within = np.all((q >= r.lower) & (q <= r.upper), axis=1)
-        return within & (ok.numpy() != 0)
-
-    def nearest(self, targets: list[np.ndarray], nodes: list[np.ndarray]) -> list[np.ndarray]:
-        """Per block k: for each row of ``targets[k]`` (S_k, h), the index of the nearest row of ``nodes[k]``
-        (N_k >= 1, h) in the max norm, the first on ties; all blocks in one launch."""
-        dev = self.ra.device
-        sizes, counts = [len(t) for t in targets], [len(n) for n in nodes]
-        owner = np.repeat(np.arange(len(targets), dtype=np.int32), sizes)
-        best = wp.empty(int(sum(sizes)), dtype=int, device=dev)
-        launch(ks.nearest_node_kernel, dim=len(best),
-               inputs=[wp.array(np.concatenate(targets), dtype=wp.float64, device=dev),
-                       wp.array(owner, dtype=int, device=dev),
-                       wp.array(np.concatenate(nodes), dtype=wp.float64, device=dev),
-                       wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=int, device=dev),
-                       wp.array(np.asarray(counts, np.int32), dtype=int, device=dev)],
-               outputs=[best], device=dev)
-        self.launches += 1
-        return np.split(best.numpy().astype(int), np.cumsum(sizes)[:-1])
-
-    def closest_pairs(self, a: np.ndarray, b: np.ndarray, a_start: np.ndarray, a_count: np.ndarray,
-                      b_start: np.ndarray, b_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Per block pair p (rows a_start[p]:+a_count[p] of ``a`` against b_start[p]:+b_count[p] of ``b``, each at
-        least one row), the ``ks.CLOSEST_KEPT`` closest row pairs in the max norm, nearest first, equal distances
-        by flat index: (P, K) flat indices i * b_count[p] + j (-1 where fewer) and (P, K) float64 distances (inf
-        where fewer); all pairs in one launch."""
-        dev = self.ra.device
-        n = len(a_start)
-        flat = wp.empty((n, ks.CLOSEST_KEPT), dtype=int, device=dev)
-        gap = wp.empty((n, ks.CLOSEST_KEPT), dtype=wp.float64, device=dev)
-        launch(ks.closest_pairs_kernel, dim=n,
-               inputs=[wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=dev),
-                       wp.array(np.ascontiguousarray(b), dtype=wp.float64, device=dev),
-                       *(wp.array(np.asarray(x, np.int32), dtype=int, device=dev)
-                         for x in (a_start, a_count, b_start, b_count))],
-               outputs=[flat, gap], device=dev)
-        self.launches += 1
-        return flat.numpy().astype(int), gap.numpy()
-
-    def clearance(self, q: np.ndarray, scene_index: np.ndarray, capsules: np.ndarray) -> np.ndarray:
-        """(B,) smallest environment distance of the selected capsules (a bool mask) for configurations q."""
-        qd, item = self._put(q, scene_index)
-        kin = forward_kinematics_device(self.ra, qd, self.robot.ncapsule)
-        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, self.robot.ncapsule, False)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False, exact_below=exact_below)
         self.launches += 3
-        return d.numpy()[:, capsules].min(axis=1)
+        if not own:
+            return d.numpy(), None
+        ds, _ = self_distance_device(self.ra, kin, r.npair, False)
+        self.launches += 1
+        return d.numpy(), ds.numpy()[:, self.pairs]
 
+    def free(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> np.ndarray:
+        """(B,) bool for configurations q (B, n) (arm configurations (B, n_arm) with a held hand)."""
+        q = np.atleast_2d(q)
+        if not len(q):
+            return np.zeros(0, bool)
+        self.calls += 1
+        within = self._within(q)
+        full = self._full(q)
+        if self.backend == "batch" and len(self.caps) == self.robot.ncapsule:
+            r, dev = self.robot, self.ra.device
+            qd, item = self._put(full, scene_index)
+            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
+            d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False,
+                                            exact_below=self.exact_below)
+            ds, _ = self_distance_device(self.ra, kin, r.npair, False)
+            ok = wp.empty(len(q), dtype=int, device=dev)
+            launch(ks.clear_kernel, dim=len(q), inputs=[d, self.margin, ds, r.npair], outputs=[ok], device=dev)
+            self.launches += 5
+            return within & (ok.numpy() != 0)
+        d, ds = self._measure(full, scene_index, self.exact_below)
+        env_ok = d[:, self.caps].min(axis=1) > self.margin if len(self.caps) else np.ones(len(q), bool)
+        own_ok = ds.min(axis=1) > 0.0 if ds.shape[1] else np.ones(len(q), bool)
+        return within & env_ok & own_ok
+
+    def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Exact smallest obstacle distance (B,) of the checked capsules and smallest self-pair distance (B,) (inf
+        without pairs) of configurations q."""
+        q = np.atleast_2d(q)
+        self.calls += 1
+        d, ds = self._measure(self._full(q), scene_index, np.inf)
+        own = ds.min(axis=1) if ds.shape[1] else np.full(len(q), np.inf)
+        return d[:, self.caps].min(axis=1), own
+
+    def clearance(self, q: np.ndarray, scene_index: np.ndarray | None = None,
+                  capsules: np.ndarray | None = None) -> np.ndarray:
+        """(B,) exact smallest obstacle distance of the ``capsules`` (a bool mask; default: the checked ones)."""
+        q = np.atleast_2d(q)
+        d, _ = self._measure(self._full(q), scene_index, np.inf, own=False)
+        return d[:, self.caps if capsules is None else np.flatnonzero(capsules)].min(axis=1)
+
+    def motion_free(self, a: np.ndarray, b: np.ndarray, scene: int = 0) -> bool:
+        """Whether the straight motion from a (free) to b is free, densified by ``step``: every eighth point first,
+        then the rest."""
+        n = max(1, int(np.ceil(np.abs(b - a) @ self.lever[: len(a)] / self.step)))
+        s = np.arange(1, n + 1) / n
+        pts = a + s[:, None] * (b - a)
+        coarse = np.zeros(n, bool)
+        coarse[n - 1:: -8] = True
+        index = np.full(n, scene)
+        if not self.free(pts[coarse], index[coarse]).all():
+            return False
+        return bool(self.free(pts[~coarse], index[~coarse]).all())
+
+    # -- the hand search's push out of collision
     def repel(self, q: np.ndarray, scene_index: np.ndarray, joints: np.ndarray, iterations: int = 4,
               margin: float = 0.008, max_step: float = 0.08) -> np.ndarray:
         """Moves the given joints of configurations q (B, n) out of collision by a few gradient steps on the
@@ -194,64 +232,6 @@ class BatchChecker:
         return np.clip(qd.numpy().astype(float), r.lower, r.upper)
 
 
-class CapsuleChecker:
-    """Collision-free test of full configurations of several scenes on the capsule model, one launch per kernel.
-
-    A configuration is free when it is within the joint limits, every capsule keeps ``margin`` from the obstacles
-    of its scene and every self pair is apart. Motions are densified so that no robot point moves more than
-    ``step`` between checked configurations (joint steps bounded by each joint's lever arm, as the exact check).
-    """
-
-    def __init__(self, scenes: Sequence[Scene], margin: float, step: float, device: str = "cpu"):
-        self.robot = scenes[0].robot
-        self.ra = put_robot(self.robot, device)
-        self.obs = put_obstacles([s.obstacles for s in scenes], device)
-        self.margin, self.step, self.device = float(margin), float(step), device
-        self.lever = lever_bounds(self.robot)
-        self.calls = 0
-        # The searches' one-state and one-motion checks run on the CPU; there a probe keeps the arrays.
-        self._probe = DistanceProbe(self.robot, self.ra, self.obs) if device == "cpu" else None
-
-    def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None):
-        """Smallest obstacle distance (B,) and smallest self-pair distance (B,) of configurations q (B, n)."""
-        r = self.robot
-        self.calls += 1
-        if self._probe is not None:
-            d, ds = self._probe(q, scene_index)
-        else:
-            qd = wp.array(np.ascontiguousarray(q, np.float32), dtype=float, device=self.device)
-            if scene_index is None:
-                item = wp.zeros(len(q), dtype=int, device=self.device)
-            else:
-                item = wp.array(np.ascontiguousarray(scene_index, np.int32), dtype=int, device=self.device)
-            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-            d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
-            ds, _ = self_distance_device(self.ra, kin, r.npair, False)
-            d, ds = d.numpy(), ds.numpy()
-        own = ds.min(axis=1) if r.npair else np.full(len(q), np.inf)
-        return d.min(axis=1), own
-
-    def free(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> np.ndarray:
-        q = np.atleast_2d(q)
-        if not len(q):
-            return np.zeros(0, bool)
-        r = self.robot
-        within = np.all((q >= r.lower) & (q <= r.upper), axis=1)
-        env, own = self.distances(q, scene_index)
-        return within & (env > self.margin) & (own > 0.0)
-
-    def motion_free(self, a: np.ndarray, b: np.ndarray, scene: int = 0) -> bool:
-        """Whether the straight motion from a (free) to b is free: every eighth point first, then the rest."""
-        n = max(1, int(np.ceil(np.abs(b - a) @ self.lever / self.step)))
-        s = np.arange(1, n + 1) / n
-        pts = a + s[:, None] * (b - a)
-        coarse = np.zeros(n, bool)
-        coarse[n - 1:: -8] = True
-        index = np.full(n, scene)
-        if not self.free(pts[coarse], index[coarse]).all():
-            return False
-        return bool(self.free(pts[~coarse], index[~coarse]).all())
-
 
 def violation(robot, ra, obs, scene_of, q) -> np.ndarray:
     """Largest constraint violation per candidate on the capsule model (penetration [m] plus joint-limit excess
@@ -272,3 +252,38 @@ def violation(robot, ra, obs, scene_of, q) -> np.ndarray:
         worst = np.maximum(worst, np.maximum(-ds.numpy().reshape(c, -1).min(axis=1), 0.0))
     lim = np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
     return worst + lim
+
+
+# The hand search's nearest-node queries, on the checker's device (pure geometry of hand configurations).
+def nearest(device: str, targets: list[np.ndarray], nodes: list[np.ndarray]) -> list[np.ndarray]:
+    """Per block k: for each row of ``targets[k]`` (S_k, h), the index of the nearest row of ``nodes[k]`` (N_k >= 1,
+    h) in the max norm, the first on ties; all blocks in one launch."""
+    sizes, counts = [len(t) for t in targets], [len(n) for n in nodes]
+    owner = np.repeat(np.arange(len(targets), dtype=np.int32), sizes)
+    best = wp.empty(int(sum(sizes)), dtype=int, device=device)
+    launch(ks.nearest_node_kernel, dim=len(best),
+           inputs=[wp.array(np.concatenate(targets), dtype=wp.float64, device=device),
+                   wp.array(owner, dtype=int, device=device),
+                   wp.array(np.concatenate(nodes), dtype=wp.float64, device=device),
+                   wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=int, device=device),
+                   wp.array(np.asarray(counts, np.int32), dtype=int, device=device)],
+           outputs=[best], device=device)
+    return np.split(best.numpy().astype(int), np.cumsum(sizes)[:-1])
+
+
+def closest_pairs(device: str, a: np.ndarray, b: np.ndarray, a_start: np.ndarray, a_count: np.ndarray,
+                  b_start: np.ndarray, b_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per block pair p (rows a_start[p]:+a_count[p] of ``a`` against b_start[p]:+b_count[p] of ``b``, each at least
+    one row), the ``ks.CLOSEST_KEPT`` closest row pairs in the max norm, nearest first, equal distances by flat
+    index: (P, K) flat indices i * b_count[p] + j (-1 where fewer) and (P, K) float64 distances (inf where fewer);
+    all pairs in one launch."""
+    n = len(a_start)
+    flat = wp.empty((n, ks.CLOSEST_KEPT), dtype=int, device=device)
+    gap = wp.empty((n, ks.CLOSEST_KEPT), dtype=wp.float64, device=device)
+    launch(ks.closest_pairs_kernel, dim=n,
+           inputs=[wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=device),
+                   wp.array(np.ascontiguousarray(b), dtype=wp.float64, device=device),
+                   *(wp.array(np.asarray(x, np.int32), dtype=int, device=device)
+                     for x in (a_start, a_count, b_start, b_count))],
+           outputs=[flat, gap], device=device)
+    return flat.numpy().astype(int), gap.numpy()

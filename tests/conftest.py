@@ -77,7 +77,7 @@ def constructed_scene(robot, obstacles, q_start, q_goal):
 
 def batch_checker(robot, scene):
     """The hand search's checker for one scene, on the CPU."""
-    from camp_warp.checkers import BatchChecker
-    from camp_warp.io import put_obstacles, put_robot
+    from camp_warp.checkers import NODE_MARGIN, Checker
+    from camp_warp.io import put_obstacles
 
-    return BatchChecker(robot, put_robot(robot, "cpu"), put_obstacles([scene.obstacles], "cpu"))
+    return Checker(robot, put_obstacles([scene.obstacles], "cpu"), NODE_MARGIN, backend="batch")

@@ -1,5 +1,6 @@
 """The capsule-model checks (camp_warp/checkers.py) against float64 NumPy."""
 
+import dataclasses
 
 import numpy as np
 import pytest
@@ -7,8 +8,8 @@ from conftest import cached_scene, devices
 
 import camp_warp as cw
 from camp_warp.collision import world_distance
-from camp_warp.checkers import BatchChecker
-from camp_warp.io import put_obstacles, put_robot
+from camp_warp.checkers import NODE_MARGIN, Checker, arm_capsule_mask, closest_pairs, nearest
+from camp_warp.io import put_obstacles
 
 
 @pytest.mark.parametrize("device", devices())
@@ -21,7 +22,7 @@ def test_checker_reductions_match_float64_numpy(device):
     rng = np.random.default_rng(7)
     q = np.clip(sc.q_start + rng.normal(0, 0.3, (300, robot.n)), robot.lower - 0.05, robot.upper + 0.05)
     q[:100] = np.clip(q[:100], robot.lower, robot.upper)
-    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
+    check = Checker(robot, put_obstacles([sc.obstacles], device), NODE_MARGIN, backend="batch")
     d, g = world_distance(sc, q, device=device, grad=True)
     ds, gs = cw.self_distance(robot, q, device=device, grad=True)
     d, g, ds, gs = (np.asarray(a, np.float64) for a in (d, g, ds, gs))
@@ -56,9 +57,6 @@ def test_checker_reductions_match_float64_numpy(device):
 def test_nearest_node_matches_numpy_argmin_with_ties(device):
     """The hand search's nearest-node launch against NumPy's argmin of the max-norm gap, block by block: random
     blocks of 1 to 40 nodes, with duplicated nodes and targets on a node, so that equal gaps occur."""
-    robot = cw.load_robot()
-    sc = cw.make_scene("wall_traversal", 0, robot=robot)
-    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
     rng = np.random.default_rng(3)
     targets, nodes = [], []
     for _ in range(25):
@@ -69,7 +67,7 @@ def test_nearest_node_matches_numpy_argmin_with_ties(device):
         t[: len(t) // 4] = block[rng.integers(0, n, len(t) // 4)]   # targets on a node
         targets.append(t)
         nodes.append(block)
-    got = check.nearest(targets, nodes)
+    got = nearest(device, targets, nodes)
     ties = 0
     for t, b, k in zip(targets, nodes, got):
         gap = np.abs(t[:, None, :] - b[None, :, :]).max(axis=2)
@@ -85,9 +83,6 @@ def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
     distance matrix bit for bit, and their indices a stable sort's (equal distances by flat index)."""
     from camp_warp.kernels.search import CLOSEST_KEPT
 
-    robot = cw.load_robot()
-    sc = cw.make_scene("wall_traversal", 0, robot=robot)
-    check = BatchChecker(robot, put_robot(robot, device), put_obstacles([sc.obstacles], device))
     rng = np.random.default_rng(5)
     blocks_a, blocks_b, pairs = [], [], []
     for _ in range(12):
@@ -105,7 +100,7 @@ def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
     start_a = np.r_[0, np.cumsum([len(x) for x in blocks_a])[:-1]]
     start_b = np.r_[0, np.cumsum([len(x) for x in blocks_b])[:-1]]
     pa, pb = np.array(pairs).T
-    flat, gap = check.closest_pairs(np.concatenate(blocks_a), np.concatenate(blocks_b), start_a[pa],
+    flat, gap = closest_pairs(device, np.concatenate(blocks_a), np.concatenate(blocks_b), start_a[pa],
                                     [len(blocks_a[k]) for k in pa], start_b[pb], [len(blocks_b[k]) for k in pb])
     tied = short = 0
     for p, (ka, kb) in enumerate(pairs):
@@ -118,3 +113,48 @@ def test_closest_pairs_match_a_stable_sort_of_numpy_distances(device):
         tied += int(np.any(np.diff(gap[p, :m]) == 0))
         short += m < CLOSEST_KEPT
     assert tied > 10 and short >= 2                              # the tie rule and the padding were exercised
+
+
+def test_the_two_backends_give_equal_verdicts_and_distances():
+    """The probe (CPU, OMPL's checks) and the batch backend, with every obstacle type, the whole robot and the arm
+    and palm only (a held hand), a margin and none, against float64 NumPy on the same kernels' distances."""
+    from camp_warp.obstacles import Obstacle
+
+    sc = cached_scene("multi_sphere_avoidance", 2)
+    robot = sc.robot
+    extra = (Obstacle("box", np.array([0.45, -0.2, 0.3]), np.array([0.9, 0.1, 0.2, 0.3]), np.array([0.05, 0.2, 0.1])),
+             Obstacle("capsule", np.array([0.3, 0.3, 0.4]), np.array([1.0, 0, 0, 0]), np.array([0.04, 0.2, 0])),
+             Obstacle("cylinder", np.array([0.5, 0.1, 0.6]), np.array([0.7, 0.7, 0, 0]), np.array([0.05, 0.1, 0])),
+             Obstacle("plane", np.array([0, 0, -0.3]), np.array([1.0, 0, 0, 0]), np.zeros(3)))
+    obs = put_obstacles([sc.obstacles, sc.obstacles + extra], "cpu")
+    rng = np.random.default_rng(11)
+    q = np.clip(sc.q_start + rng.normal(0, 0.15, (400, robot.n)), robot.lower - 0.03, robot.upper + 0.03)
+    q[:300] = np.clip(q[:300], robot.lower, robot.upper)
+    scene = rng.integers(0, 2, len(q))
+    arm_mask = arm_capsule_mask(robot)
+    hand = sc.q_start[robot.n_arm:]
+    for margin in (0.0, 0.004):
+        for capsules, held in ((None, None), (arm_mask, hand)):
+            x = q if held is None else q[:, : robot.n_arm]
+            probe = Checker(robot, obs, margin, capsules=capsules, hand=held, backend="probe")
+            batch = Checker(robot, obs, margin, capsules=capsules, hand=held, backend="batch")
+            exact = Checker(robot, obs, margin, capsules=capsules, hand=held, exact_below=np.inf, backend="probe")
+            verdicts = [c.free(x, scene) for c in (probe, batch, exact)]
+            full = x if held is None else np.c_[x, np.tile(held, (len(x), 1))]
+            env, own = exact.distances(x, scene)
+            k = x.shape[1]
+            within = np.all((x >= robot.lower[:k]) & (x <= robot.upper[:k]), axis=1)
+            ref = within & (env.astype(np.float64) > margin) & (own.astype(np.float64) > 0)
+            assert 40 < ref.sum() < 360, ref.sum()             # both verdicts occur
+            for v in verdicts:
+                np.testing.assert_array_equal(v, ref)
+            for a, b in zip(probe.distances(x, scene), batch.distances(x, scene)):
+                np.testing.assert_array_equal(a, b)
+            # Clearance: the exact distances of world_distance, scene by scene, over the capsules asked for.
+            scenes = (sc, dataclasses.replace(sc, obstacles=sc.obstacles + extra))
+            d = np.empty((len(x), robot.ncapsule), np.float32)
+            for k, s in enumerate(scenes):
+                d[scene == k] = world_distance(s, full[scene == k], device="cpu")
+            mine = np.flatnonzero(np.ones(robot.ncapsule, bool) if capsules is None else capsules)
+            np.testing.assert_array_equal(batch.clearance(x, scene), d[:, mine].min(axis=1))
+            np.testing.assert_array_equal(probe.clearance(x, scene, arm_mask), d[:, arm_mask].min(axis=1))

@@ -7,9 +7,8 @@ from conftest import SMALL, cached_scene
 
 import camp_warp as cw
 from camp_warp.collision import kinematics_numpy, site_positions, world_distance
-from camp_warp.camp.guides import APPROACH_ROOM, approach_path, finger_axis, guide_margins, plan_guides
+from camp_warp.camp.guides import arm_checker, APPROACH_ROOM, approach_path, finger_axis, guide_margins, plan_guides
 from camp_warp.camp.layering import layer_path
-from camp_warp.checkers import ArmChecker
 
 
 def test_guides_are_valid_and_reproducible():
@@ -17,7 +16,7 @@ def test_guides_are_valid_and_reproducible():
     a = plan_guides([sc], SMALL)[0]
     b = plan_guides([sc], SMALL)[0]
     assert any(g.path is not None for g in a)
-    check = ArmChecker(sc, sc.q_start[6:])
+    check = arm_checker(sc, sc.q_start[6:])
     for g, h in zip(a, b):
         if g.path is None:
             continue
@@ -25,7 +24,7 @@ def test_guides_are_valid_and_reproducible():
         np.testing.assert_allclose(g.path[0], sc.q_start[:6])
         np.testing.assert_allclose(g.path[-1], sc.q_goal[:6])
         dense = layer_path(g.path, 200)
-        assert check.valid(dense).all()
+        assert check.free(dense).all()
         layers = layer_path(g.path, 20)
         chords = np.linalg.norm(np.diff(layers, axis=0), axis=1)
         length = np.linalg.norm(np.diff(g.path, axis=0), axis=1).sum()
@@ -48,7 +47,7 @@ def test_finger_axis_is_the_straight_fingers_direction(robot):
 
 def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     sc = cw.make_scene("narrow_passage_traversal", 0, robot=robot)
-    check = ArmChecker(sc, sc.q_start[6:], margin=0.002)
+    check = arm_checker(sc, sc.q_start[6:], margin=0.002)
     assert len(approach_path(sc, sc.q_start, check)) == 1        # the start has room: nothing to leave
     path = approach_path(sc, sc.q_goal, check)
     np.testing.assert_array_equal(path[0], sc.q_goal[:6])
@@ -67,7 +66,7 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     assert np.all(np.diff(back) > 0) and lateral.max() < 1e-3   # straight back along the fingers
     assert np.abs(rot - rot[0]).max() < 0.02                      # the palm keeps its orientation
     dense = layer_path(path, 4 * len(path))
-    assert check.valid(dense).all()
+    assert check.free(dense).all()
     # The guides end with that retreat, reversed, and the guide margins run from guide_margin down to zero.
     g = plan_guides([sc], dataclasses.replace(SMALL, n_guides=1, guide_margin=0.002))[0][0]
     np.testing.assert_allclose(g.path[-len(path):], path[::-1])

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from camp_warp.checkers import CapsuleChecker
+from camp_warp.checkers import Checker
 from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
 from camp_warp.device import resolve_device
 from camp_warp.inputs import scene_key
@@ -61,7 +61,7 @@ def _chomp(scenes: Sequence[Scene], init: np.ndarray, options: PlanOptions, base
     line = xi[:, :, :1] + np.linspace(0.0, 1.0, t_count)[None, None, :, None] * (xi[:, :, -1:] - xi[:, :, :1])
     a_inv = np.linalg.inv(smoothness_metric(t_count)) / (t_count - 1) if t_count > 2 else np.zeros((0, 0))
     # Clearance a candidate must keep, capped where the start or goal itself sits closer than that.
-    checker = CapsuleChecker(scenes, 0.0, baseline.edge_step, device)
+    checker = Checker.exact(scenes, 0.0, baseline.edge_step, device)
     ends = np.concatenate([np.stack([s.q_start, s.q_goal]) for s in scenes])
     env_ends, _ = checker.distances(ends, np.repeat(np.arange(s_count), 2))
     need = options.clearance + np.minimum(baseline.chomp_clear_margin, 0.5 * np.maximum(

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from camp_warp import workers
-from camp_warp.checkers import CapsuleChecker
+from camp_warp.checkers import Checker
 from camp_warp.inputs import scene_key
 from camp_warp.rrt_connect import RRTConnectSetup
 from camp_warp.types import PlanOptions, Scene
@@ -59,7 +59,7 @@ def _search(job: SearchJob, flags=None, starts=None) -> SearchOutcome:
     scene, robot = job.scene, job.scene.robot
     na = robot.n_arm
     dims = robot.n if job.hand is None else na
-    checker = CapsuleChecker([scene], job.margin, job.edge_step, "cpu")
+    checker = Checker.exact([scene], job.margin, job.edge_step, "cpu")
 
     def lift(x: np.ndarray) -> np.ndarray:
         if job.hand is None:
@@ -150,7 +150,7 @@ def search_margins(scenes: Sequence[Scene], hands: Sequence[np.ndarray | None], 
     ends = np.concatenate([np.stack([s.q_start, s.q_goal]) if h is None
                            else np.stack([np.r_[s.q_start[:na], h], np.r_[s.q_goal[:na], h]])
                            for s, h in zip(scenes, hands)])
-    checker = CapsuleChecker(scenes, 0.0, baseline.edge_step, "cpu")
+    checker = Checker.exact(scenes, 0.0, baseline.edge_step, "cpu")
     env, own = checker.distances(ends, np.repeat(np.arange(len(scenes)), 2))
     within = np.all((ends >= robot.lower) & (ends <= robot.upper), axis=1)
     room = (env - options.clearance).reshape(-1, 2)

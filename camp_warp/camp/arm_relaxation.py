@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from camp_warp.checkers import BatchChecker
+from camp_warp.checkers import Checker
 from camp_warp.types import PlanOptions, Robot
 
 
@@ -42,7 +42,7 @@ def _node_checks(paths: list[np.ndarray], scene_of, live, checker) -> list[np.nd
 
 
 def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
-                       checker: BatchChecker, options: PlanOptions, rngs) -> HandSearchResult:
+                       checker: Checker, options: PlanOptions, rngs) -> HandSearchResult:
     """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints).
 
     Window w joins layers w and w+1 through their midpoint. It is blocked when the midpoint collides, or when

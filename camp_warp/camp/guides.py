@@ -1,7 +1,7 @@
 """Arm guides: OMPL RRT-Connect in the arm space with the fingers removed, in the worker processes.
 
 A state is valid when the arm and palm capsules (every capsule whose body no hand joint moves) are clear of the
-obstacles and of each other: a necessary condition for a non-empty hand fiber (``checkers.ArmChecker``). Edges
+obstacles and of each other: a necessary condition for a non-empty hand fiber (``arm_checker``). Edges
 are checked by one batched call per edge (``rrt_connect``'s motion validator), at a fixed joint resolution.
 """
 
@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from camp_warp import workers
-from camp_warp.checkers import ArmChecker
+from camp_warp.checkers import Checker, arm_capsule_mask
+from camp_warp.collision import scene_obstacles
 from camp_warp.inputs import scene_key
 from camp_warp.rrt_connect import RRTConnectSetup
 from camp_warp.types import PlanOptions, Scene
@@ -104,7 +105,15 @@ def retreat_line(scene: Scene, q_end: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolution: float = 0.02,
+def arm_checker(scene: Scene, hand: np.ndarray, margin: float = 0.0) -> Checker:
+    """The guides' check of arm configurations (B, n_arm) of one scene on the CPU: the arm and palm capsules (the
+    fingers ignored) with the hand held at ``hand``, keeping more than ``margin`` from the obstacles."""
+    robot = scene.robot
+    return Checker(robot, scene_obstacles(scene, "cpu"), margin, capsules=arm_capsule_mask(robot), hand=hand,
+                   backend="probe")
+
+
+def approach_path(scene: Scene, q_end: np.ndarray, checker: Checker, resolution: float = 0.02,
                   line: np.ndarray | None = None) -> np.ndarray:
     """The straight retreat from ``q_end`` (``retreat_line``, or ``line`` when given) up to its first segment that
     leaves the checker's free space, checked in one batch at the edge ``resolution``."""
@@ -112,7 +121,7 @@ def approach_path(scene: Scene, q_end: np.ndarray, checker: "ArmChecker", resolu
     n = np.maximum(1, np.ceil(np.abs(np.diff(path, axis=0)).max(axis=1) / resolution).astype(int))
     seg = np.repeat(np.arange(len(path) - 1), n)
     u = np.concatenate([np.arange(1, k + 1) / k for k in n]) if len(n) else np.zeros(0)
-    ok = checker.valid(path[seg] + u[:, None] * (path[seg + 1] - path[seg])) if len(seg) else np.ones(0, bool)
+    ok = checker.free(path[seg] + u[:, None] * (path[seg + 1] - path[seg])) if len(seg) else np.ones(0, bool)
     bad = seg[~ok]
     return path[: (bad.min() + 1 if len(bad) else len(path))]
 
@@ -130,9 +139,9 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     robot = scene.robot
     na = robot.n_arm
     # Capped where the start or the goal itself sits closer than the margin to an obstacle.
-    probe = ArmChecker(scene, scene.q_start[na:], margin=-1.0)
+    probe = arm_checker(scene, scene.q_start[na:], margin=-1.0)
     ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
-    checker = ArmChecker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
+    checker = arm_checker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
     lo = np.maximum(robot.lower[:na], -np.pi)
     hi = np.minimum(robot.upper[:na], np.pi)
     # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
@@ -146,9 +155,9 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
 
     def motion(a, b):
         n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
-        return bool(checker.valid(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
+        return bool(checker.free(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
 
-    search = RRTConnectSetup(lo, hi, seed, lambda x: checker.valid(x[None])[0], motion, options.guide_range,
+    search = RRTConnectSetup(lo, hi, seed, lambda x: checker.free(x[None])[0], motion, options.guide_range,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
                              resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from camp_warp.checkers import BatchChecker
+from camp_warp.checkers import Checker, closest_pairs, nearest
 from camp_warp.kernels import search as ks
 from camp_warp.types import PlanOptions, Robot
 
@@ -90,14 +90,14 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, rngs, la
             draws.append((g, cur, target, kind, stay, picked, noise, u, offset))
         if not draws:
             continue
-        nearest = checker.nearest([d[2] for d in draws], [d[1][:, na:] for d in draws])
+        nearest_node = nearest(checker.ra.device, [d[2] for d in draws], [d[1][:, na:] for d in draws])
         # The rest is elementwise, so it runs on all guides' samples at once: the same operations on the same
         # values as guide by guide. Guide k's samples are rows k * samples ... (k + 1) * samples - 1.
         drawn = np.array([d[0] for d in draws])
         cur_n = np.array([len(d[1]) for d in draws])
         cur_all = np.concatenate([d[1] for d in draws])
         target, kind, stay = (np.concatenate([d[k] for d in draws]) for k in (2, 3, 4))
-        pidx = np.concatenate(nearest)
+        pidx = np.concatenate(nearest_node)
         pidx[stay] = np.concatenate([d[5] for d in draws])
         parent = cur_all[np.repeat(np.r_[0, np.cumsum(cur_n)[:-1]], samples) + pidx]
         target[stay] = parent[stay, na:] + np.concatenate([d[6] for d in draws])
@@ -199,7 +199,7 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
     f_count, b_count = np.array([len(r) for r in f_rows]), np.array([len(r) for r in b_rows])
     f_start, b_start = np.r_[0, np.cumsum(f_count)[:-1]], np.r_[0, np.cumsum(b_count)[:-1]]
     f_all, b_all = np.concatenate(f_rows), np.concatenate(b_rows)
-    flat, gap = checker.closest_pairs(f_all[:, na:], b_all[:, na:], f_start[pairs[:, 3]], f_count[pairs[:, 3]],
+    flat, gap = closest_pairs(checker.ra.device, f_all[:, na:], b_all[:, na:], f_start[pairs[:, 3]], f_count[pairs[:, 3]],
                                       b_start[pairs[:, 4]], b_count[pairs[:, 4]])
     nb_p = b_count[pairs[:, 4]]
     span = pairs[:, 2] - pairs[:, 1]
@@ -244,7 +244,7 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
-                        robot: Robot, checker: BatchChecker, options: PlanOptions, rngs,
+                        robot: Robot, checker: Checker, options: PlanOptions, rngs,
                         deadline: float | None = None) -> list[np.ndarray | None]:
     """Configurations (L, n) per guide (the guide's arm plus the found offsets, and the hands), or None where
     the trees did not meet.

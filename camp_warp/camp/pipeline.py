@@ -23,7 +23,7 @@ from camp_warp.camp.hand_rrt import layered_hand_search
 from camp_warp.camp.layering import layer_paths
 from camp_warp.camp.ranking import quality, rank
 from camp_warp.camp.shortcut import shortcut_hands
-from camp_warp.checkers import BatchChecker, violation
+from camp_warp.checkers import NODE_MARGIN, Checker, violation
 from camp_warp.device import LAUNCHES
 from camp_warp.inputs import check_inputs, scene_key
 from camp_warp.io import put_obstacles, put_robot
@@ -144,7 +144,7 @@ def _found(run: _Run, guides: list) -> _Guides:
     return out
 
 
-def _layers(run: _Run, guides: _Guides, checker: BatchChecker) -> np.ndarray:
+def _layers(run: _Run, guides: _Guides, checker: Checker) -> np.ndarray:
     """Stage 2: L layers per guide, denser where the robot passes close to obstacles: the whole robot, with the
     hand moving linearly from the start to the goal hand along the guide. Near the ends this is the hand the layered
     search must hold there (a pointing finger in a bezel, fingers in a slot), so layers crowd where the fingers, not
@@ -168,7 +168,7 @@ def _layers(run: _Run, guides: _Guides, checker: BatchChecker) -> np.ndarray:
     return layers
 
 
-def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: BatchChecker):
+def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: Checker):
     """Stages 3-4: the layered Hand-RRT, then midpoint checks and local arm relaxation: the assembled candidates
     (``arm_relaxation.HandSearchResult``; None where no guide reached the hand search)."""
     robot, options = run.scenes[0].robot, run.options
@@ -325,7 +325,7 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
     guides = _found(run, found)
     robot = scenes[0].robot
     ra, obs = put_robot(robot, device), put_obstacles([s.obstacles for s in scenes], device)
-    checker = BatchChecker(robot, ra, obs)
+    checker = Checker(robot, obs, NODE_MARGIN, backend="batch")
     layers = _layers(run, guides, checker)
     assembled = _hand_search(run, guides, layers, checker)
     if (late := run.out_of_time("the hand search")) is not None:

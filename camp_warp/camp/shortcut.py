@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from camp_warp.checkers import BatchChecker
+from camp_warp.checkers import Checker
 
 
 SHORTCUT_SPANS = (32, 16, 8, 4, 2)   # node spans tried, longest first, each at two offsets
 
 
-def shortcut_hands(paths: list[np.ndarray], scene_of: np.ndarray, checker: BatchChecker, n_arm: int
+def shortcut_hands(paths: list[np.ndarray], scene_of: np.ndarray, checker: Checker, n_arm: int
                    ) -> list[np.ndarray]:
     """Straightens the hand along complete candidates (2L-1 nodes each): for every span in SHORTCUT_SPANS, the
     hand on each run of that many nodes is replaced by the straight line between the run's end hands, where all
