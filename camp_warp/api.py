@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from camp_warp import checks, workers
+from camp_warp import budget, checks, workers
 from camp_warp.baselines import BaselineOptions
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
@@ -74,7 +74,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         if device is not None:
             raise PlanInputError("give device or devices, not both")
         return plan_sharded(scenes, options, method, devices, baseline)
-    return plan_on_device(scenes, options, method, resolve_device(device), baseline)
+    device = resolve_device(device)
+    budget.check_plan(scenes, options, method, device)
+    return plan_on_device(scenes, options, method, device, baseline)
 
 
 def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",

@@ -13,7 +13,7 @@ import traceback
 from collections.abc import Sequence
 from dataclasses import replace
 
-from camp_warp import workers
+from camp_warp import budget, workers
 from camp_warp.device import init_warp, resolve_device
 from camp_warp.errors import CampError, InputError
 from camp_warp.inputs import check_inputs
@@ -120,6 +120,8 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     check_inputs(scenes, options)
     names = resolve_devices(devices)
     parts = shards(len(scenes), len(names))
+    for part, name in zip(parts, names):
+        budget.check_plan([scenes[i] for i in part], options, method, resolve_device(name))
     if len(parts) == 1:
         return plan_on_device(scenes, options, method, resolve_device(names[0]), baseline)
     if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches

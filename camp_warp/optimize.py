@@ -19,6 +19,7 @@ waypoints are clamped to the joint limits (gradients pass straight through), so 
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -136,10 +137,22 @@ class TrajectoryOptimizer:
     # decode, FK bodies, FK capsules, wrench, active slots, waypoint grad, weight grad, step, Adam
     LAUNCHES_PER_ITERATION = 9
 
-    def run(self, iterations: int) -> None:
-        """``iterations`` optimiser steps: a captured graph on CUDA, plain launches on the CPU."""
+    CLOCK_EVERY = 25   # iterations between two readings of the clock, where a deadline is given
+
+    def run(self, iterations: int, deadline: float | None = None) -> int:
+        """``iterations`` optimiser steps: a captured graph on CUDA, plain launches on the CPU. With ``deadline`` (a
+        ``time.perf_counter()`` value) the clock is read every CLOCK_EVERY iterations, after the device has caught
+        up, and no further iterations start once it has passed. Returns the iterations run."""
         if iterations <= 0:
-            return
+            return 0
+        if deadline is not None:
+            done = 0
+            while done < iterations and time.perf_counter() <= deadline:
+                chunk = min(self.CLOCK_EVERY, iterations - done)
+                self.run(chunk)
+                wp.synchronize_device(self.device)
+                done += chunk
+            return done
         if wp.get_device(self.device).is_cuda:
             if self._graph is None:
                 before = dict(LAUNCHES.counts)
@@ -160,6 +173,7 @@ class TrajectoryOptimizer:
             for _ in range(iterations):
                 self._iteration()
         self.launches += iterations * self.LAUNCHES_PER_ITERATION
+        return iterations
 
     def gradient(self) -> np.ndarray:
         """dJ/dw at the current weights (C, K, n), without stepping (for tests)."""

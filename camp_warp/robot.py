@@ -8,6 +8,7 @@ from typing import Sequence
 import mujoco
 import numpy as np
 
+from camp_warp import budget
 from camp_warp import capsules as cap
 from camp_warp import checks
 from camp_warp.errors import JointNameError, RobotModelError
@@ -301,6 +302,7 @@ def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.
     excl = _excluded_bodies(model)
     keep &= np.array([(min(a, b), max(a, b)) not in excl for a, b in zip(body[ii], body[jj])], bool)
     ii, jj = ii[keep], jj[keep]
+    budget.check_self_pairs(ncap, len(ii), SELF_PAIR_SAMPLES)
     # Pairs that touch in every sampled configuration touch by construction: checking them forbids everything.
     qpos = np.tile(model.qpos0, (SELF_PAIR_SAMPLES, 1))
     lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)

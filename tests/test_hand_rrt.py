@@ -36,3 +36,22 @@ def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(r
     assert np.abs(np.diff(q[:, 6:], axis=0)).max() <= opts.hand_step + 1e-9
     # The arm stays within its offset bound of the guide.
     assert np.abs(q[:, :6] - layers[0]).max() <= opts.arm_offset_bound + 1e-9
+
+
+def test_a_full_node_pool_is_reported_not_silent(robot):
+    """Trees that cannot meet (a hand step far below the start-goal gap) fill their layers' node pools; the search
+    says which guides did, and the guide that met says nothing."""
+    start = np.r_[HOME_ARM, POSTURES["relaxed"]]
+    goal = np.r_[HOME_ARM, POSTURES["flat"]]
+    sc = constructed_scene(robot, [], start, goal)
+    check = batch_checker(robot, sc)
+    n_layers = 4
+    layers = np.tile(HOME_ARM, (2, n_layers, 1))
+    hands = [start[6:], goal[6:]], [goal[6:], goal[6:] + 1e-4]   # guide 1: start and goal hands a step apart
+    opts = dataclasses.replace(SMALL, n_layers=n_layers, hand_rounds=8, hand_step=1e-3)
+    stats = {}
+    out = layered_hand_search(layers, np.zeros(2, int), np.stack([h[0] for h in hands]),
+                              np.stack([h[1] for h in hands]), robot, check, opts,
+                              [np.random.default_rng(k) for k in range(2)], stats=stats)
+    assert out[0] is None and out[1] is not None
+    np.testing.assert_array_equal(stats["pool_full"], [True, False])

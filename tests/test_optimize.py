@@ -309,3 +309,29 @@ def test_collision_gradient_over_scenes_and_obstacle_types(which, robot):
         np.testing.assert_allclose(penalty[c], pen, atol=1e-6)
         np.testing.assert_allclose(qgrad[c], weights[c] * grad, atol=2e-5 * max(1.0, np.abs(weights[c] * grad).max()))
     assert active > 20                      # the obstacles are near enough to be felt
+
+
+@pytest.mark.parametrize("device", devices())
+def test_a_deadline_stops_the_iterations_and_otherwise_changes_nothing(device, robot):
+    """With a deadline far ahead the iterations are those of a run without one, bit for bit (the clock is read
+    between chunks); with one already passed none start; with one that passes mid-stage the run stops at the
+    next reading of the clock."""
+    import time
+
+    runs = []
+    for deadline in (None, time.perf_counter() + 3600):
+        opt = _setup(device, robot)[-1]
+        assert opt.run(60, deadline) == 60
+        runs.append(opt.weights())
+    np.testing.assert_array_equal(runs[0], runs[1])
+    opt = _setup(device, robot)[-1]
+    start = opt.weights()
+    assert opt.run(60, time.perf_counter() - 1.0) == 0
+    np.testing.assert_array_equal(opt.weights(), start)
+    opt = _setup(device, robot)[-1]
+    opt.run(1)                                       # kernels loaded (and, on CUDA, the graph captured) first
+    t0 = time.perf_counter()
+    opt.run(opt.CLOCK_EVERY)
+    chunk = time.perf_counter() - t0
+    done = opt.run(100 * opt.CLOCK_EVERY, time.perf_counter() + 2.5 * chunk)
+    assert opt.CLOCK_EVERY <= done < 100 * opt.CLOCK_EVERY and done % opt.CLOCK_EVERY == 0

@@ -58,7 +58,7 @@ def test_time_limit_stops_the_plan_with_a_named_failure():
     assert not res.success and res.trajectory is None
     assert res.failure.startswith("time limit: 0.001 s passed during the arm guides")
     assert "hand_search" not in res.stage_times         # nothing after the guides ran
-    assert res.counts["n_guides_found"] == 2            # what the guides found is counted all the same
+    assert res.counts["n_guides_found"] == 0            # the searches ended at the limit, before any path
 
 
 def test_candidates_that_all_diverge_are_named_as_such():
@@ -84,3 +84,35 @@ def test_waypoints_held_at_a_float32_joint_limit_pass_the_exact_check(robot):
     assert fixed.dtype == np.float64 and cw.validate(sc, fixed, device="cpu").joint_limits_ok
     np.testing.assert_array_equal(fixed[[0, -1]], [sc.q_start, sc.q_goal])
     np.testing.assert_allclose(fixed, q, atol=1e-6)
+
+
+class _NoEdge:
+    """The guides' checker with every edge blocked (single states stay free): no search can connect."""
+
+    def __init__(self, checker):
+        self.checker = checker
+
+    def clearance(self, q):
+        return self.checker.clearance(q)
+
+    def free(self, q):
+        q = np.atleast_2d(q)
+        return self.checker.free(q) if len(q) == 1 else np.zeros(len(q), bool)
+
+
+def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
+    """Searches that cannot connect end at the call's time limit, not at their own 60 s: the plan returns within
+    limit x 1.1 + 2.5 s (2 cores, pytest), failing in the guides by name."""
+    import camp_warp.camp.guides as guides
+
+    real = guides.arm_checker
+    monkeypatch.setattr(guides, "arm_checker", lambda *a, **k: _NoEdge(real(*a, **k)))
+    options = dataclasses.replace(SMALL, guide_iterations=None, guide_time_limit=60.0, time_limit=3.0)
+    scene = cached_scene("wall_traversal", 10)
+    cw.warm_up("cpu", options)
+    t0 = time.perf_counter()
+    result = cw.plan(scene, options, device="cpu")
+    took = time.perf_counter() - t0
+    assert took <= 3.0 * 1.1 + 2.5, took
+    assert not result.success and result.failure.startswith("time limit: 3 s passed during the arm guides")
+    assert result.counts["n_guides_found"] == 0

@@ -133,7 +133,9 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
 
 
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
-               lines: tuple[np.ndarray, np.ndarray] | None = None) -> GuideResult:
+               lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None) -> GuideResult:
+    """One search; it ends at its own limit (``guide_iterations``, else ``guide_time_limit``) or at ``deadline``
+    (``time.time()``: the plan call's ``PlanOptions.time_limit``), whichever comes first."""
     import time
 
     robot = scene.robot
@@ -161,7 +163,12 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
                              resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
     t0 = time.perf_counter()
-    found = search.solve(options.guide_iterations, float(options.guide_time_limit))
+    if options.guide_iterations is not None:
+        found = search.solve(options.guide_iterations, stop=None if deadline is None else
+                             (lambda: time.time() > deadline))
+    else:
+        seconds = float(options.guide_time_limit)
+        found = search.solve(None, seconds if deadline is None else max(0.0, min(seconds, deadline - time.time())))
     solve_time = time.perf_counter() - t0
     if not found:
         return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time())
@@ -179,18 +186,20 @@ def _line_worker(args):
     return retreat_line(*args)
 
 
-def plan_guides(scenes: list[Scene], options: PlanOptions) -> list[list[GuideResult]]:
+def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | None = None
+                ) -> list[list[GuideResult]]:
     """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes.
 
     The straight retreats from each scene's start and goal (margin-independent IK) are solved first, once per end,
-    in the same workers; each search then cuts them to its own margin.
+    in the same workers; each search then cuts them to its own margin. ``deadline`` (``time.time()``, which every
+    process shares) ends every search that is still running.
     """
     margins = guide_margins(options)
     ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
     nproc = workers.worker_count(len(scenes) * options.n_guides, options.guide_processes)
     lines = workers.run(nproc, _line_worker, ends)
     jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
-             float(margins[g]), (lines[2 * i], lines[2 * i + 1]))
+             float(margins[g]), (lines[2 * i], lines[2 * i + 1]), deadline)
             for i, s in enumerate(scenes) for g in range(options.n_guides)]
     results = workers.run(nproc, _worker, jobs)
     out, k = [], 0

@@ -245,7 +245,7 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, rngs, layers, sc
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
                         robot: Robot, checker: Checker, options: PlanOptions, rngs,
-                        deadline: float | None = None) -> list[np.ndarray | None]:
+                        deadline: float | None = None, stats: dict | None = None) -> list[np.ndarray | None]:
     """Configurations (L, n) per guide (the guide's arm plus the found offsets, and the hands), or None where
     the trees did not meet.
 
@@ -255,6 +255,8 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         h_start, h_goal: (G, n_hand) hands at the first and last layer.
         rngs: one random generator per guide, so that a guide's search does not depend on the rest of the batch.
         deadline: a ``time.perf_counter()`` value after which no further growth round starts.
+        stats: if given, filled with ``pool_full`` (G,) bool: the guides whose trees did not meet and that filled a
+            layer's node pool (MAX_NODES_PER_LAYER), which stops that layer's growth, so that a failure says so.
     """
     import time
 
@@ -274,6 +276,10 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         _connect(fw, bw, active, found, rngs, layers, scene_of, step, checker)
         if not active.any() or (deadline is not None and time.perf_counter() > deadline):
             break
+    if stats is not None:
+        stats["pool_full"] = np.array([found[g] is None and any(
+            len(t.nodes[g][layer]) >= MAX_NODES_PER_LAYER for t in (fw, bw) for layer in range(n_layers))
+            for g in range(g_count)], bool)
     return [None if f is None else np.concatenate([layers[g] + f[:, :na], f[:, na:]], axis=1)
             for g, f in enumerate(found)]
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from camp_warp.camp.arm_relaxation import relax_and_assemble
 from camp_warp.camp.guides import plan_guides
-from camp_warp.camp.hand_rrt import layered_hand_search
+from camp_warp.camp.hand_rrt import MAX_NODES_PER_LAYER, layered_hand_search
 from camp_warp.camp.layering import layer_paths
 from camp_warp.camp.ranking import quality, rank
 from camp_warp.camp.shortcut import shortcut_hands
@@ -109,7 +109,8 @@ def _arm_guides(run: _Run) -> list:
     run.stage("guides")
     t0 = time.perf_counter()
     LOG.info("arm guides: %d RRT-Connect searches for %d scene(s) ...", options.n_guides * len(scenes), len(scenes))
-    guides = plan_guides(scenes, options)
+    # The call's time limit as wall-clock time, which the worker processes share.
+    guides = plan_guides(scenes, options, time.time() + (run.deadline - time.perf_counter()))
     run.timed("guides", t0)
     run.times["guides_simplify"] = simplification_wall([g for gs in guides for g in gs])   # not in P.T.
     LOG.info("arm guides: %d found in %.1f s", sum(g.path is not None for gs in guides for g in gs),
@@ -177,14 +178,16 @@ def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: Checke
     if not len(layers):
         run.times["hand_search"] = run.times["arm_relaxation"] = 0.0
         return None
+    stats: dict = {}
     hands = layered_hand_search(layers, guides.scene_of, np.stack(guides.h0), np.stack(guides.h1), robot, checker,
-                                options, guides.rngs, run.deadline)
+                                options, guides.rngs, run.deadline, stats)
     run.timed("hand_search", t0)
     LOG.info("layered hand search: %d of %d guides connected in %.1f s", sum(h is not None for h in hands),
              len(hands), run.times["hand_search"])
     run.stage("arm_relaxation")
     t0 = time.perf_counter()
     assembled = relax_and_assemble(layers, hands, guides.scene_of, robot, checker, options, guides.rngs)
+    assembled.stats.update(stats)
     run.timed("arm_relaxation", t0)
     LOG.info("midpoint checks and arm relaxation: %d windows blocked, %d repaired, %d complete candidates "
              "(%.1f s)", assembled.blocked.sum(), assembled.repaired.sum(),
@@ -206,6 +209,10 @@ def _candidates(run: _Run, assembled, scene_of: np.ndarray) -> tuple[list[np.nda
         run.counts[si]["n_valid_initial"] = len(complete)
         if not complete and run.failures[si] is None:
             run.failures[si] = "initialisation: no guide gave a complete collision-free arm-hand candidate"
+            full = int(assembled.stats["pool_full"][mine].sum()) if len(mine) and assembled is not None else 0
+            if full:
+                run.failures[si] += (f" ({full} of {len(mine)} guides' hand searches filled a layer's pool of "
+                                     f"{MAX_NODES_PER_LAYER} nodes before their trees met)")
         for g in complete[: run.options.max_candidates]:
             cand.append(nodes[g])
             cand_scene.append(si)
@@ -239,7 +246,7 @@ def _optimise(run: _Run, cand: list[np.ndarray], cand_scene: np.ndarray, ra, obs
     t0 = time.perf_counter()
     if options.optimization == "coarse_to_fine":
         opt = optimizer(np.arange(len(cand)), w0, coarse)
-        opt.run(options.coarse_iterations)
+        opt.run(options.coarse_iterations, run.deadline)
         w_coarse, q_coarse = opt.weights(), opt.decoded()
     else:
         w_coarse, q_coarse = w0, traj0
@@ -257,9 +264,11 @@ def _optimise(run: _Run, cand: list[np.ndarray], cand_scene: np.ndarray, ra, obs
     run.stage("fine")
     t0 = time.perf_counter()
     opt = optimizer(keep, w_coarse[keep], fine)
-    opt.run(options.fine_iterations)
+    opt.run(options.fine_iterations, run.deadline)
     q_fine = opt.decoded()
     run.timed("fine", t0)
+    if (late := run.out_of_time("the fine optimisation")) is not None:
+        return None, None, late
     LOG.info("fine optimisation of %d candidates: %.1f s", len(keep), run.times["fine"])
     return keep, q_fine, None
 
