@@ -35,7 +35,8 @@ fi
 mkdir -p "$results"
 status=0
 if [[ $what == tests || $what == all ]]; then
-  python3 -m pytest -q -rs tests/test_kernels.py tests/test_validation.py tests/test_optimize.py -k "cuda or warp" \
+  python3 -m pytest -q -rs tests/test_kernels.py tests/test_validation.py tests/test_optimize.py tests/test_checkers.py \
+    -k "cuda or warp" \
     || status=1
 fi
 if [[ $what == bench || $what == all ]]; then
