@@ -215,13 +215,28 @@ def _refine(vm: _ValidationModel, qpos: np.ndarray, world: np.ndarray, geom: np.
     return dist
 
 
-def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
+class CutShort(CampError):
+    """The exact check stopped at its deadline before it had checked everything: no verdict, never a success."""
+
+
+CLOCK_EVERY = 2048   # configurations between two readings of the clock on the CPU (a MuJoCo-Warp chunk on CUDA)
+
+
+def _past(deadline: float | None) -> bool:
+    import time
+
+    return deadline is not None and time.perf_counter() > deadline
+
+
+def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray, deadline: float | None = None):
     """Every contact within the margin, over configurations: (world (K,), geom pairs (K, 2), distance (K,))."""
     m = vm.model
     d = mujoco.MjData(m)
     full = d.warning[mujoco.mjtWarning.mjWARN_CONTACTFULL]
     worlds, geoms, dists = [], [], []
     for i in range(len(qpos)):
+        if i % CLOCK_EVERY == 0 and _past(deadline):
+            raise CutShort(f"the exact check stopped at its deadline after {i} of {len(qpos)} configurations")
         d.qpos[:] = qpos[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_collision(m, d)
@@ -238,7 +253,8 @@ def _contacts_cpu(vm: _ValidationModel, qpos: np.ndarray):
     return np.concatenate(worlds), np.concatenate(geoms), np.concatenate(dists)
 
 
-def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: int = 32768):
+def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: int = 32768,
+                   deadline: float | None = None):
     """The same contacts as ``_contacts_cpu``, with every configuration a world of one MuJoCo-Warp batch."""
     import mujoco_warp as mjw
     import warp as wp
@@ -251,6 +267,9 @@ def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: i
         mw = vm.device_models[device]
         per_world = 8
         for start in range(0, len(qpos), chunk):
+            if _past(deadline):
+                raise CutShort(f"the exact check stopped at its deadline after {start} of {len(qpos)} "
+                               f"configurations")
             q = qpos[start: start + chunk]
             nw = len(q)
             while True:
@@ -272,16 +291,16 @@ def _contacts_warp(vm: _ValidationModel, qpos: np.ndarray, device: str, chunk: i
 
 
 def _per_configuration(vm: _ValidationModel, qpos: np.ndarray, device: str, margin: float,
-                       backend: str | None = None):
+                       backend: str | None = None, deadline: float | None = None):
     """Per configuration: min env distance, min self distance and the geom pair of each (-1 where none).
 
     ``backend`` defaults to plain MuJoCo on the CPU and MuJoCo-Warp on CUDA; "mujoco_warp" on ``"cpu"`` runs
     MuJoCo-Warp on Warp's CPU device (how the tests check that path without a GPU).
     """
     if (backend or ("mujoco" if device == "cpu" else "mujoco_warp")) == "mujoco":
-        world, geom, dist = _contacts_cpu(vm, qpos)
+        world, geom, dist = _contacts_cpu(vm, qpos, deadline)
     else:
-        world, geom, dist = _contacts_warp(vm, qpos, device)
+        world, geom, dist = _contacts_warp(vm, qpos, device, deadline=deadline)
     dist = _refine(vm, qpos, world, geom, dist, margin)
     n = len(qpos)
     env, own = np.full(n, np.inf), np.full(n, np.inf)
@@ -311,7 +330,7 @@ def measure(scene: Scene, q, options: ValidationOptions | None = None, device: s
 
 
 def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: ValidationOptions | None = None,
-                   device: str | None = None) -> list[ValidationReport]:
+                   device: str | None = None, deadline: float | None = None) -> list[ValidationReport]:
     """Validates many (scene, trajectory) pairs; on CUDA all configurations of a scene go in one batch.
 
     Args:
@@ -320,6 +339,8 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
             are checked against the velocity limits unless ``options.duration`` retimes it).
         options: densification, clearance, margin, duration and goal tolerance.
         device: ``None`` (CUDA if available), ``"cpu"`` (plain MuJoCo) or a CUDA device (MuJoCo-Warp).
+        deadline: a ``time.perf_counter()`` value: the check raises ``CutShort`` (no reports) once it has passed,
+            reading the clock every CLOCK_EVERY configurations on the CPU and every chunk on CUDA.
     """
     options = checks.settings("options", options, ValidationOptions)
     device = resolve_device(device)
@@ -347,7 +368,7 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
         scene = prepared[idx[0]][0]
         vm = validation_model(scene, options.margin)
         qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][3]) for i in idx])
-        out = _per_configuration(vm, qpos, device, options.margin)
+        out = _per_configuration(vm, qpos, device, options.margin, deadline=deadline)
         bounds = np.cumsum([0] + [len(prepared[i][3]) for i in idx])
         for k, i in enumerate(idx):
             measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)

@@ -116,3 +116,16 @@ def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
     assert took <= 3.0 * 1.1 + 2.5, took
     assert not result.success and result.failure.startswith("time limit: 3 s passed during the arm guides")
     assert result.counts["n_guides_found"] == 0
+
+
+def test_a_check_cut_short_by_the_time_limit_is_never_a_success(monkeypatch):
+    from camp_warp.validation import CutShort
+
+    def cut(*args, **kwargs):
+        raise CutShort("the exact check stopped at its deadline after 0 of 10 configurations")
+
+    monkeypatch.setattr("camp_warp.camp.pipeline.validate_batch", cut)
+    result = cw.plan(cached_scene("wall_traversal", 10), SMALL, device="cpu")
+    assert not result.success and result.trajectory is None
+    assert result.failure == "time limit: the exact check was cut short"
+    assert "validation" in result.stage_times

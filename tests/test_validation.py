@@ -421,3 +421,22 @@ def test_refinement_picks_exactly_the_pairs_without_a_closed_form_collider():
     np.testing.assert_array_equal(_needs_refinement(model, pairs), want)
     # Ordered pairs: cylinder with cylinder, capsule and box, box with box, mesh with all but the plane.
     assert sum(want) == 15
+
+
+def test_a_deadline_cuts_the_check_short_and_never_gives_a_verdict():
+    """Past its deadline the check raises CutShort instead of reports (plain MuJoCo, and MuJoCo-Warp on Warp's CPU
+    device); with one far ahead it gives the reports it gives without one."""
+    import time
+
+    from camp_warp.validation import CutShort, _per_configuration, validation_model
+
+    sc = cached_scene("wall_traversal", 0)
+    traj = np.linspace(sc.q_start, sc.q_goal, 6)
+    with pytest.raises(CutShort, match=r"stopped at its deadline after 0 of \d+ configurations"):
+        cw.validate_batch([(sc, traj)], device="cpu", deadline=time.perf_counter() - 1.0)
+    far = cw.validate_batch([(sc, traj)], device="cpu", deadline=time.perf_counter() + 3600)[0]
+    assert far == cw.validate(sc, traj, device="cpu")
+    vm = validation_model(sc, 0.02)
+    qpos = np.tile(sc.robot.model.qpos0, (3, 1))
+    with pytest.raises(CutShort):
+        _per_configuration(vm, qpos, "cpu", 0.02, backend="mujoco_warp", deadline=time.perf_counter() - 1.0)

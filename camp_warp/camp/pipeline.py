@@ -29,7 +29,7 @@ from camp_warp.inputs import check_inputs, scene_key
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
 from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
-from camp_warp.validation import validate_batch
+from camp_warp.validation import CutShort, validate_batch
 from camp_warp.vmp import encode, make_basis, resample
 from camp_warp.workers import simplification_wall
 
@@ -301,7 +301,11 @@ def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.nd
     t0 = time.perf_counter()
     vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
     items = [(scenes[cand_scene[k]], pinned(scenes[cand_scene[k]], q_fine[i])) for i, k in enumerate(keep)]
-    reports = validate_batch(items, vopts, device=device)
+    try:
+        reports = validate_batch(items, vopts, device=device, deadline=run.deadline)
+    except CutShort:   # a check cut short is no verdict: every scene fails on the time limit
+        run.timed("validation", t0)
+        return run.out_of_time("the exact check") or run.failed("time limit: the exact check was cut short")
     run.timed("validation", t0)
     fine_quality = quality(q_fine)
     launches = dict(LAUNCHES.counts)
