@@ -252,10 +252,10 @@ class PlanOptions:
     duration: float = 10.0             # [s] trajectory duration, for the velocity limits
     clearance: float = 0.0             # [m] required clearance in the exact check
     time_limit: float = 300.0          # [s] for the whole plan_batch call (all its scenes): every arm-guide
-    #                                    search ends at it, the hand search (between rounds), the optimiser (every
-    #                                    25 iterations) and the exact check (every 2048 configurations) stop, and it
-    #                                    is checked between stages; once it has passed, every scene of the call
-    #                                    fails with a "time limit" failure
+    #                                    search ends at it, the hand search and the arm relaxation (between
+    #                                    rounds), the optimiser (every 25 iterations) and the exact check (every
+    #                                    2048 configurations) stop, and it is checked between stages; once it has
+    #                                    passed, every scene of the call fails with a "time limit" failure
     seed: int = 0
 
     def __post_init__(self):

@@ -45,3 +45,18 @@ def test_arm_relaxation_repairs_a_window_the_hand_cannot(robot):
     np.testing.assert_allclose(nodes[-1], sc.q_goal)
     rep = cw.validate(sc, nodes, device="cpu")
     assert rep.env_collision_free
+
+
+def test_no_relaxation_round_starts_after_the_deadline(robot):
+    """The window the arm relaxation repairs stays blocked, its guide incomplete, when the deadline has passed."""
+    import time
+
+    sc, layers, hands = _blocked_swing(robot)
+    check = batch_checker(robot, sc)
+    opts = dataclasses.replace(SMALL, n_layers=layers.shape[1], relaxation_samples=512)
+    late = relax_and_assemble(layers, hands, np.zeros(1, int), robot, check, opts, [np.random.default_rng(0)],
+                              deadline=time.perf_counter() - 1.0)
+    assert late.blocked[0] == 1 and late.repaired[0] == 0 and late.nodes[0] is None
+    ahead = relax_and_assemble(layers, hands, np.zeros(1, int), robot, check, opts, [np.random.default_rng(0)],
+                               deadline=time.perf_counter() + 3600)
+    assert ahead.repaired[0] == 1 and ahead.nodes[0] is not None

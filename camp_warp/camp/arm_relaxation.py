@@ -7,6 +7,7 @@ configurations and four connecting midpoints are free. The first and last layers
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -42,13 +43,15 @@ def _node_checks(paths: list[np.ndarray], scene_of, live, checker) -> list[np.nd
 
 
 def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene_of: np.ndarray, robot: Robot,
-                       checker: Checker, options: PlanOptions, rngs) -> HandSearchResult:
+                       checker: Checker, options: PlanOptions, rngs, deadline: float | None = None
+                       ) -> HandSearchResult:
     """Midpoint checks and local arm relaxation; candidate paths as 2L-1 nodes (layers and midpoints).
 
     Window w joins layers w and w+1 through their midpoint. It is blocked when the midpoint collides, or when
     the straight joint-space segment between the midpoint and either layer does (checked at its middle: the
     candidate is later interpolated through these points). Consecutive blocked windows share layers, so each
-    run of them is replanned as one local window (``_relax``) and spliced back whole.
+    run of them is replanned as one local window (``_relax``) and spliced back whole. No relaxation round starts
+    after ``deadline`` (a ``time.perf_counter()`` value): the runs not repaired by then leave their guide incomplete.
     """
     g_count, n_layers, _ = layers.shape
     paths: list[np.ndarray | None] = []
@@ -87,7 +90,7 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
             ref[0::2] = layers[g]
             ref[1::2] = 0.5 * (layers[g][:-1] + layers[g][1:])
             refs[g] = ref
-        fixes = _relax(paths, refs, runs, scene_of, robot, checker, options, rngs)
+        fixes = _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline)
         done = {}
         for (g, b0, b1), fix in zip(runs, fixes):
             done.setdefault(g, []).append(fix)
@@ -105,7 +108,7 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
     return HandSearchResult(paths, np.array([h is not None for h in hands]), repaired, blocked)
 
 
-def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
+def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=None):
     """Replans each run of blocked windows: (w0, w1, new nodes 2*w0 .. 2*w1+2) for the windows w0..w1 it
     replanned (the run, widened in later rounds), or None where no repair was found.
 
@@ -134,7 +137,7 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs):
     out: list = [None] * len(runs)
     for _round in range(RELAX_ROUNDS):
         todo = [r for r in range(len(runs)) if out[r] is None]
-        if not todo:
+        if not todo or (deadline is not None and time.perf_counter() > deadline):   # no round starts past it
             break
         # Each fresh search widens the run by a window on each side: a hand change squeezed into the blocked
         # window (fingers flattening at a slot's mouth) gets room to spread over its neighbours.

@@ -186,7 +186,8 @@ def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: Checke
              len(hands), run.times["hand_search"])
     run.stage("arm_relaxation")
     t0 = time.perf_counter()
-    assembled = relax_and_assemble(layers, hands, guides.scene_of, robot, checker, options, guides.rngs)
+    assembled = relax_and_assemble(layers, hands, guides.scene_of, robot, checker, options, guides.rngs,
+                                   run.deadline)
     assembled.stats.update(stats)
     run.timed("arm_relaxation", t0)
     LOG.info("midpoint checks and arm relaxation: %d windows blocked, %d repaired, %d complete candidates "
