@@ -55,3 +55,24 @@ def test_a_full_node_pool_is_reported_not_silent(robot):
                               [np.random.default_rng(k) for k in range(2)], stats=stats)
     assert out[0] is None and out[1] is not None
     np.testing.assert_array_equal(stats["pool_full"], [True, False])
+
+
+def test_no_growth_round_starts_after_the_deadline(robot, monkeypatch):
+    """Trees that cannot meet grow for every round they are given, and for one once the deadline has passed."""
+    import time
+
+    import camp_warp.camp.hand_rrt as hand_rrt
+
+    calls = []
+    real = hand_rrt._sweep
+    monkeypatch.setattr(hand_rrt, "_sweep", lambda *a: calls.append(1) or real(*a))
+    start = np.r_[HOME_ARM, POSTURES["relaxed"]]
+    goal = np.r_[HOME_ARM, POSTURES["flat"]]
+    check = batch_checker(robot, constructed_scene(robot, [], start, goal))
+    layers = np.tile(HOME_ARM, (1, 4, 1))
+    opts = dataclasses.replace(SMALL, n_layers=4, hand_rounds=6, hand_step=1e-3)
+    for deadline, sweeps in ((time.perf_counter() + 3600, 12), (time.perf_counter() - 1.0, 2)):
+        calls.clear()
+        out = layered_hand_search(layers, np.zeros(1, int), start[None, 6:], goal[None, 6:], robot, check, opts,
+                                  [np.random.default_rng(0)], deadline)
+        assert out[0] is None and len(calls) == sweeps
