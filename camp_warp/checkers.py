@@ -1,6 +1,6 @@
-"""Collision checks on the capsule model, for every search: ``Checker`` (one interface, a CPU probe backend for
-OMPL's one-at-a-time checks and a batch backend for the hand search), ``violation`` (the largest constraint
-violation per candidate, for the ranking after the coarse stage), and the hand search's nearest-node queries.
+"""Collision checks on the capsule model, for every search and the ranking: ``Checker`` (one interface, a CPU probe
+backend for OMPL's one-at-a-time checks and a batch backend for the hand search and the ranking's violations), and
+the hand search's nearest-node queries.
 """
 
 from __future__ import annotations
@@ -195,6 +195,18 @@ class Checker:
             return False
         return bool(self.free(pts[~coarse], index[~coarse]).all())
 
+    def violation(self, q: np.ndarray, scene_of: np.ndarray) -> np.ndarray:
+        """Largest constraint violation (C,) of candidates q (C, T, n) of scenes ``scene_of`` (C,): the deepest
+        penetration of any waypoint [m] plus the largest joint-limit excess [rad] (the ranking after the coarse
+        stage); every waypoint of every candidate in one batch."""
+        c, t, n = q.shape
+        env, own = self.distances(q.reshape(-1, n), np.repeat(scene_of, t))
+        worst = np.maximum(-env.reshape(c, t).min(axis=1), 0.0)
+        if self.robot.npair:
+            worst = np.maximum(worst, np.maximum(-own.reshape(c, t).min(axis=1), 0.0))
+        r = self.robot
+        return worst + np.maximum(q - r.upper, 0).max(axis=(1, 2)) + np.maximum(r.lower - q, 0).max(axis=(1, 2))
+
     # -- the hand search's push out of collision
     def repel(self, q: np.ndarray, scene_index: np.ndarray, joints: np.ndarray, iterations: int = 4,
               margin: float = 0.008, max_step: float = 0.08) -> np.ndarray:
@@ -231,27 +243,6 @@ class Checker:
         # which compares with the exact limits, would reject the sample).
         return np.clip(qd.numpy().astype(float), r.lower, r.upper)
 
-
-
-def violation(robot, ra, obs, scene_of, q) -> np.ndarray:
-    """Largest constraint violation per candidate on the capsule model (penetration [m] plus joint-limit excess
-    [rad]); one launch per kernel for all candidates of all scenes."""
-    import warp as wp
-
-    from camp_warp.collision import forward_kinematics_device, self_distance_device, world_distance_device
-
-    c, t, n = q.shape
-    dev = ra.device
-    qd = wp.array(np.ascontiguousarray(q.reshape(-1, n), np.float32), dtype=float, device=dev)
-    item = wp.array(np.repeat(scene_of.astype(np.int32), t), dtype=int, device=dev)
-    kin = forward_kinematics_device(ra, qd, robot.ncapsule)
-    d, _, _ = world_distance_device(ra, obs, item, kin, robot.ncapsule, False)
-    ds, _ = self_distance_device(ra, kin, robot.npair, False)
-    worst = np.maximum(-d.numpy().reshape(c, -1).min(axis=1), 0.0)
-    if robot.npair:
-        worst = np.maximum(worst, np.maximum(-ds.numpy().reshape(c, -1).min(axis=1), 0.0))
-    lim = np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
-    return worst + lim
 
 
 # The hand search's nearest-node queries, on the checker's device (pure geometry of hand configurations).

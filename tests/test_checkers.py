@@ -158,3 +158,19 @@ def test_the_two_backends_give_equal_verdicts_and_distances():
             mine = np.flatnonzero(np.ones(robot.ncapsule, bool) if capsules is None else capsules)
             np.testing.assert_array_equal(batch.clearance(x, scene), d[:, mine].min(axis=1))
             np.testing.assert_array_equal(probe.clearance(x, scene, arm_mask), d[:, arm_mask].min(axis=1))
+
+
+def test_violation_is_the_deepest_penetration_plus_the_limit_excess():
+    sc = cached_scene("multi_sphere_avoidance", 2)
+    robot = sc.robot
+    rng = np.random.default_rng(13)
+    q = np.clip(sc.q_start + rng.normal(0, 0.3, (6, 15, robot.n)), robot.lower - 0.02, robot.upper + 0.02)
+    check = Checker(robot, put_obstacles([sc.obstacles], "cpu"), NODE_MARGIN, backend="batch")
+    got = check.violation(q, np.zeros(6, int))
+    flat = q.reshape(-1, robot.n)
+    d = world_distance(sc, flat, device="cpu").astype(np.float64).reshape(6, -1)
+    ds = cw.self_distance(robot, flat, device="cpu").astype(np.float64).reshape(6, -1)
+    ref = np.maximum(np.maximum(-d.min(axis=1), -ds.min(axis=1)), 0.0)
+    ref += np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
+    assert (ref > 0).sum() >= 3                            # candidates that penetrate or leave their limits
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)

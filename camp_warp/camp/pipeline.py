@@ -23,7 +23,7 @@ from camp_warp.camp.hand_rrt import MAX_NODES_PER_LAYER, layered_hand_search
 from camp_warp.camp.layering import layer_paths
 from camp_warp.camp.ranking import quality, rank
 from camp_warp.camp.shortcut import shortcut_hands
-from camp_warp.checkers import NODE_MARGIN, Checker, violation
+from camp_warp.checkers import NODE_MARGIN, Checker
 from camp_warp.device import LAUNCHES
 from camp_warp.inputs import check_inputs, scene_key
 from camp_warp.io import put_obstacles, put_robot
@@ -220,7 +220,7 @@ def _candidates(run: _Run, assembled, scene_of: np.ndarray) -> tuple[list[np.nda
     return cand, np.array(cand_scene, int)
 
 
-def _optimise(run: _Run, cand: list[np.ndarray], cand_scene: np.ndarray, ra, obs):
+def _optimise(run: _Run, cand: list[np.ndarray], cand_scene: np.ndarray, ra, obs, checker: Checker):
     """Stages 5-7: VMP encoding, the coarse optimisation of every candidate, the ranking and the fine optimisation
     of the best N_f per scene. Returns the kept candidates' indices and their decoded waypoints, or failures once
     the time limit has passed."""
@@ -257,7 +257,7 @@ def _optimise(run: _Run, cand: list[np.ndarray], cand_scene: np.ndarray, ra, obs
     LOG.info("coarse optimisation of %d candidates: %.1f s", len(cand), run.times["coarse"])
     run.stage("ranking")
     finite = np.isfinite(w_coarse).all(axis=(1, 2)) & np.isfinite(q_coarse).all(axis=(1, 2))
-    keep = rank(cand_scene, len(run.scenes), finite, violation(robot, ra, obs, cand_scene, np.nan_to_num(q_coarse)),
+    keep = rank(cand_scene, len(run.scenes), finite, checker.violation(np.nan_to_num(q_coarse), cand_scene),
                 quality(np.nan_to_num(q_coarse)), options.fine_candidates)
     for si in range(len(run.scenes)):
         run.counts[si]["n_candidates"] = int(np.sum(cand_scene == si))
@@ -352,7 +352,7 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
         t0 = time.perf_counter()
         cand = shortcut_hands(cand, cand_scene, checker, robot.n_arm)
         run.timed("shortcut", t0)
-    keep, q_fine, late = _optimise(run, cand, cand_scene, ra, obs)
+    keep, q_fine, late = _optimise(run, cand, cand_scene, ra, obs, checker)
     if late is not None:
         return late
     # The paper's P.T.: the solver's wall time, every stage up to the exact check (path simplification, validation

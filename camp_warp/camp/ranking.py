@@ -21,7 +21,7 @@ def rank(cand_scene: np.ndarray, n_scenes: int, finite: np.ndarray, violation: n
     Args:
         cand_scene: (C,) scene index of each candidate.
         finite: (C,) whether its weights and decoded waypoints are finite (the others are dropped).
-        violation: (C,) its largest constraint violation (``checkers.violation``).
+        violation: (C,) its largest constraint violation (``Checker.violation``).
         qual: (C,) its quality (``quality``), lower is better.
     """
     keep = []
