@@ -8,7 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # Source folder -> import name, as pyproject.toml maps them.
@@ -130,8 +129,6 @@ def test_a_normal_install_holds_and_imports_every_module(tmp_path):
     target = tmp_path / "site"
     build = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "--quiet",
                             "--target", str(target), str(ROOT)], capture_output=True, text=True, timeout=600)
-    if build.returncode != 0 and "setuptools" in build.stderr and "No module named" in build.stderr:
-        pytest.skip("setuptools is not installed for a build without isolation")
     assert build.returncode == 0, build.stderr[-3000:]
     names = sorted(modules())
     code = ("import importlib, sys\n"
