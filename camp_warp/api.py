@@ -38,7 +38,7 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     checks.flag("baselines", baselines)
     t0 = time.perf_counter()
     wp.force_load(device=sorted({resolve_device(device), "cpu"}))
-    workers.start(workers.worker_count(n * options.n_guides, options.guide_processes))
+    workers.start(workers.worker_count(n * options.n_guides, options.guide_processes), slots=n * options.n_guides)
     return time.perf_counter() - t0
 
 

@@ -93,6 +93,9 @@ def plan_needs(robot: Robot, options: PlanOptions, n_scenes: int, method: str, s
                  f"{n_scenes} scenes x n_guides={options.n_guides} guides, each with two trees of n_layers="
                  f"{options.n_layers} x {NODES_PER_LAYER} nodes and hand_samples={options.hand_samples} samples "
                  f"a sweep ({_size(per_sample)} a sample)"),
+            Need("arm relaxation", searches * options.relaxation_samples * per_sample,
+                 f"{n_scenes} scenes x n_guides={options.n_guides} guides, each window's relaxation_samples="
+                 f"{options.relaxation_samples} samples in one stage ({_size(per_sample)} a sample)"),
             Need("optimisation", n_scenes * options.max_candidates * options.n_waypoints
                  * (per_config + F32 * (3 * n + 14 * nslot)),
                  f"{n_scenes} scenes x max_candidates={options.max_candidates} x n_waypoints={options.n_waypoints} "
@@ -105,16 +108,18 @@ def plan_needs(robot: Robot, options: PlanOptions, n_scenes: int, method: str, s
     return needs
 
 
-def check_plan(scenes: list[Scene], options: PlanOptions, method: str, device: str) -> None:
-    """Refuses a plan whose largest stage cannot fit in ``device``'s memory, before any work starts."""
+def check_plan(scenes: list[Scene], options: PlanOptions, method: str, device: str, share: int = 1) -> None:
+    """Refuses a plan whose largest stage cannot fit in ``device``'s memory, before any work starts; ``share``:
+    the plans that run on the device at once (shards of one call), which share its memory."""
     if not scenes:   # the planner's own checks name an empty batch
         return
     needs = plan_needs(scenes[0].robot, options, len(scenes), method, scenes[0])
     worst = max(needs, key=lambda nd: nd.bytes)
-    have = available_memory(device)
+    have = available_memory(device) // share
     if worst.bytes > have:
-        raise BudgetError(f"this plan cannot fit on {device}: its {worst.stage} would hold {_size(worst.bytes)} "
-                          f"({worst.how}), and {device} has {_size(have)} available. Lower the options named, or plan "
+        where = f"{device} (shared by {share} shards)" if share > 1 else device
+        raise BudgetError(f"this plan cannot fit on {where}: its {worst.stage} would hold {_size(worst.bytes)} "
+                          f"({worst.how}), and {where} has {_size(have)} available. Lower the options named, or plan "
                           f"fewer scenes per call")
 
 

@@ -89,13 +89,13 @@ def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str,
         return None, f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=4)}"
 
 
-def _child(conn, *job) -> None:
+def _child(conn, parent: int, *job) -> None:
     """A device's worker process: says it has started (its arguments unpickled), then sends its shard's outcome;
     it ends with its parent, whatever ended that, and leaves an interrupt to its parent, which stops it."""
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    workers.watch_parent(os.getppid())
+    workers.watch_parent(parent)
     conn.send(("started", None))
     conn.send(("done", _worker(*job)))
     conn.close()
@@ -120,8 +120,9 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     check_inputs(scenes, options)
     names = resolve_devices(devices)
     parts = shards(len(scenes), len(names))
-    for part, name in zip(parts, names):
-        budget.check_plan([scenes[i] for i in part], options, method, resolve_device(name))
+    resolved = [resolve_device(name) for name in names[: len(parts)]]
+    for part, name in zip(parts, resolved):   # the shards on one device share its memory
+        budget.check_plan([scenes[i] for i in part], options, method, name, share=resolved.count(name))
     if len(parts) == 1:
         return plan_on_device(scenes, options, method, resolve_device(names[0]), baseline)
     if options.guide_processes is None:   # the host's cores shared among the workers' OMPL searches
@@ -134,8 +135,8 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     try:
         for k, part in enumerate(parts):
             receive, send = ctx.Pipe(duplex=False)
-            proc = ctx.Process(target=_child, args=(send, names[k], [scenes[i] for i in part], options, method,
-                                                    baseline, settings), name=f"camp-warp {names[k]}")
+            proc = ctx.Process(target=_child, args=(send, os.getpid(), names[k], [scenes[i] for i in part], options,
+                                                    method, baseline, settings), name=f"camp-warp {names[k]}")
             proc.start()
             send.close()
             children.append((proc, receive))

@@ -12,7 +12,11 @@ Every worker:
 - holds two arrays shared with every other worker (``shared()``): one flag byte and one start time per search
   instance, with which the instances of one search stop each other (the baselines' first-wins rule).
 
-One pool at a time: a call that needs another size replaces the pool, so that no idle processes linger.
+One pool at a time: a call that needs another size replaces the pool, so that no idle processes linger. The
+pool serves one planning thread: two threads planning at once would share (and clear) its flags.
+
+The blank ``__main__`` is in place only while a worker is launched, for a few milliseconds in the thread that
+launches it; a thread of the caller's that reads ``sys.modules["__main__"]`` in that window sees the blank module.
 """
 
 from __future__ import annotations
@@ -188,12 +192,13 @@ def _ready(until: float) -> int:
     return os.getpid()
 
 
-def start(nproc: int) -> set[int]:
-    """Starts all ``nproc`` workers and loads their modules, so that no timed search pays for it; 1 or less:
-    nothing to start. Returns the pids of the workers that ran a warm-up job."""
+def start(nproc: int, slots: int = 0) -> set[int]:
+    """Starts all ``nproc`` workers (with room for ``slots`` search instances) and loads their modules, so that no
+    timed search pays for it; 1 or less: nothing to start. Returns the pids of the workers that ran a warm-up
+    job."""
     if nproc <= 1:
         return set()
-    executor = pool(nproc).executor
+    executor = pool(nproc, slots).executor
     pids, hold = set(), 1.0
     while len(pids) < nproc and hold <= 8.0:   # a worker slower to start than ``hold`` leaves its job to another
         try:

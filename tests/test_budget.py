@@ -54,11 +54,14 @@ def test_sizes_no_machine_holds_are_refused_at_once(monkeypatch, change, option)
     assert option in str(e.value) and "available" in str(e.value)
 
 
-def test_the_paper_settings_for_a_hundred_scenes_fit_in_a_few_gigabytes():
+def test_the_paper_settings_for_a_hundred_scenes_fit_an_80_gb_card_many_times_over():
+    from camp_warp.camp.hand_rrt import MAX_NODES_PER_LAYER
+
+    assert budget.NODES_PER_LAYER == MAX_NODES_PER_LAYER    # the estimate counts the pools the search fills
     scene = cached_scene("wall_traversal", 0)
     needs = budget.plan_needs(scene.robot, cw.PlanOptions(), 100, "camp", scene)
-    assert {n.stage for n in needs} == {"arm guides", "layering", "hand search", "optimisation"}
-    assert all(0 < n.bytes < 8e9 for n in needs), [(n.stage, n.bytes) for n in needs]
+    assert {n.stage for n in needs} == {"arm guides", "layering", "hand search", "arm relaxation", "optimisation"}
+    assert all(0 < n.bytes < 12e9 for n in needs), [(n.stage, n.bytes) for n in needs]
     # Each estimate grows with its options.
     more = budget.plan_needs(scene.robot, dataclasses.replace(cw.PlanOptions(), n_waypoints=400), 100, "camp", scene)
     assert more[-1].bytes == 2 * needs[-1].bytes
@@ -71,3 +74,13 @@ def test_a_robot_too_large_to_find_its_self_pairs_is_refused(monkeypatch):
     monkeypatch.setattr(budget, "available_memory", lambda device: 10**6)
     with pytest.raises(budget.BudgetError, match=r"24 collision capsules: .* capsule pairs on different links"):
         cw.load_robot()
+
+
+def test_shards_on_one_device_share_its_memory(monkeypatch):
+    """Two shards on the CPU run at once: each gets half of what the device has."""
+    scene = cached_scene("wall_traversal", 0)
+    need = max(budget.plan_needs(scene.robot, cw.PlanOptions(), 1, "camp", scene), key=lambda n: n.bytes).bytes
+    monkeypatch.setattr(budget, "available_memory", lambda device: int(1.5 * need))
+    budget.check_plan([scene], cw.PlanOptions(), "camp", "cpu")
+    with pytest.raises(budget.BudgetError, match=r"cannot fit on cpu \(shared by 2 shards\)"):
+        budget.check_plan([scene], cw.PlanOptions(), "camp", "cpu", share=2)

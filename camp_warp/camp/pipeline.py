@@ -308,6 +308,8 @@ def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.nd
         run.timed("validation", t0)
         return run.out_of_time("the exact check") or run.failed("time limit: the exact check was cut short")
     run.timed("validation", t0)
+    if (late := run.out_of_time("the exact check")) is not None:   # a check that ended late is no success either
+        return late
     fine_quality = quality(q_fine)
     launches = dict(LAUNCHES.counts)
     run.stage("other")
