@@ -10,7 +10,7 @@ import numpy as np
 import warp as wp
 
 from camp_warp.collision import DistanceProbe, forward_kinematics_device, self_distance_device, world_distance_device
-from camp_warp.device import launch
+from camp_warp.device import LAUNCHES, Replay, launch
 from camp_warp.io import ObstacleArrays, put_robot
 from camp_warp.kernels import search as ks
 from camp_warp.types import Robot
@@ -24,6 +24,87 @@ def arm_capsule_mask(robot) -> np.ndarray:
 
 NODE_MARGIN = 0.002   # [m] the hand search's nodes keep this clearance, for robustness against the exact check
 BACKENDS = ("probe", "batch")
+
+
+class _FreeTest:
+    """The fused free test (``kernels/search.free_kernel``) of one checker and input width: one launch per call
+    however many configurations, its arrays kept between calls (grown when a batch needs more rows) and its launch
+    recorded once and replayed over the first B rows."""
+
+    def __init__(self, checker: "Checker", width: int):
+        self.checker, self.width = checker, width
+        r, dev = checker.robot, checker.ra.device
+        self._lower = wp.array(r.lower, dtype=wp.float64, device=dev)
+        self._upper = wp.array(r.upper, dtype=wp.float64, device=dev)
+        held = np.zeros(1) if checker.hand is None else checker.hand   # a 1-entry array where nothing is held
+        self._held = wp.array(np.asarray(held, np.float64), dtype=wp.float64, device=dev)
+        self._checked = wp.array(checker.caps.astype(np.int32), dtype=int, device=dev)
+        chosen = r.self_pairs[checker.pairs] if len(checker.pairs) else np.zeros((1, 2), np.int32)
+        self._pairs = wp.array(np.ascontiguousarray(chosen, np.int32), dtype=wp.vec2i, device=dev)
+        self._any = wp.zeros(1, dtype=int, device=dev)
+        self._cmds = {}
+        self._allocate(64)
+
+    def _allocate(self, capacity: int) -> None:
+        c, dev = self.checker, self.checker.ra.device
+        ra, r = c.ra, c.robot
+        self.capacity, self._rows, self._cmds = capacity, None, {}
+        self._q = wp.zeros((capacity, self.width), dtype=wp.float64, device=dev)
+        self._item = wp.zeros(capacity, dtype=int, device=dev)
+        self._ok = wp.zeros(capacity, dtype=int, device=dev)
+        self._scratch = [wp.zeros((capacity, r.n), dtype=float, device=dev),
+                         wp.zeros((capacity, ra.nbody), dtype=wp.vec3, device=dev),
+                         wp.zeros((capacity, ra.nbody), dtype=wp.quat, device=dev),
+                         wp.zeros((capacity, r.n), dtype=wp.vec3, device=dev),
+                         wp.zeros((capacity, r.n), dtype=wp.vec3, device=dev),
+                         wp.zeros((capacity, r.ncapsule), dtype=wp.vec3, device=dev),
+                         wp.zeros((capacity, r.ncapsule), dtype=wp.vec3, device=dev)]
+        self._host = dev == "cpu"
+        if self._host:   # on the CPU, .numpy() views the arrays' own memory: writes reach the kernel, no copies
+            self._q_np, self._item_np, self._ok_np, self._any_np = (
+                self._q.numpy(), self._item.numpy(), self._ok.numpy(), self._any.numpy())
+
+    def _cmd(self, stop_at_first: int):
+        if stop_at_first not in self._cmds:
+            c = self.checker
+            ra, obs = c.ra, c.obs
+            self._cmds[stop_at_first] = Replay(launch(
+                ks.free_kernel, dim=self.capacity,
+                inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
+                        ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
+                        ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
+                        len(c.pairs), c.margin, self._item, obs.start, obs.type, obs.pos, obs.quat,
+                        obs.size, obs.plane_start, obs.planes, obs.radius, self._q, self._held, stop_at_first, *self._scratch],
+                outputs=[self._ok, self._any], device=ra.device, record=True))
+        return self._cmds[stop_at_first]
+
+    def __call__(self, q: np.ndarray, scene_index, stop_at_first: bool) -> np.ndarray | bool:
+        """(B,) bool verdicts of configurations q (B, width); with ``stop_at_first``, whether all are free."""
+        nb = len(q)
+        if nb > self.capacity:
+            self._allocate(max(nb, 2 * self.capacity))
+        if self._host:
+            self._q_np[:nb] = q
+            self._item_np[:nb] = 0 if scene_index is None else scene_index
+            self._any_np[0] = 0
+        else:
+            dev = self.checker.ra.device
+            wp.copy(self._q, wp.array(np.ascontiguousarray(q, np.float64), dtype=wp.float64, device=dev),
+                    count=nb * self.width)
+            item = np.zeros(nb, np.int32) if scene_index is None else np.ascontiguousarray(scene_index, np.int32)
+            wp.copy(self._item, wp.array(item, dtype=int, device=dev), count=nb)
+            self._any.zero_()
+        cmd = self._cmd(int(stop_at_first))
+        if nb != self._rows:
+            for other in self._cmds.values():
+                other.set_dim((nb,))
+            self._rows = nb
+        cmd()
+        LAUNCHES.add()
+        self.checker.launches += 1
+        if stop_at_first:
+            return bool((self._any_np if self._host else self._any.numpy())[0] == 0)
+        return (self._ok_np[:nb] if self._host else self._ok.numpy()[:nb]) != 0
 
 
 class Checker:
@@ -77,6 +158,7 @@ class Checker:
         self.launches = 0
         self.calls = 0
         self._probes: dict[float, DistanceProbe] = {}
+        self._free_tests: dict[int, _FreeTest] = {}
         if backend == "batch":
             dev = obs.device
             self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
@@ -142,29 +224,28 @@ class Checker:
         self.launches += 1
         return d.numpy(), ds.numpy()[:, self.pairs]
 
+    def _free_test(self, width: int) -> _FreeTest:
+        if width not in self._free_tests:
+            self._free_tests[width] = _FreeTest(self, width)
+        return self._free_tests[width]
+
     def free(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> np.ndarray:
-        """(B,) bool for configurations q (B, n) (arm configurations (B, n_arm) with a held hand)."""
+        """(B,) bool for configurations q (B, n) (arm configurations (B, n_arm) with a held hand): one launch of
+        the fused test, which stops each configuration's check at its first failure."""
         q = np.atleast_2d(q)
         if not len(q):
             return np.zeros(0, bool)
         self.calls += 1
-        within = self._within(q)
-        full = self._full(q)
-        if self.backend == "batch" and len(self.caps) == self.robot.ncapsule:
-            r, dev = self.robot, self.ra.device
-            qd, item = self._put(full, scene_index)
-            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-            d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False,
-                                            exact_below=self.exact_below)
-            ds, _ = self_distance_device(self.ra, kin, r.npair, False)
-            ok = wp.empty(len(q), dtype=int, device=dev)
-            launch(ks.clear_kernel, dim=len(q), inputs=[d, self.margin, ds, r.npair], outputs=[ok], device=dev)
-            self.launches += 5
-            return within & (ok.numpy() != 0)
-        d, ds = self._measure(full, scene_index, self.exact_below)
-        env_ok = d[:, self.caps].min(axis=1) > self.margin if len(self.caps) else np.ones(len(q), bool)
-        own_ok = ds.min(axis=1) > 0.0 if ds.shape[1] else np.ones(len(q), bool)
-        return within & env_ok & own_ok
+        return self._free_test(q.shape[1])(q, scene_index, False)
+
+    def all_free(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> bool:
+        """Whether every configuration of q is free (``free(q).all()``), checked in order and, on the CPU, ended
+        at the first that is not: a motion's check in one launch."""
+        q = np.atleast_2d(q)
+        if not len(q):
+            return True
+        self.calls += 1
+        return self._free_test(q.shape[1])(q, scene_index, True)
 
     def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Exact smallest obstacle distance (B,) of the checked capsules and smallest self-pair distance (B,) (inf
@@ -184,16 +265,13 @@ class Checker:
 
     def motion_free(self, a: np.ndarray, b: np.ndarray, scene: int = 0) -> bool:
         """Whether the straight motion from a (free) to b is free, densified by ``step``: every eighth point first,
-        then the rest."""
+        then the rest, in one launch that ends at the first point in collision."""
         n = max(1, int(np.ceil(np.abs(b - a) @ self.lever[: len(a)] / self.step)))
         s = np.arange(1, n + 1) / n
         pts = a + s[:, None] * (b - a)
         coarse = np.zeros(n, bool)
         coarse[n - 1:: -8] = True
-        index = np.full(n, scene)
-        if not self.free(pts[coarse], index[coarse]).all():
-            return False
-        return bool(self.free(pts[~coarse], index[~coarse]).all())
+        return self.all_free(np.concatenate([pts[coarse], pts[~coarse]]), np.full(n, scene))
 
     def violation(self, q: np.ndarray, scene_of: np.ndarray) -> np.ndarray:
         """Largest constraint violation (C,) of candidates q (C, T, n) of scenes ``scene_of`` (C,): the deepest

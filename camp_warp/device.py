@@ -61,3 +61,40 @@ def launch(kernel, record: bool = False, **kwargs):
     LAUNCHES.add()
     wp.launch(kernel, **kwargs)
     return None
+
+
+class Replay:
+    """A recorded launch (``wp.launch(..., record_cmd=True)``) replayed many times.
+
+    On Warp's CPU device a replay through ``wp.Launch.launch`` rebuilds the kernel's argument structure from its
+    parameters on every call, which costs more than a small kernel itself (measured: about 15 of a state check's
+    30 us). Here the structure is built once and the compiled function called with it directly; the launch's
+    bounds are read at each call, so ``set_dim`` still applies. Where this Warp keeps no such structure (another
+    version, a CUDA device), replays go through ``Launch.launch``.
+    """
+
+    def __init__(self, cmd):
+        self.cmd = cmd
+        self._forward = self._args = None
+        if not cmd.device.is_cpu or cmd.block_dim > 1 or cmd.adjoint:
+            return
+        try:
+            import ctypes
+
+            fields = [(arg.label, type(p)) for arg, p in zip(cmd.kernel.adj.args, cmd.params[1:], strict=True)]
+            args = type("ArgsStruct", (ctypes.Structure,), {"_fields_": fields})()
+            for (name, _), p in zip(fields, cmd.params[1:]):
+                setattr(args, name, p)
+            self._args, self._byref = args, ctypes.byref
+            self._forward = cmd.hooks.forward
+        except (AttributeError, KeyError, TypeError, ValueError):   # internals of another Warp: the public path
+            self._forward = self._args = None
+
+    def set_dim(self, dim) -> None:
+        self.cmd.set_dim(dim)
+
+    def __call__(self) -> None:
+        if self._forward is None:
+            self.cmd.launch()
+        else:
+            self._forward(self._byref(self.cmd.params[0]), self._byref(self._args))

@@ -114,6 +114,7 @@ class ObstacleArrays:
     size: wp.array    # (nobs,) vec3
     plane_start: wp.array  # (nobs + 1,) mesh obstacle o owns planes plane_start[o]:plane_start[o+1]
     planes: wp.array       # (nplane,) vec4 (n, d): n . x <= d inside, local frame
+    radius: wp.array       # (nobs,) every point of obstacle o lies within radius[o] of pos[o] (planes: 1e10)
 
 
 def check_scene(scene: Scene) -> None:
@@ -135,7 +136,7 @@ def check_scene(scene: Scene) -> None:
 def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | None = None) -> ObstacleArrays:
     """Packs the obstacles of several scenes into one set of arrays."""
     device = resolve_device(device)
-    start, types, pos, quat, size = [0], [], [], [], []
+    start, types, pos, quat, size, radius = [0], [], [], [], [], []
     plane_start, planes = [0], []
     for obstacles in obstacle_sets:
         for o in obstacles:
@@ -148,6 +149,7 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
             q = np.asarray(o.quat, float)
             quat.append(q / np.linalg.norm(q))
             size.append(o.size)
+            radius.append(bounding_radius(o))
         start.append(len(types))
     n = len(types)
     return ObstacleArrays(
@@ -160,7 +162,20 @@ def put_obstacles(obstacle_sets: Sequence[Sequence[Obstacle]], device: str | Non
         size=wp.array(np.array(size, np.float32).reshape(n, 3), dtype=wp.vec3, device=device),
         plane_start=wp.array(np.array(plane_start, np.int32), dtype=int, device=device),
         planes=wp.array(np.array(planes, np.float32).reshape(-1, 4), dtype=wp.vec4, device=device),
+        radius=wp.array(np.array(radius, np.float32).reshape(n), dtype=float, device=device),
     )
+
+
+def bounding_radius(o: Obstacle) -> float:
+    """[m] a radius about the obstacle's origin that holds all of it (1e10 for a plane), rounded up a little so that
+    the float32 copy bounds it too."""
+    s = np.abs(np.asarray(o.size, float))
+    if o.type == "plane":
+        return 1e10
+    r = {"box": lambda: np.linalg.norm(s), "sphere": lambda: s[0], "capsule": lambda: s[0] + s[1],
+         "cylinder": lambda: np.hypot(s[0], s[1]),
+         "mesh": lambda: np.linalg.norm(np.asarray(o.vertices, float), axis=1).max()}[o.type]()
+    return float(r) * (1 + 1e-5) + 1e-6
 
 
 def check_q(robot: Robot, q, name: str = "q") -> np.ndarray:

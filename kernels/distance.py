@@ -321,6 +321,45 @@ def segment_obstacle(
 
 
 @wp.func
+def capsule_clear(
+    a: wp.vec3,
+    b: wp.vec3,
+    r: float,
+    s: int,
+    obs_start: wp.array(dtype=int),
+    obs_type: wp.array(dtype=int),
+    obs_pos: wp.array(dtype=wp.vec3),
+    obs_quat: wp.array(dtype=wp.quat),
+    obs_size: wp.array(dtype=wp.vec3),
+    obs_plane_start: wp.array(dtype=int),
+    obs_planes: wp.array(dtype=wp.vec4),
+    obs_radius: wp.array(dtype=float),
+    margin: float,
+) -> int:
+    """1 where the capsule a-b of radius r keeps more than ``margin`` from every obstacle of scene s: the verdict of
+    the nearest obstacle's distance (``world_distance_kernel``) minus r > margin, with the obstacles whose one-value bounds decide it (beyond
+    ``BOUND_SLACK`` either way) not searched, and a return at the first obstacle within the margin. First, the
+    obstacles whose bounding ball is beyond the margin from the capsule's are passed over."""
+    mid = 0.5 * (a + b)
+    reach = 0.5 * wp.length(b - a) + r + margin + BOUND_SLACK
+    for o in range(obs_start[s], obs_start[s + 1]):
+        if wp.length(obs_pos[o] - mid) - obs_radius[o] > reach:
+            continue
+        bound = obstacle_bound(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                               obs_plane_start[o], obs_plane_start[o + 1])
+        if bound.bounded != 0:
+            if bound.low - r - BOUND_SLACK > margin:
+                continue
+            if bound.high - r + BOUND_SLACK <= margin:
+                return 0
+        hit = segment_obstacle(a, b, obs_type[o], obs_pos[o], obs_quat[o], obs_size[o], obs_planes,
+                               obs_plane_start[o], obs_plane_start[o + 1], 0)
+        if hit.dist - r <= margin:
+            return 0
+    return 1
+
+
+@wp.func
 def point_velocity(p: wp.vec3, k: int, jtype: wp.array(dtype=int), anchor: wp.vec3, axis: wp.vec3) -> wp.vec3:
     """dp/dq_k for a point p rigidly attached below joint k."""
     if jtype[k] == JOINT_HINGE:

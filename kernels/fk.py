@@ -11,9 +11,9 @@ JOINT_HINGE = wp.constant(3)  # mujoco.mjtJoint.mjJNT_HINGE
 JOINT_SLIDE = wp.constant(2)  # mujoco.mjtJoint.mjJNT_SLIDE
 
 
-@wp.kernel
-def fk_bodies_kernel(
-    # Model:
+@wp.func
+def fk_row(
+    i: int,
     body_parent: wp.array(dtype=int),
     body_pos: wp.array(dtype=wp.vec3),
     body_quat: wp.array(dtype=wp.quat),
@@ -24,16 +24,13 @@ def fk_bodies_kernel(
     jnt_pos: wp.array(dtype=wp.vec3),
     jnt_axis: wp.array(dtype=wp.vec3),
     jnt_qpos0: wp.array(dtype=float),
-    # Data in:
     q_in: wp.array2d(dtype=float),
-    # Data out:
     xpos_out: wp.array2d(dtype=wp.vec3),
     xquat_out: wp.array2d(dtype=wp.quat),
     janchor_out: wp.array2d(dtype=wp.vec3),
     jaxis_out: wp.array2d(dtype=wp.vec3),
 ):
-    """Body poses (B, nbody) and each q entry's world joint anchor and axis (B, n)."""
-    i = wp.tid()
+    """Row i of ``fk_bodies_kernel``: the body poses of configuration i, and its joints' world anchors and axes."""
     xpos_out[i, 0] = wp.vec3(0.0)
     xquat_out[i, 0] = wp.quat_identity()
     for b in range(1, body_parent.shape[0]):
@@ -56,6 +53,32 @@ def fk_bodies_kernel(
             jaxis_out[i, qi] = axis
         xpos_out[i, b] = pos
         xquat_out[i, b] = rot
+
+
+@wp.kernel
+def fk_bodies_kernel(
+    # Model:
+    body_parent: wp.array(dtype=int),
+    body_pos: wp.array(dtype=wp.vec3),
+    body_quat: wp.array(dtype=wp.quat),
+    body_jntadr: wp.array(dtype=int),
+    body_jntnum: wp.array(dtype=int),
+    jnt_type: wp.array(dtype=int),
+    jnt_qidx: wp.array(dtype=int),
+    jnt_pos: wp.array(dtype=wp.vec3),
+    jnt_axis: wp.array(dtype=wp.vec3),
+    jnt_qpos0: wp.array(dtype=float),
+    # Data in:
+    q_in: wp.array2d(dtype=float),
+    # Data out:
+    xpos_out: wp.array2d(dtype=wp.vec3),
+    xquat_out: wp.array2d(dtype=wp.quat),
+    janchor_out: wp.array2d(dtype=wp.vec3),
+    jaxis_out: wp.array2d(dtype=wp.vec3),
+):
+    """Body poses (B, nbody) and each q entry's world joint anchor and axis (B, n)."""
+    fk_row(wp.tid(), body_parent, body_pos, body_quat, body_jntadr, body_jntnum, jnt_type, jnt_qidx, jnt_pos,
+           jnt_axis, jnt_qpos0, q_in, xpos_out, xquat_out, janchor_out, jaxis_out)
 
 
 @wp.kernel

@@ -7,7 +7,117 @@ that is 24 + 218 rows of 22 floats per configuration, which the host would other
 
 import warp as wp
 
+from camp_warp.kernels.distance import BOUND_SLACK, capsule_clear, capsule_pair
+from camp_warp.kernels.fk import fk_row
+
 wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def free_kernel(
+    # Model:
+    body_parent: wp.array(dtype=int),
+    body_pos: wp.array(dtype=wp.vec3),
+    body_quat: wp.array(dtype=wp.quat),
+    body_jntadr: wp.array(dtype=int),
+    body_jntnum: wp.array(dtype=int),
+    jnt_type: wp.array(dtype=int),
+    jnt_qidx: wp.array(dtype=int),
+    jnt_pos: wp.array(dtype=wp.vec3),
+    jnt_axis: wp.array(dtype=wp.vec3),
+    jnt_qpos0: wp.array(dtype=float),
+    capsule_body: wp.array(dtype=int),
+    capsule_p0: wp.array(dtype=wp.vec3),
+    capsule_p1: wp.array(dtype=wp.vec3),
+    capsule_radius: wp.array(dtype=float),
+    lower: wp.array(dtype=wp.float64),     # (n,) exact joint limits
+    upper: wp.array(dtype=wp.float64),
+    # The check:
+    checked: wp.array(dtype=int),          # capsules checked against the obstacles
+    pairs: wp.array(dtype=wp.vec2i),       # self pairs checked
+    npair: int,
+    margin: float,
+    # Scenes:
+    item_scene: wp.array(dtype=int),
+    obs_start: wp.array(dtype=int),
+    obs_type: wp.array(dtype=int),
+    obs_pos: wp.array(dtype=wp.vec3),
+    obs_quat: wp.array(dtype=wp.quat),
+    obs_size: wp.array(dtype=wp.vec3),
+    obs_plane_start: wp.array(dtype=int),
+    obs_planes: wp.array(dtype=wp.vec4),
+    obs_radius: wp.array(dtype=float),
+    # Data in:
+    q_in: wp.array2d(dtype=wp.float64),    # (B, k): the first k joints; the rest are ``held``
+    held: wp.array(dtype=wp.float64),      # (n - k,)
+    stop_at_first: int,                    # 1: once any configuration is found in collision, skip the rest
+    # Scratch, (B, n), (B, nbody) and (B, ncapsule):
+    q32: wp.array2d(dtype=float),
+    xpos: wp.array2d(dtype=wp.vec3),
+    xquat: wp.array2d(dtype=wp.quat),
+    janchor: wp.array2d(dtype=wp.vec3),
+    jaxis: wp.array2d(dtype=wp.vec3),
+    p0: wp.array2d(dtype=wp.vec3),
+    p1: wp.array2d(dtype=wp.vec3),
+    # Data out:
+    ok: wp.array(dtype=int),               # (B,) 1 where free
+    any_bad: wp.array(dtype=int),          # (1,) set to 1 where a configuration is not free (never cleared here)
+):
+    """The free test of configuration i in one thread: within the joint limits (the first k joints), every checked
+    capsule more than ``margin`` from its scene's obstacles and no checked self pair touching, stopping at the
+    first failure. The same verdicts as ``fk_bodies_kernel``, ``capsules_kernel``, ``world_distance_kernel`` and
+    ``self_distance_kernel`` read against the margin (the same functions on the same float32 values).
+
+    With ``stop_at_first`` a thread returns at once once ``any_bad`` is set: Warp's CPU device runs the threads in
+    order, so a motion's check ends at its first configuration in collision (on CUDA it only saves work)."""
+    i = wp.tid()
+    if stop_at_first != 0 and any_bad[0] != 0:
+        ok[i] = 0
+        return
+    k = q_in.shape[1]
+    n = q32.shape[1]
+    good = int(1)
+    for j in range(n):
+        if j < k:
+            x = q_in[i, j]
+            if x < lower[j] or x > upper[j]:
+                good = 0
+            q32[i, j] = float(x)
+        else:
+            q32[i, j] = float(held[j - k])
+    if good != 0:
+        fk_row(i, body_parent, body_pos, body_quat, body_jntadr, body_jntnum, jnt_type, jnt_qidx, jnt_pos, jnt_axis,
+               jnt_qpos0, q32, xpos, xquat, janchor, jaxis)
+        s = item_scene[i]
+        for m in range(checked.shape[0]):
+            c = checked[m]
+            b = capsule_body[c]
+            a0 = xpos[i, b] + wp.quat_rotate(xquat[i, b], capsule_p0[c])   # capsules_kernel's endpoints
+            a1 = xpos[i, b] + wp.quat_rotate(xquat[i, b], capsule_p1[c])
+            p0[i, c] = a0
+            p1[i, c] = a1
+            if capsule_clear(a0, a1, capsule_radius[c], s, obs_start, obs_type, obs_pos, obs_quat, obs_size,
+                             obs_plane_start, obs_planes, obs_radius, margin) == 0:
+                good = 0
+                break
+    if good != 0:
+        for p in range(npair):
+            ca = pairs[p][0]
+            cb = pairs[p][1]
+            a0 = p0[i, ca]
+            a1 = p1[i, ca]
+            b0 = p0[i, cb]
+            b1 = p1[i, cb]
+            # Passed over where the capsules' bounding balls are apart (by more than BOUND_SLACK).
+            reach = 0.5 * (wp.length(a1 - a0) + wp.length(b1 - b0)) + capsule_radius[ca] + capsule_radius[cb]
+            if wp.length(0.5 * (a0 + a1) - 0.5 * (b0 + b1)) - reach > BOUND_SLACK:
+                continue
+            if capsule_pair(a0, a1, capsule_radius[ca], b0, b1, capsule_radius[cb]).dist <= 0.0:
+                good = 0
+                break
+    ok[i] = good
+    if good == 0:
+        any_bad[0] = 1
 
 
 @wp.kernel

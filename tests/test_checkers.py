@@ -174,3 +174,46 @@ def test_violation_is_the_deepest_penetration_plus_the_limit_excess():
     ref += np.maximum(q - robot.upper, 0).max(axis=(1, 2)) + np.maximum(robot.lower - q, 0).max(axis=(1, 2))
     assert (ref > 0).sum() >= 3                            # candidates that penetrate or leave their limits
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("device", devices())
+def test_fused_free_test_matches_the_measured_distances_with_every_obstacle_type(device):
+    """The one-launch free test (bounding-ball and one-value bounds, first-failure exits) against float64 NumPy on
+    the unfused kernels' distances (``world_distance``, ``self_distance``), with obstacles of every type placed
+    across the robot (a mesh whose vertices lie far from its origin included); and ``all_free`` of random motions
+    against ``free(...).all()``, the first configuration in collision anywhere along them."""
+    import trimesh
+
+    from camp_warp.obstacles import Obstacle
+
+    sc = cached_scene("multi_sphere_avoidance", 2)
+    robot = sc.robot
+    rng = np.random.default_rng(5)
+    hull = trimesh.convex.convex_hull(rng.uniform(-0.05, 0.05, (14, 3)) + np.array([0.25, 0.0, 0.0]))
+    extra = (Obstacle("box", np.array([0.45, -0.2, 0.3]), np.array([0.9, 0.1, 0.2, 0.3]), np.array([0.05, 0.2, 0.1])),
+             Obstacle("capsule", np.array([0.3, 0.3, 0.4]), np.array([1.0, 0, 0, 0]), np.array([0.04, 0.2, 0])),
+             Obstacle("cylinder", np.array([0.5, 0.1, 0.6]), np.array([0.7, 0.7, 0, 0]), np.array([0.05, 0.1, 0])),
+             Obstacle("mesh", np.array([0.2, 0.2, 0.5]), np.array([0.8, 0.0, 0.6, 0.0]), np.zeros(3), "hull",
+                      vertices=hull.vertices, faces=hull.faces),
+             Obstacle("plane", np.array([0, 0, -0.3]), np.array([1.0, 0, 0, 0]), np.zeros(3)))
+    scenes = (sc, dataclasses.replace(sc, obstacles=sc.obstacles + extra))
+    q = np.clip(sc.q_start + rng.normal(0, 0.25, (500, robot.n)), robot.lower - 0.03, robot.upper + 0.03)
+    q[:400] = np.clip(q[:400], robot.lower, robot.upper)
+    scene = rng.integers(0, 2, len(q))
+    d = np.empty((len(q), robot.ncapsule))
+    for k, s in enumerate(scenes):
+        d[scene == k] = world_distance(s, q[scene == k], device=device)
+    own = np.asarray(cw.self_distance(robot, q, device=device), np.float64)
+    within = np.all((q >= robot.lower) & (q <= robot.upper), axis=1)
+    obs = put_obstacles([s.obstacles for s in scenes], device)
+    for margin in (0.0, 0.01):
+        ref = within & (d.min(axis=1) > np.float32(margin)) & (own.min(axis=1) > 0)
+        assert 50 < ref.sum() < 450, ref.sum()                    # both verdicts occur
+        check = Checker(robot, obs, margin, backend="batch")
+        np.testing.assert_array_equal(check.free(q, scene), ref)
+        # Motions of 12 configurations; about half are free throughout.
+        for k in range(40):
+            rows = rng.choice(len(q), 12, replace=False)
+            if k % 2:
+                rows = rng.choice(np.flatnonzero(ref & (scene == scene[rows[0]])), 12)
+            assert check.all_free(q[rows], scene[rows]) == bool(ref[rows].all())

@@ -157,7 +157,9 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
 
     def motion(a, b):
         n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
-        return bool(checker.free(a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)).all())
+        s = np.linspace(0.0, 1.0, n)
+        s = np.concatenate([s[::4], s[np.arange(n) % 4 != 0]])   # every fourth point first: an early end
+        return checker.all_free(a + s[:, None] * (b - a))
 
     search = RRTConnectSetup(lo, hi, seed, lambda x: checker.free(x[None])[0], motion, options.guide_range,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal

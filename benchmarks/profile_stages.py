@@ -1,0 +1,56 @@
+"""Where a batch's time goes: ``plan_batch`` of N scenes of one task under cProfile, after a warm-up batch.
+
+Prints the stage times, the functions with the most own time and the most cumulative time, and the exact check's
+configuration count; with --out, writes them to OUT.txt.
+
+python benchmarks/profile_stages.py --task ball_in_box_pregrasp --scenes 100 --device cuda:0 --out /tmp/prof
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import pstats
+import time
+
+import camp_warp as cw
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", default="ball_in_box_pregrasp", choices=cw.TASKS)
+    p.add_argument("--scenes", type=int, default=100)
+    p.add_argument("--first-seed", type=int, default=1000)
+    p.add_argument("--device", default=None)
+    p.add_argument("--top", type=int, default=45)
+    p.add_argument("--out", default=None)
+    a = p.parse_args(argv)
+    options = cw.PlanOptions(time_limit=1200)
+    robot = cw.load_robot()
+    cw.warm_up(a.device, options, n_scenes=a.scenes)
+    warm = [cw.make_scene(a.task, seed=a.first_seed + 10_000 + i, robot=robot) for i in range(2)]
+    cw.plan_batch(warm, options, device=a.device)            # compiles what the first plan compiles
+    scenes = [cw.make_scene(a.task, seed=a.first_seed + i, robot=robot) for i in range(a.scenes)]
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    results = cw.plan_batch(scenes, options, device=a.device)
+    prof.disable()
+    wall = time.perf_counter() - t0
+    lines = [f"{a.task}: {a.scenes} scenes, {sum(r.success for r in results)} valid, wall {wall:.2f} s "
+             f"({sum(r.success for r in results) / wall:.2f} valid plans/s)",
+             "stages: " + ", ".join(f"{k} {v:.2f}" for k, v in results[0].stage_times.items())]
+    for key in ("tottime", "cumulative"):
+        s = io.StringIO()
+        pstats.Stats(prof, stream=s).sort_stats(key).print_stats(a.top)
+        lines.append(s.getvalue())
+    text = "\n".join(lines)
+    print(text)
+    if a.out:
+        with open(a.out + ".txt", "w") as f:
+            f.write(text)
+
+
+if __name__ == "__main__":
+    main()
