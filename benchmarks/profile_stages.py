@@ -14,6 +14,8 @@ import io
 import pstats
 import time
 
+import numpy as np
+
 import camp_warp as cw
 
 
@@ -41,6 +43,23 @@ def main(argv=None) -> None:
     lines = [f"{a.task}: {a.scenes} scenes, {sum(r.success for r in results)} valid, wall {wall:.2f} s "
              f"({sum(r.success for r in results) / wall:.2f} valid plans/s)",
              "stages: " + ", ".join(f"{k} {v:.2f}" for k, v in results[0].stage_times.items())]
+    # The exact check's work: configurations per trajectory, and plain MuJoCo's rate on one core.
+    from camp_warp.robot import qpos_from_q
+    from camp_warp.validation import _contacts_cpu, densify, validation_model
+
+    vopts = cw.ValidationOptions()
+    done = [(sc, r) for sc, r in zip(scenes, results) if r.success][:10]
+    if done:
+        counts, t_cpu = [], 0.0
+        for sc, r in done:
+            configs, _ = densify(sc.robot, r.trajectory, vopts.max_step)
+            vm = validation_model(sc, vopts.margin)
+            t = time.perf_counter()
+            _contacts_cpu(vm, qpos_from_q(sc.robot, configs))
+            t_cpu += time.perf_counter() - t
+            counts.append(len(configs))
+        lines.append(f"exact check: {np.mean(counts):.0f} configurations per trajectory (min {min(counts)}, max "
+                     f"{max(counts)}); plain MuJoCo {sum(counts) / t_cpu:.0f} configurations/s on one core")
     for key in ("tottime", "cumulative"):
         s = io.StringIO()
         pstats.Stats(prof, stream=s).sort_stats(key).print_stats(a.top)
