@@ -12,7 +12,7 @@ from typing import Sequence
 import numpy as np
 import warp as wp
 
-from camp_warp.device import LAUNCHES, launch, resolve_device
+from camp_warp.device import LAUNCHES, Replay, launch, resolve_device
 from camp_warp.errors import InputError
 from camp_warp.io import ObstacleArrays, RobotArrays, check_q, put_obstacles, put_robot
 from camp_warp.kernels import distance as kd
@@ -225,9 +225,9 @@ class DistanceProbe:
                                                   exact_below=self.exact_below)
         own, _, scmd = self_distance_device(ra, kin, self.npair, False, True, self._pairs)
         # Each launch with the trailing dimensions of its grid; the leading one is the batch.
-        self._cmds = [(bodies, ()), (capsules, (self.ncapsule,)), (wcmd, (self.nworld,))]
+        self._cmds = [(Replay(bodies), ()), (Replay(capsules), (self.ncapsule,)), (Replay(wcmd), (self.nworld,))]
         if scmd is not None:
-            self._cmds.append((scmd, (self.npair,)))
+            self._cmds.append((Replay(scmd), (self.npair,)))
         # On the CPU, .numpy() views the arrays' own memory: writes reach the kernels, results need no copy.
         self._q_np, self._item_np = self._q.numpy(), self._item.numpy()
         self._world_np, self._own_np = world.numpy(), own.numpy()
@@ -245,7 +245,7 @@ class DistanceProbe:
                 cmd.set_dim((nb,) + tail)
             self._rows = nb
         for cmd, _ in self._cmds:
-            cmd.launch()
+            cmd()
         LAUNCHES.add(len(self._cmds))
         return self._world_np[:nb], self._own_np[:nb]
 
@@ -272,6 +272,7 @@ class KinematicsProbe:
         self.batch = int(batch)
         self._q = wp.zeros((self.batch, robot.n), dtype=float, device=device)
         self._kin, self._cmds = _forward_kinematics(ra, self._q, robot.ncapsule, True)
+        self._replays = None
         self._world = self._own = None
         if scene is not None and scene.obstacles:
             self._item = wp.zeros(self.batch, dtype=int, device=device)
@@ -292,8 +293,10 @@ class KinematicsProbe:
         if q.shape != tuple(self._q.shape):
             raise InputError(f"q has shape {q.shape}; this probe measures {tuple(self._q.shape)}")
         self._q.assign(np.ascontiguousarray(q, dtype=np.float32))
-        for cmd in self._cmds:
-            cmd.launch()
+        if self._replays is None:
+            self._replays = [Replay(cmd) for cmd in self._cmds]
+        for cmd in self._replays:
+            cmd()
         LAUNCHES.add(len(self._cmds))
         fk = _host_kinematics(self._kin)
         world = None if self._world is None else (self._world[0].numpy(), self._world[1].numpy())

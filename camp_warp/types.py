@@ -150,15 +150,23 @@ class ValidationOptions:
     duration: float | None = None
     goal_tolerance: float = 1e-3   # [rad or m] start and end must equal the scene's within this
     max_configurations: int = 2_000_000  # densification refuses to produce more than this per call
+    # "mujoco": plain MuJoCo, over the worker processes when their pool is running (every plan_batch starts it);
+    # "mujoco_warp": MuJoCo-Warp on the device (on "cpu", on Warp's CPU device); "auto": the faster of the two on
+    # the device, as measured (benchmarks/NOTES.md)
+    backend: str = "auto"
 
     def __post_init__(self):
         checks.fields(self, {
+            "backend": partial(checks.choice, choices=VALIDATION_BACKENDS),
             "max_step": partial(checks.real, strict=True), "clearance": checks.real,
             "margin": partial(checks.real, strict=True), "duration": partial(checks.real, strict=True, none_ok=True),
             "goal_tolerance": checks.real, "max_configurations": partial(checks.integer, low=1)})
         if self.margin <= self.clearance:
             raise InputError(f"ValidationOptions: margin ({self.margin}) must exceed the required clearance "
                              f"({self.clearance})")
+
+
+VALIDATION_BACKENDS = ("auto", "mujoco", "mujoco_warp")
 
 
 @dataclass(frozen=True)

@@ -325,7 +325,7 @@ def measure(scene: Scene, q, options: ValidationOptions | None = None, device: s
     vm = validation_model(scene, options.margin)
     qpos = qpos_from_q(scene.robot, q)
     device = resolve_device(device)
-    env, own, _, _ = _per_configuration(vm, qpos, device, options.margin)
+    env, own, _, _ = _per_configuration(vm, qpos, device, options.margin, _backend(options.backend, device))
     return np.minimum(env, options.margin), np.minimum(own, options.margin)
 
 
@@ -363,17 +363,68 @@ def validate_batch(items: Sequence[tuple[Scene, np.ndarray]], options: Validatio
     for i, (scene, _traj, _limits_, configs, _seg) in enumerate(prepared):
         if configs is not None:
             groups.setdefault(id(scene), []).append(i)
-    measured: dict[int, tuple] = {}
+    backend = _backend(options.backend, device)
+    jobs = []
     for idx in groups.values():
         scene = prepared[idx[0]][0]
-        vm = validation_model(scene, options.margin)
-        qpos = np.vstack([qpos_from_q(scene.robot, prepared[i][3]) for i in idx])
-        out = _per_configuration(vm, qpos, device, options.margin, deadline=deadline)
+        jobs.append((validation_model(scene, options.margin),
+                     np.vstack([qpos_from_q(scene.robot, prepared[i][3]) for i in idx])))
+    outs = _measure_all(jobs, device, options.margin, backend, deadline)
+    measured: dict[int, tuple] = {}
+    for (vm, _), idx, out in zip(jobs, groups.values(), outs):
         bounds = np.cumsum([0] + [len(prepared[i][3]) for i in idx])
         for k, i in enumerate(idx):
             measured[i] = (vm,) + tuple(a[bounds[k]: bounds[k + 1]] for a in out)
-    backend = "mujoco" if device == "cpu" else "mujoco_warp"
     return [_report(prepared[i], measured.get(i), options, backend) for i in range(len(prepared))]
+
+
+def _backend(name: str, device: str) -> str:
+    """The exact check's backend for ``ValidationOptions.backend`` on ``device``. "auto" is plain MuJoCo
+    everywhere: over the worker processes it checked more configurations per second than MuJoCo-Warp on the GPU
+    (benchmarks/NOTES.md, "The exact check"), and it is the reference MuJoCo-Warp is tested against."""
+    return "mujoco" if name == "auto" else name
+
+
+CHUNK_MIN = 1024   # configurations: the smallest share of the exact check that goes to a worker process
+
+
+def _measure_all(jobs: list[tuple[_ValidationModel, np.ndarray]], device: str, margin: float, backend: str,
+                 deadline: float | None) -> list[tuple]:
+    """``_per_configuration`` of every (model, qpos) job. Plain MuJoCo runs over the worker processes when their
+    pool is running (chunks of at least CHUNK_MIN configurations, about four per worker; each configuration's check
+    is independent, so the chunks' results are those of one call), else in this process; MuJoCo-Warp runs job by
+    job on the device."""
+    from camp_warp import workers
+
+    nproc = max(workers.pool_sizes(), default=0)
+    total = sum(len(q) for _, q in jobs)
+    if backend != "mujoco" or nproc <= 1 or total < 2 * CHUNK_MIN:
+        return [_per_configuration(vm, q, device, margin, backend, deadline) for vm, q in jobs]
+    import time
+
+    size = max(CHUNK_MIN, -(-total // (4 * nproc)))
+    left = None if deadline is None else deadline - time.perf_counter()
+    chunks, owner = [], []
+    for k, (vm, q) in enumerate(jobs):
+        for start in range(0, len(q), size):
+            chunks.append((vm.model, vm.robot_geom, q[start: start + size], margin, left))
+            owner.append(k)
+    parts = workers.run(nproc, _chunk_worker, chunks)
+    out = []
+    for k in range(len(jobs)):
+        mine = [p for p, o in zip(parts, owner) if o == k]
+        out.append(tuple(np.concatenate([p[i] for p in mine]) for i in range(4)))
+    return out
+
+
+def _chunk_worker(args) -> tuple:
+    """In a worker process: plain MuJoCo's ``_per_configuration`` of one chunk (``left``: seconds to the caller's
+    deadline when it was sent, or None)."""
+    import time
+
+    model, robot_geom, qpos, margin, left = args
+    deadline = None if left is None else time.perf_counter() + left
+    return _per_configuration(_ValidationModel(model, robot_geom, {}), qpos, "cpu", margin, "mujoco", deadline)
 
 
 @dataclass(frozen=True)

@@ -99,6 +99,9 @@ class _NoEdge:
         q = np.atleast_2d(q)
         return self.checker.free(q) if len(q) == 1 else np.zeros(len(q), bool)
 
+    def all_free(self, q):
+        return bool(self.free(q).all())
+
 
 def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
     """Searches that cannot connect end at the call's time limit, not at their own 60 s: the plan returns within

@@ -1,4 +1,5 @@
 import dataclasses
+import time
 
 import mujoco
 import numpy as np
@@ -307,8 +308,9 @@ def test_mujoco_warp_matches_mujoco():
         sc = cached_scene(task, k)
         items.append((sc, np.linspace(sc.q_start, sc.q_goal, 30)))
         items.append((sc, np.linspace(sc.q_start, sc.witness, 20)))
+    on_warp = cw.ValidationOptions(backend="mujoco_warp")
     cpu = cw.validate_batch(items, device="cpu")
-    gpu = cw.validate_batch(items, device="cuda:0")
+    gpu = cw.validate_batch(items, on_warp, device="cuda:0")
     for a, b in zip(cpu, gpu):
         assert b.backend == "mujoco_warp"
         assert (a.collision_free, a.env_collision_free, a.self_collision_free) == \
@@ -319,7 +321,7 @@ def test_mujoco_warp_matches_mujoco():
     for sc, traj in items[:4]:
         configs, _ = densify(sc.robot, traj, 0.002)
         e1, s1 = measure(sc, configs, device="cpu")
-        e2, s2 = measure(sc, configs, device="cuda:0")
+        e2, s2 = measure(sc, configs, on_warp, device="cuda:0")
         np.testing.assert_allclose(e1, e2, atol=1e-4)
         np.testing.assert_allclose(s1, s2, atol=1e-4)
 
@@ -440,3 +442,29 @@ def test_a_deadline_cuts_the_check_short_and_never_gives_a_verdict():
     qpos = np.tile(sc.robot.model.qpos0, (3, 1))
     with pytest.raises(CutShort):
         _per_configuration(vm, qpos, "cpu", 0.02, backend="mujoco_warp", deadline=time.perf_counter() - 1.0)
+
+
+def test_the_exact_check_over_worker_processes_equals_the_one_in_this_process():
+    """Plain MuJoCo over a running worker pool (chunks of configurations) against the same check in this process:
+    equal reports, field by field, for trajectories of several scenes, colliding and free; and the pool's check
+    raises CutShort past its deadline like the one here."""
+    from camp_warp import workers
+    from camp_warp.validation import CHUNK_MIN, CutShort
+
+    items = []
+    for k, task in enumerate(("wall_traversal", "multi_sphere_avoidance", "ball_in_box_pregrasp")):
+        sc = cached_scene(task, k)
+        items.append((sc, np.linspace(sc.q_start, sc.q_goal, 40)))
+        items.append((sc, np.vstack([np.linspace(sc.q_start, sc.witness, 20), np.linspace(sc.witness, sc.q_goal, 20)])))
+    workers.shutdown()
+    here = cw.validate_batch(items, device="cpu")
+    assert sum(r.n_checked for r in here) > 4 * CHUNK_MIN        # several chunks
+    assert {r.collision_free for r in here} == {True, False}
+    workers.start(2)
+    try:
+        pooled = cw.validate_batch(items, device="cpu")
+        with pytest.raises(CutShort):
+            cw.validate_batch(items, device="cpu", deadline=time.perf_counter() - 1.0)
+    finally:
+        workers.shutdown()
+    assert [dataclasses.asdict(r) for r in pooled] == [dataclasses.asdict(r) for r in here]

@@ -295,35 +295,45 @@ def _failure(run: _Run, si: int, mine: list[int], reports) -> str:
 
 def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.ndarray, device: str,
               planning_time: float) -> list[PlanResult]:
-    """Stage 8: one exact validation of every survivor; per scene the valid one of best quality, or a failure
-    that says which stage failed."""
+    """Stage 8: the exact check, best candidate first: in round k, every scene without a valid trajectory yet has
+    its k-th best survivor by quality checked, all scenes' in one batch; a scene's result is its first valid one
+    (the valid survivor of best quality, as if all were checked), or a failure that says which stage failed."""
     scenes, options = run.scenes, run.options
     run.stage("validation")
     t0 = time.perf_counter()
     vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
     items = [(scenes[cand_scene[k]], pinned(scenes[cand_scene[k]], q_fine[i])) for i, k in enumerate(keep)]
+    fine_quality = quality(q_fine)
+    ranked = [sorted((i for i, k in enumerate(keep) if cand_scene[k] == si), key=lambda i: fine_quality[i])
+              for si in range(len(scenes))]
+    reports: list = [None] * len(items)
     try:
-        reports = validate_batch(items, vopts, device=device, deadline=run.deadline)
+        for r in range(max((len(m) for m in ranked), default=0)):
+            now = [m[r] for m in ranked if len(m) > r and not any(reports[i] and reports[i].success for i in m)]
+            if not now:
+                break
+            for i, report in zip(now, validate_batch([items[i] for i in now], vopts, device=device,
+                                                     deadline=run.deadline)):
+                reports[i] = report
     except CutShort:   # a check cut short is no verdict: every scene fails on the time limit
         run.timed("validation", t0)
         return run.out_of_time("the exact check") or run.failed("time limit: the exact check was cut short")
     run.timed("validation", t0)
     if (late := run.out_of_time("the exact check")) is not None:   # a check that ended late is no success either
         return late
-    fine_quality = quality(q_fine)
     launches = dict(LAUNCHES.counts)
     run.stage("other")
     results = []
-    for si in range(len(scenes)):
-        mine = [i for i, k in enumerate(keep) if cand_scene[k] == si]
-        valid = [i for i in mine if reports[i].success]
+    for si, mine in enumerate(ranked):
+        valid = [i for i in mine if reports[i] is not None and reports[i].success]
         run.counts[si]["n_fine"] = len(mine)
-        run.counts[si]["n_valid_final"] = len(valid)
+        run.counts[si]["n_valid_final"] = len(valid)   # at most one: the check stops at a scene's first valid
         if valid:
-            best = min(valid, key=lambda i: fine_quality[i])
+            best = valid[0]
             results.append(PlanResult(True, items[best][1], planning_time, dict(run.times), None, run.counts[si],
                                       reports[best], launches))
         else:
+            mine = sorted(mine)
             results.append(PlanResult(False, None, planning_time, dict(run.times), _failure(run, si, mine, reports),
                                       run.counts[si], reports[mine[0]] if mine else None, launches))
     return results
