@@ -222,6 +222,10 @@ class PlanOptions:
     # is room, the tightest ones still thread a passage narrower than the margin (narrow passage: 4-8 mm of play).
     guide_margin: float = 0.005
     guide_processes: int | None = None  # worker processes (None: min(n_guides, CPU count))
+    # Stop a scene's remaining searches once this many of its n_guides have found a path (None: each runs to its
+    # own limit). A batch-level rule: one hopeless search no longer holds the batch for guide_time_limit. Which
+    # searches finish first depends on timing, so results then do too (off in the reproducibility tests).
+    guide_enough: int | None = None
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
@@ -273,7 +277,8 @@ class PlanOptions:
                              "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
             **dict.fromkeys(("n_waypoints", "n_layers"), partial(checks.integer, low=2)),
             **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
-            **dict.fromkeys(("guide_iterations", "guide_processes"), partial(checks.integer, low=1, none_ok=True)),
+            **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough"),
+                            partial(checks.integer, low=1, none_ok=True)),
             **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",
                              "duration"), positive),
             "time_limit": partial(checks.real, strict=True, infinite_ok=True),

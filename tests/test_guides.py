@@ -71,3 +71,22 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     g = plan_guides([sc], dataclasses.replace(SMALL, n_guides=1, guide_margin=0.002))[0][0]
     np.testing.assert_allclose(g.path[-len(path):], path[::-1])
     np.testing.assert_allclose(guide_margins(cw.PlanOptions(n_guides=3, guide_margin=0.004)), [0.004, 0.002, 0.0])
+
+
+def test_guide_enough_stops_a_scenes_searches_once_enough_have_found_a_path():
+    """In one process the searches after the guide_enough-th success are skipped (the same first paths as without
+    the rule); over worker processes none starts once its scene has enough, so of 16 quick searches of an easy
+    scene most are skipped."""
+    sc = cached_scene("wall_traversal", 10)
+    base = dataclasses.replace(SMALL, n_guides=6, guide_processes=1)
+    every = plan_guides([sc], base)[0]
+    assert sum(g.path is not None for g in every) >= 3
+    some = plan_guides([sc], dataclasses.replace(base, guide_enough=2))[0]
+    first = [k for k, g in enumerate(every) if g.path is not None][:2]
+    assert [k for k, g in enumerate(some) if g.path is not None] == first
+    for k in first:
+        np.testing.assert_array_equal(some[k].path, every[k].path)
+    pooled = plan_guides([sc, sc], dataclasses.replace(base, n_guides=16, guide_enough=1, guide_processes=2))
+    for guides in pooled:
+        found = sum(g.path is not None for g in guides)
+        assert 1 <= found <= 8, found

@@ -8,6 +8,7 @@ are checked by one batched call per edge (``rrt_connect``'s motion validator), a
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -133,10 +134,22 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
 
 
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
-               lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None) -> GuideResult:
+               lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None,
+               slots: tuple[int, int, int] | None = None) -> GuideResult:
     """One search; it ends at its own limit (``guide_iterations``, else ``guide_time_limit``) or at ``deadline``
-    (``time.time()``: the plan call's ``PlanOptions.time_limit``), whichever comes first."""
-    import time
+    (``time.time()``: the plan call's ``PlanOptions.time_limit``), whichever comes first; with ``slots`` (this
+    search's slot, and the first and the end of its scene's slots in the pool's shared flags) also once
+    ``guide_enough`` of its scene's searches have found a path (and it does not start after that)."""
+
+    flags = workers.shared()[0] if slots is not None else None
+    if flags is not None:
+        mine, first, end = slots
+
+        def enough() -> bool:
+            return sum(flags[first:end]) >= options.guide_enough
+
+        if enough():
+            return GuideResult(None, 0.0, 0.0, seed, os.getpid(), time.time())
 
     robot = scene.robot
     na = robot.n_arm
@@ -164,16 +177,22 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     search = RRTConnectSetup(lo, hi, seed, lambda x: checker.free(x[None])[0], motion, options.guide_range,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
                              resolution / max(float(np.linalg.norm(hi - lo)), 1e-9))
+    def stop() -> bool:
+        return (deadline is not None and time.time() > deadline) or (flags is not None and enough())
+
     t0 = time.perf_counter()
     if options.guide_iterations is not None:
-        found = search.solve(options.guide_iterations, stop=None if deadline is None else
-                             (lambda: time.time() > deadline))
+        found = search.solve(options.guide_iterations, stop=stop)
     else:
         seconds = float(options.guide_time_limit)
-        found = search.solve(None, seconds if deadline is None else max(0.0, min(seconds, deadline - time.time())))
+        if deadline is not None:
+            seconds = max(0.0, min(seconds, deadline - time.time()))
+        found = search.solve(None, seconds, stop=stop if flags is not None else None)
     solve_time = time.perf_counter() - t0
     if not found:
         return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time())
+    if flags is not None:
+        flags[mine] = 1
     t0 = time.perf_counter()
     states = search.simplified("ompl")
     states = np.concatenate([lead, states[1:-1], tail[::-1]])
@@ -198,12 +217,23 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
     """
     margins = guide_margins(options)
     ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
-    nproc = workers.worker_count(len(scenes) * options.n_guides, options.guide_processes)
+    n = options.n_guides
+    nproc = workers.worker_count(len(scenes) * n, options.guide_processes)
     lines = workers.run(nproc, _line_worker, ends)
+    # With guide_enough, a search's slot in the pool's shared flags says that it found a path.
+    early = options.guide_enough is not None and nproc > 1
     jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
-             float(margins[g]), (lines[2 * i], lines[2 * i + 1]), deadline)
-            for i, s in enumerate(scenes) for g in range(options.n_guides)]
-    results = workers.run(nproc, _worker, jobs)
+             float(margins[g]), (lines[2 * i], lines[2 * i + 1]), deadline,
+             (i * n + g, i * n, (i + 1) * n) if early else None)
+            for i, s in enumerate(scenes) for g in range(n)]
+    if options.guide_enough is not None and nproc <= 1:   # one process: a scene's searches after enough are skipped
+        results, found = [], [0] * len(scenes)
+        for k, job in enumerate(jobs):
+            skip = found[k // n] >= options.guide_enough
+            results.append(GuideResult(None, 0.0, 0.0, job[2], os.getpid(), time.time()) if skip else _worker(job))
+            found[k // n] += results[-1].path is not None
+    else:
+        results = workers.run(nproc, _worker, jobs, slots=len(scenes) * n if early else 0)
     out, k = [], 0
     for _ in scenes:
         out.append(results[k: k + options.n_guides])
