@@ -324,20 +324,20 @@ class Checker:
 
 
 # The hand search's nearest-node queries, on the checker's device (pure geometry of hand configurations).
-def nearest(device: str, targets: list[np.ndarray], nodes: list[np.ndarray]) -> list[np.ndarray]:
-    """Per block k: for each row of ``targets[k]`` (S_k, h), the index of the nearest row of ``nodes[k]`` (N_k >= 1,
-    h) in the max norm, the first on ties; all blocks in one launch."""
-    sizes, counts = [len(t) for t in targets], [len(n) for n in nodes]
-    owner = np.repeat(np.arange(len(targets), dtype=np.int32), sizes)
-    best = wp.empty(int(sum(sizes)), dtype=int, device=device)
-    launch(ks.nearest_node_kernel, dim=len(best),
-           inputs=[wp.array(np.concatenate(targets), dtype=wp.float64, device=device),
-                   wp.array(owner, dtype=int, device=device),
-                   wp.array(np.concatenate(nodes), dtype=wp.float64, device=device),
-                   wp.array(np.r_[0, np.cumsum(counts)[:-1]].astype(np.int32), dtype=int, device=device),
+def nearest(device: str, targets: np.ndarray, nodes: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Per block k: for each row of ``targets[k]`` (S, h), the index of the nearest of the first ``counts[k]`` (>= 1)
+    rows of ``nodes[k]`` (N, h) in the max norm, the first on ties: (K, S), all blocks in one launch."""
+    k, s, h = targets.shape
+    n = nodes.shape[1]
+    best = wp.empty(k * s, dtype=int, device=device)
+    launch(ks.nearest_node_kernel, dim=k * s,
+           inputs=[wp.array(np.ascontiguousarray(targets.reshape(k * s, h)), dtype=wp.float64, device=device),
+                   wp.array(np.repeat(np.arange(k, dtype=np.int32), s), dtype=int, device=device),
+                   wp.array(np.ascontiguousarray(nodes.reshape(k * n, h)), dtype=wp.float64, device=device),
+                   wp.array((np.arange(k) * n).astype(np.int32), dtype=int, device=device),
                    wp.array(np.asarray(counts, np.int32), dtype=int, device=device)],
            outputs=[best], device=device)
-    return np.split(best.numpy().astype(int), np.cumsum(sizes)[:-1])
+    return best.numpy().astype(int).reshape(k, s)
 
 
 def closest_pairs(device: str, a: np.ndarray, b: np.ndarray, a_start: np.ndarray, a_count: np.ndarray,

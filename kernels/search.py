@@ -298,3 +298,14 @@ def closest_pairs_kernel(
     gap[p, 0] = v0
     gap[p, 1] = v1
     gap[p, 2] = v2
+
+
+@wp.kernel
+def uniform_kernel(
+    seed: wp.array(dtype=int),               # (A,) one stream per row
+    out: wp.array2d(dtype=float),            # (A, k) out: uniform in [0, 1)
+):
+    """Counter-based draws: value j of row a depends only on (seed[a], j), never on the other rows or the launch."""
+    a, j = wp.tid()
+    state = wp.rand_init(seed[a], j)
+    out[a, j] = wp.randf(state)

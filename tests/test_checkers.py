@@ -58,19 +58,19 @@ def test_nearest_node_matches_numpy_argmin_with_ties(device):
     """The hand search's nearest-node launch against NumPy's argmin of the max-norm gap, block by block: random
     blocks of 1 to 40 nodes, with duplicated nodes and targets on a node, so that equal gaps occur."""
     rng = np.random.default_rng(3)
-    targets, nodes = [], []
-    for _ in range(25):
-        n = int(rng.integers(1, 41))
+    targets, nodes, counts = np.zeros((25, 64, 16)), np.zeros((25, 40, 16)), np.zeros(25, int)
+    for k in range(25):
+        n = counts[k] = int(rng.integers(1, 41))
         block = np.round(rng.uniform(-1, 1, (n, 16)), 1)          # coarse values: many equal gaps
         block[rng.integers(0, n, n // 3)] = block[0]                # duplicated nodes
-        t = np.round(rng.uniform(-1, 1, (int(rng.integers(1, 65)), 16)), 1)
-        t[: len(t) // 4] = block[rng.integers(0, n, len(t) // 4)]   # targets on a node
-        targets.append(t)
-        nodes.append(block)
-    got = nearest(device, targets, nodes)
+        t = np.round(rng.uniform(-1, 1, (64, 16)), 1)
+        t[:16] = block[rng.integers(0, n, 16)]                      # targets on a node
+        targets[k], nodes[k, :n] = t, block
+        nodes[k, n:] = t[20]                                        # rows past a block's count: never read
+    got = nearest(device, targets, nodes, counts)
     ties = 0
-    for t, b, k in zip(targets, nodes, got):
-        gap = np.abs(t[:, None, :] - b[None, :, :]).max(axis=2)
+    for t, b, n, k in zip(targets, nodes, counts, got):
+        gap = np.abs(t[:, None, :] - b[None, :n, :]).max(axis=2)
         np.testing.assert_array_equal(k, gap.argmin(axis=1))
         ties += int(((gap == gap.min(axis=1, keepdims=True)).sum(axis=1) > 1).sum())
     assert ties > 20                                                # the first-on-ties rule was exercised

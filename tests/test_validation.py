@@ -218,11 +218,11 @@ def test_a_loaded_trajectory_is_checked_in_the_robots_joint_order(robot, tmp_pat
         cw.validate(sc, cw.Trajectory(robot.joint_names[:-1], np.linspace(0, 5, 12), q[:, :-1]), device="cpu")
     # One built in memory gets the checks a loaded one had: time stamps that go back would make every velocity
     # negative and pass; one stamp too many, or a column too many, would be broadcast or dropped.
-    for time, positions, message in ((np.linspace(5, 0, 12), q, "time must increase"),
+    for stamps, positions, message in ((np.linspace(5, 0, 12), q, "time must increase"),
                                      (np.linspace(0, 5, 13), q, r"positions have shape \(12, 22\)"),
                                      (np.linspace(0, 5, 12), np.hstack([q, q[:, :1]]), r"expected \(12, 22\)")):
         with pytest.raises(cw.InputError, match=message):
-            cw.validate(sc, cw.Trajectory(robot.joint_names, time, positions), device="cpu")
+            cw.validate(sc, cw.Trajectory(robot.joint_names, stamps, positions), device="cpu")
 
 
 def test_bad_input(robot):
