@@ -78,6 +78,26 @@ class _FreeTest:
                 outputs=[self._ok, self._any], device=ra.device, record=True))
         return self._cmds[stop_at_first]
 
+    def on_device(self, q: wp.array, item: wp.array) -> wp.array:
+        """Verdicts (B,) int of configurations q (B, width) already on the device, in one plain launch."""
+        c = self.checker
+        ra, obs, r, nb = c.ra, c.obs, c.robot, q.shape[0]
+        dev = ra.device
+        ok = wp.empty(nb, dtype=int, device=dev)
+        scratch = [wp.empty((nb, r.n), dtype=float, device=dev), wp.empty((nb, ra.nbody), dtype=wp.vec3, device=dev),
+                   wp.empty((nb, ra.nbody), dtype=wp.quat, device=dev), wp.empty((nb, r.n), dtype=wp.vec3, device=dev),
+                   wp.empty((nb, r.n), dtype=wp.vec3, device=dev), wp.empty((nb, r.ncapsule), dtype=wp.vec3, device=dev),
+                   wp.empty((nb, r.ncapsule), dtype=wp.vec3, device=dev)]
+        launch(ks.free_kernel, dim=nb,
+               inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
+                       ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
+                       ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
+                       len(c.pairs), c.margin, item, obs.start, obs.type, obs.pos, obs.quat, obs.size,
+                       obs.plane_start, obs.planes, obs.radius, q, self._held, 0, *scratch],
+               outputs=[ok, self._any], device=dev)
+        c.launches += 1
+        return ok
+
     def __call__(self, q: np.ndarray, scene_index, stop_at_first: bool) -> np.ndarray | bool:
         """(B,) bool verdicts of configurations q (B, width); with ``stop_at_first``, whether all are free."""
         nb = len(q)
@@ -295,14 +315,24 @@ class Checker:
         batch; the configurations come back once, in float32 precision (within the exact limits)."""
         if len(q) == 0:
             return q
-        r, dev = self.robot, self.ra.device
         qd, item = self._put(q, scene_index)
+        self.repel_device(qd, item, joints, iterations, margin, max_step)
+        # Held at a limit, a joint sits at its float32 copy, which can lie a few 1e-9 rad outside (where ``free``,
+        # which compares with the exact limits, would reject the sample).
+        return np.clip(qd.numpy().astype(float), self.robot.lower, self.robot.upper)
+
+    def repel_device(self, qd: wp.array, item: wp.array, joints: np.ndarray, iterations: int = 4,
+                     margin: float = 0.008, max_step: float = 0.08) -> None:
+        """``repel`` of float32 configurations (B, n) on the checker's device, in place (``item``: (B,) scene
+        indices): no host transfer."""
+        r, dev = self.robot, self.ra.device
+        nb = qd.shape[0]
         mask = np.zeros(r.n, np.int32)
         mask[joints] = 1
         movable = wp.array(mask, dtype=int, device=dev)
-        move = wp.empty((len(q), r.n), dtype=float, device=dev)
-        rows = wp.empty((len(q), r.ncapsule + r.npair), dtype=int, device=dev)
-        nrows = wp.empty(len(q), dtype=int, device=dev)
+        move = wp.empty((nb, r.n), dtype=float, device=dev)
+        rows = wp.empty((nb, r.ncapsule + r.npair), dtype=int, device=dev)
+        nrows = wp.empty(nb, dtype=int, device=dev)
         self_margin = 0.002
         for _ in range(iterations):
             # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
@@ -310,17 +340,19 @@ class Checker:
             d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin,
                                             exact_below=margin, exact_creases=False)   # a push out
             ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
-            launch(ks.penetrating_rows_kernel, dim=len(q), inputs=[d, margin, ds, r.npair, self_margin],
+            launch(ks.penetrating_rows_kernel, dim=nb, inputs=[d, margin, ds, r.npair, self_margin],
                    outputs=[rows, nrows], device=dev)
-            launch(ks.penalty_move_kernel, dim=(len(q), r.n),
+            launch(ks.penalty_move_kernel, dim=(nb, r.n),
                    inputs=[d, g, margin, ds, gs, self_margin, rows, nrows, movable], outputs=[move], device=dev)
-            launch(ks.apply_move_kernel, dim=len(q), inputs=[qd, move, max_step, self._lower, self._upper],
+            launch(ks.apply_move_kernel, dim=nb, inputs=[qd, move, max_step, self._lower, self._upper],
                    device=dev)
             self.launches += 7
-        # Held at a limit, a joint sits at its float32 copy, which can lie a few 1e-9 rad outside (where ``free``,
-        # which compares with the exact limits, would reject the sample).
-        return np.clip(qd.numpy().astype(float), r.lower, r.upper)
 
+    def free_device(self, q: wp.array, item: wp.array) -> wp.array:
+        """``free`` of whole-robot float64 configurations (B, n) already on the checker's device (``item``: (B,)
+        scene indices): (B,) int verdicts, left there."""
+        test = self._free_test(q.shape[1])
+        return test.on_device(q, item)
 
 
 # The hand search's nearest-node queries, on the checker's device (pure geometry of hand configurations).
@@ -340,19 +372,20 @@ def nearest(device: str, targets: np.ndarray, nodes: np.ndarray, counts: np.ndar
     return best.numpy().astype(int).reshape(k, s)
 
 
-def closest_pairs(device: str, a: np.ndarray, b: np.ndarray, a_start: np.ndarray, a_count: np.ndarray,
-                  b_start: np.ndarray, b_count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def closest_pairs(device: str, a, b, a_start: np.ndarray, a_count: np.ndarray,
+                  b_start: np.ndarray, b_count: np.ndarray, col0: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Per block pair p (rows a_start[p]:+a_count[p] of ``a`` against b_start[p]:+b_count[p] of ``b``, each at least
-    one row), the ``ks.CLOSEST_KEPT`` closest row pairs in the max norm, nearest first, equal distances by flat
-    index: (P, K) flat indices i * b_count[p] + j (-1 where fewer) and (P, K) float64 distances (inf where fewer);
-    all pairs in one launch."""
+    one row), the ``ks.CLOSEST_KEPT`` closest row pairs in the max norm over the columns from ``col0`` on, nearest
+    first, equal distances by flat index: (P, K) flat indices i * b_count[p] + j (-1 where fewer) and (P, K)
+    float64 distances (inf where fewer); all pairs in one launch. ``a`` and ``b``: float64 arrays, NumPy or already
+    on the device."""
     n = len(a_start)
     flat = wp.empty((n, ks.CLOSEST_KEPT), dtype=int, device=device)
     gap = wp.empty((n, ks.CLOSEST_KEPT), dtype=wp.float64, device=device)
+    rows = [x if isinstance(x, wp.array) else wp.array(np.ascontiguousarray(x), dtype=wp.float64, device=device)
+            for x in (a, b)]
     launch(ks.closest_pairs_kernel, dim=n,
-           inputs=[wp.array(np.ascontiguousarray(a), dtype=wp.float64, device=device),
-                   wp.array(np.ascontiguousarray(b), dtype=wp.float64, device=device),
-                   *(wp.array(np.asarray(x, np.int32), dtype=int, device=device)
-                     for x in (a_start, a_count, b_start, b_count))],
+           inputs=[*rows, *(wp.array(np.asarray(x, np.int32), dtype=int, device=device)
+                            for x in (a_start, a_count, b_start, b_count)), int(col0)],
            outputs=[flat, gap], device=device)
     return flat.numpy().astype(int), gap.numpy()

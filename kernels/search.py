@@ -251,6 +251,7 @@ def closest_pairs_kernel(
     a_count: wp.array(dtype=int),
     b_start: wp.array(dtype=int),            # (P,) the same for its B block
     b_count: wp.array(dtype=int),
+    col0: int,                               # the first column compared (the ones before are not)
     flat: wp.array2d(dtype=int),             # (P, CLOSEST_KEPT) out: i * b_count + j of the closest (i, j), nearest first
     gap: wp.array2d(dtype=wp.float64),       # (P, CLOSEST_KEPT) out: their max-norm distances (inf where fewer)
 ):
@@ -271,7 +272,7 @@ def closest_pairs_kernel(
         for j in range(nb):
             rb = b_start[p] + j
             d = wp.float64(0.0)
-            for c in range(a.shape[1]):
+            for c in range(col0, a.shape[1]):
                 e = wp.abs(a[ra, c] - b[rb, c])
                 if e > d:
                     d = e

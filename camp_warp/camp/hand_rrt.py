@@ -6,10 +6,11 @@ free with the arm at layer l, and edges join adjacent layers when no hand joint 
 bound. Each growth step samples ``hand_samples`` children per guide for one layer and checks all guides' samples
 in one launch. The trees meet when a forward node at layer l and a backward node at layer l+1 are within a step.
 
-Every step works on all guides at once, with no loop over guides: the nodes live in fixed-capacity pools
-(guide, layer, MAX_NODES_PER_LAYER), and the random draws come from counter-based streams (``kernels/search``'s
-``uniform_kernel``), one per guide and step, so that a guide's search depends on its own key alone, never on the
-rest of the batch (or its size).
+Every step works on all guides at once, on the checker's device, with no loop over guides and no host transfer
+inside a sweep (``kernels/hand_search``): the nodes live in fixed-capacity pools (guide, layer,
+MAX_NODES_PER_LAYER) on the device, and the random draws come from counter-based streams, one per guide and step,
+so that a guide's search depends on its own key alone, never on the rest of the batch (or its size). The host
+reads the node counts and the connection candidates once per round.
 """
 
 from __future__ import annotations
@@ -18,8 +19,9 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from camp_warp.checkers import Checker, closest_pairs, nearest
+from camp_warp.checkers import Checker, closest_pairs
 from camp_warp.device import launch
+from camp_warp.kernels import hand_search as kh
 from camp_warp.kernels import search as ks
 from camp_warp.types import PlanOptions, Robot
 
@@ -28,162 +30,114 @@ OFFSET_SHARE = 0.5     # share of the samples that also move the arm offset (whe
 
 
 class _LayeredTree:
-    """Node pools per (guide, layer): ``nodes`` (G, L, MAX_NODES_PER_LAYER, width), ``parents`` (index into the
-    previous layer of the growth direction, -1 at the root) and ``count`` (G, L).
+    """Node pools per (guide, layer) on the device: ``nodes`` (G, L, MAX_NODES_PER_LAYER, width) float64,
+    ``parents`` (index into the previous layer of the growth direction, -1 at the root) and ``count`` (G, L).
 
     A node is [arm offset (n_arm), hand (n_hand)]: its configuration at layer l is (guide arm at l + offset,
-    hand). Roots have zero offset. The pools are zero-filled on demand by the operating system, so a layer's
-    untouched slots cost no memory.
+    hand). Roots have zero offset.
     """
 
-    def __init__(self, g_count: int, n_layers: int, width: int, roots: np.ndarray, forward: bool):
+    def __init__(self, g_count: int, n_layers: int, width: int, roots: np.ndarray, forward: bool, device: str):
         self.forward = forward
         self.root = 0 if forward else n_layers - 1
-        self.nodes = np.zeros((g_count, n_layers, MAX_NODES_PER_LAYER, width))
-        self.parents = np.full((g_count, n_layers, MAX_NODES_PER_LAYER), -1, np.int32)
-        self.count = np.zeros((g_count, n_layers), np.int32)
-        self.nodes[:, self.root, 0] = roots
-        self.count[:, self.root] = 1
-
-    def trace(self, g: int, layer: int, index: int) -> list[np.ndarray]:
-        """Nodes between the root and a node, in increasing layer order."""
-        out = []
-        while index >= 0:
-            out.append(self.nodes[g, layer, index].copy())
-            index = int(self.parents[g, layer, index])
-            layer = layer - 1 if self.forward else layer + 1
-        return out[::-1] if self.forward else out
+        self.nodes = wp.zeros((g_count, n_layers, MAX_NODES_PER_LAYER, width), dtype=wp.float64, device=device)
+        self.parents = wp.full((g_count, n_layers, MAX_NODES_PER_LAYER), -1, dtype=int, device=device)
+        self.count = wp.zeros((g_count, n_layers), dtype=int, device=device)
+        launch(kh.roots_kernel, dim=(g_count, width),
+               inputs=[self.nodes, self.count, self.root, wp.array(np.ascontiguousarray(roots, np.float64),
+                                                                   dtype=wp.float64, device=device)], device=device)
 
 
-def _streams(device: str, keys: np.ndarray, step: int, k: int) -> np.ndarray:
-    """(A, k) uniform draws in [0, 1) for guides with ``keys`` (A,) at growth step ``step`` (a counter): each row
-    from its own counter-based stream, so a guide's draws do not depend on which other guides are drawn."""
-    if not len(keys):
-        return np.zeros((0, k))
+def _seeds(keys: np.ndarray, step: int) -> np.ndarray:
+    """(G,) int32 stream seeds of every guide at growth step ``step`` (a counter), from its key alone."""
     x = keys.astype(np.uint64) ^ (np.full(len(keys), step, np.uint64) * np.uint64(0x9E3779B97F4A7C15))
     for shift, mult in ((30, 0xBF58476D1CE4E5B9), (27, 0x94D049BB133111EB)):   # splitmix64's finaliser
         x = (x ^ (x >> np.uint64(shift))) * np.uint64(mult)
-    seeds = ((x ^ (x >> np.uint64(31))) & np.uint64(0x7FFFFFFF)).astype(np.int32)
+    return ((x ^ (x >> np.uint64(31))) & np.uint64(0x7FFFFFFF)).astype(np.int32)
+
+
+def _uniform(device: str, keys: np.ndarray, step: int, k: int) -> np.ndarray:
+    """(A, k) uniform draws in [0, 1) for guides with ``keys`` (A,) at step ``step``, each row from its own stream."""
     out = wp.empty((len(keys), k), dtype=float, device=device)
-    launch(ks.uniform_kernel, dim=(len(keys), k), inputs=[wp.array(seeds, dtype=int, device=device)],
+    launch(ks.uniform_kernel, dim=(len(keys), k), inputs=[wp.array(_seeds(keys, step), dtype=int, device=device)],
            outputs=[out], device=device)
     return out.numpy().astype(np.float64)
 
 
-def _normal(u: np.ndarray) -> np.ndarray:
-    """Standard normals (..., k) from k uniforms in [0, 1), k even: Box-Muller on consecutive pairs."""
-    radius = np.sqrt(-2.0 * np.log1p(-u[..., 0::2]))
-    angle = 2.0 * np.pi * u[..., 1::2]
-    return np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1).reshape(u.shape)
+class _Search:
+    """What every step of one hand search shares on the device: the guides' arms, scenes and limits, the active
+    flags, and the scratch rows of one layer step (G * hand_samples samples)."""
+
+    def __init__(self, layers, scene_of, robot: Robot, checker: Checker, options: PlanOptions, keys):
+        dev = self.device = checker.ra.device
+        na = robot.n_arm
+        g, n_layers = layers.shape[:2]
+        self.checker, self.keys, self.robot = checker, keys, robot
+        self.n_layers, self.na, self.samples = n_layers, na, options.hand_samples
+        self.step = float(options.hand_step)
+        self.bound = float(options.arm_offset_bound if options.arm_relaxation else 0.0)
+        self.layers_np, self.scene_of_np = layers, np.asarray(scene_of)
+        self.layers = wp.array(np.ascontiguousarray(layers, np.float64), dtype=wp.float64, device=dev)
+        self.scene_of = wp.array(np.asarray(scene_of, np.int32), dtype=int, device=dev)
+        self.lo = wp.array(robot.lower[na:], dtype=wp.float64, device=dev)
+        self.hi = wp.array(robot.upper[na:], dtype=wp.float64, device=dev)
+        self.lower = wp.array(robot.lower, dtype=wp.float64, device=dev)
+        self.upper = wp.array(robot.upper, dtype=wp.float64, device=dev)
+        self.active = np.ones(g, bool)
+        rows, n, nh = g * self.samples, robot.n, robot.n_hand
+        self.drawn = wp.empty(g, dtype=int, device=dev)
+        self.target = wp.empty((rows, nh), dtype=wp.float64, device=dev)
+        self.raw = wp.empty((rows, n), dtype=wp.float64, device=dev)
+        self.bx = wp.empty((rows, n), dtype=wp.float64, device=dev)
+        self.pidx = wp.empty(rows, dtype=int, device=dev)
+        self.q32 = wp.empty((rows, n), dtype=float, device=dev)
+        self.item = wp.empty(2 * rows, dtype=int, device=dev)
+        self.check = wp.empty((2 * rows, n), dtype=wp.float64, device=dev)
+        self.ok = wp.empty(rows, dtype=int, device=dev)
+        self.mid = wp.empty((rows, n), dtype=wp.float64, device=dev)
+
+    def active_device(self) -> wp.array:
+        return wp.array(self.active.astype(np.int32), dtype=int, device=self.device)
 
 
-def _sweep(tree: _LayeredTree, other: _LayeredTree, active: np.ndarray, keys, step_id, layers, scene_of, lo, hi,
-           step, bound, samples, checker):
-    """One growth sweep over all layers (away from the root) for the active guides; per layer, one launch draws
-    every guide's random numbers, one finds the nearest nodes of every guide's samples and batched checks test
-    them.
+def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) -> None:
+    """One growth sweep over all layers (away from the root) for the active guides: per layer, one launch samples
+    and extends every guide's samples, the push (``Checker.repel_device``) moves them into the layer's fiber, and
+    two fused free tests check them and their edges' midpoints; one launch inserts the kept ones. Nothing is read
+    back.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
     tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node
     of the current layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation,
     half the samples also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the
-    fingers (a fiber that is empty at the guide itself), the search can still pass.
+    fingers (a fiber that is empty at the guide itself), the search can still pass. A sample that the push made
+    worse stays as drawn; edges whose midpoint is free are preferred (where a guide has any at this layer, only
+    those are kept; where it has none, the others stay, for the midpoint checks and arm relaxation to repair).
     """
-    n_layers = layers.shape[1]
-    nh = lo.shape[0]
-    na = layers.shape[2]
-    dev = checker.ra.device
+    n_layers, na, dev, c = run.n_layers, run.na, run.device, run.checker
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
-    span = hi - lo
+    active = run.active_device()
+    nb = run.raw.shape[0]
     for layer in order:
         nxt = layer + 1 if tree.forward else layer - 1
-        interior = bound > 0 and nxt not in (0, n_layers - 1)
-        drawn = np.flatnonzero(active & (tree.count[:, layer] > 0) & (tree.count[:, nxt] < MAX_NODES_PER_LAYER))
-        if not len(drawn):
-            continue
-        # Per sample: target (nh), kind, other-tree node, picked node, noise (nh, rounded up to even), offset share,
-        # offset (na).
-        nz = nh + nh % 2
-        per = nh + 4 + nz + na
-        r = _streams(dev, keys[drawn], step_id * n_layers + layer, samples * per).reshape(len(drawn), samples, per)
-        cur_n = tree.count[drawn, layer]
-        target = lo + span * r[..., :nh]
-        kind = r[..., nh]
-        goal_n = other.count[drawn, nxt]
-        pick = np.minimum((r[..., nh + 1] * np.maximum(goal_n, 1)[:, None]).astype(int),
-                          np.maximum(goal_n - 1, 0)[:, None])
-        towards = (kind < 0.25) & (goal_n > 0)[:, None]
-        row = np.broadcast_to(drawn[:, None], kind.shape)
-        target[towards] = other.nodes[row[towards], nxt, pick[towards], na:]
-        lonely = (kind < 0.25) & (goal_n == 0)[:, None]       # the other tree has not reached this layer: its root
-        target[lonely] = other.nodes[row[lonely], other.root, 0, na:]
-        picked = np.minimum((r[..., nh + 2] * cur_n[:, None]).astype(int), (cur_n - 1)[:, None])
-        noise = 0.3 * step * _normal(r[..., nh + 3: nh + 3 + nz])[..., :nh]
-        u = r[..., nh + 3 + nz]
-        offset = -0.5 * bound + bound * r[..., nh + 4 + nz:]
-        # Nearest nodes of the current layer, all guides in one launch.
-        width = tree.nodes.shape[3]
-        most = int(cur_n.max())
-        pidx = nearest(dev, target, tree.nodes[drawn, layer, :most, na:], cur_n)
-        stay = kind > 0.8                                   # small moves around a random node
-        pidx = np.where(stay, picked, pidx)
-        flat = lambda a: a.reshape(len(drawn) * samples, *a.shape[2:])   # noqa: E731
-        parent = tree.nodes[row, layer, pidx]               # (A, S, width)
-        target = np.where(stay[..., None], parent[..., na:] + noise, target)
-        # A few hold the parent's hand: where the arm slides along a slot or tube, the posture that fits one
-        # layer fits the next, while almost every random move in 16-D collides.
-        hold = (kind > 0.75) & (kind <= 0.8)
-        target[hold] = parent[hold][:, na:]
-        # And some head for the straight hand (the zero posture): the hand that passes slots and tubes along
-        # its fingers, as the guides' straight retreats assume. From a hooked goal behind a slot's wall, the
-        # backward tree must unhook within the few layers the retreat leaves; random targets in 16-D
-        # almost never do.
-        straight = (kind > 0.65) & (kind <= 0.75)
-        target[straight] = np.clip(0.0, lo, hi)
-        parent, target, u, offset, kind = flat(parent), flat(target), flat(u), flat(offset), flat(kind)
-        x = parent.copy()
-        x[:, na:] = np.clip(parent[:, na:] + np.clip(target - parent[:, na:], -step, step), lo, hi)
-        if interior:
-            move = u < OFFSET_SHARE
-            x[move, :na] = np.clip(x[move, :na] + offset[move], -bound, bound)
-            # Some return to the guide itself: in a slot the guide's own arm is often the only one that fits,
-            # and an offset inherited from a roomier layer would keep the whole subtree off it.
-            x[u > 1.0 - OFFSET_SHARE / 2, :na] = 0.0
-        if nxt in (0, n_layers - 1):
-            x[:, :na] = 0.0
-        bg = np.repeat(drawn, samples)
-        ref = layers[bg, nxt]
-        q = np.concatenate([ref + x[:, :na], x[:, na:]], axis=1)
-        # Push the samples into the layer's fiber (hand joints, and the arm within its offset bound), then keep
-        # the step bound.
-        raw = x
-        q = checker.repel(q, scene_of[bg], np.arange(0 if interior else na, q.shape[1]))
-        bx = np.concatenate([np.clip(q[:, :na] - ref, -bound, bound) if interior else x[:, :na],
-                             np.clip(q[:, na:], parent[:, na:] - step, parent[:, na:] + step)], axis=1)
-        both = checker.free(np.concatenate([np.concatenate([ref + bx[:, :na], bx[:, na:]], axis=1),
-                                            np.concatenate([ref + raw[:, :na], raw[:, na:]], axis=1)]),
-                            np.tile(scene_of[bg], 2))
-        ok, raw_ok = both[: len(bx)], both[len(bx):]
-        # The push can overshoot between two close walls: a sample that was free before it stays as drawn.
-        kept = ~ok & raw_ok
-        bx[kept] = raw[kept]
-        ok |= kept
-        # Edges whose midpoint is free are preferred: where a guide has any at this layer, only those are kept;
-        # where it has none, the others stay, for the midpoint checks and arm relaxation to repair. (Both checks
-        # cover every sample, so that a stage's launches do not depend on the batch.)
-        mid = 0.5 * (parent + bx)
-        mid_ok = ok & checker.free(np.concatenate([0.5 * (layers[bg, layer] + ref) + mid[:, :na], mid[:, na:]],
-                                                  axis=1), scene_of[bg])
-        # Per guide, the free samples, up to the layer's room, in order.
-        good = (ok & mid_ok).reshape(len(drawn), samples)
-        mine = np.where(good.any(axis=1)[:, None], good, ok.reshape(len(drawn), samples))
-        have = tree.count[drawn, nxt]
-        mine &= np.cumsum(mine, axis=1) <= (MAX_NODES_PER_LAYER - have)[:, None]
-        a, s = np.nonzero(mine)
-        slot = have[a] + np.cumsum(mine, axis=1)[a, s] - 1
-        tree.nodes[drawn[a], nxt, slot] = bx.reshape(len(drawn), samples, width)[a, s]
-        tree.parents[drawn[a], nxt, slot] = pidx[a, s]
-        tree.count[drawn, nxt] += mine.sum(axis=1).astype(np.int32)
+        interior = int(run.bound > 0 and nxt not in (0, n_layers - 1))
+        seeds = wp.array(_seeds(run.keys, step_id * n_layers + layer), dtype=int, device=dev)
+        launch(kh.sample_kernel, dim=(len(run.keys), run.samples),
+               inputs=[tree.nodes, tree.count, other.nodes, other.count, other.root, layer, nxt, active, seeds,
+                       run.layers, run.scene_of, run.lo, run.hi, run.step, run.bound, interior,
+                       int(nxt in (0, n_layers - 1)), OFFSET_SHARE],
+               outputs=[run.drawn, run.target, run.raw, run.pidx, run.q32, run.item], device=dev)
+        c.repel_device(run.q32, run.item, np.arange(0 if interior else na, run.robot.n))
+        launch(kh.bounded_kernel, dim=nb,
+               inputs=[tree.nodes, layer, nxt, run.layers, run.lower, run.upper, run.step, run.bound, interior,
+                       run.raw, run.pidx, run.q32], outputs=[run.bx, run.check], device=dev)
+        verdict = c.free_device(run.check, run.item)
+        launch(kh.midpoint_kernel, dim=nb, inputs=[tree.nodes, layer, nxt, run.layers, run.raw, run.pidx, verdict],
+               outputs=[run.bx, run.ok, run.mid], device=dev)
+        mid_ok = c.free_device(run.mid, run.item)
+        launch(kh.insert_kernel, dim=len(run.keys),
+               inputs=[tree.nodes, tree.parents, tree.count, nxt, run.drawn, run.bx, run.pidx, run.ok, mid_ok],
+               device=dev)
 
 
 CONNECT_SPAN = 4          # a connection may bridge this many layers by linear interpolation
@@ -191,42 +145,43 @@ CONNECT_SUBSAMPLE = 48    # nodes per layer considered for connections
 CONNECT_PAIRS = ks.CLOSEST_KEPT   # closest pairs tried per (layer, layer) combination (3)
 
 
-def _subsample(tree: _LayeredTree, guides: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per (guide, layer): up to CONNECT_SUBSAMPLE of the layer's nodes, evenly spaced from a random start (all of
-    them, in order, where there are no more): indices (A, L, CONNECT_SUBSAMPLE) and counts (A, L)."""
-    count = tree.count[guides]                                             # (A, L)
-    k = np.minimum(count, CONNECT_SUBSAMPLE)
-    j = np.arange(CONNECT_SUBSAMPLE)
-    spread = count > CONNECT_SUBSAMPLE
-    first = np.where(spread, (starts * count).astype(int), 0)
-    idx = (first[..., None] + (j * np.maximum(count, 1)[..., None]) // np.maximum(k, 1)[..., None])
-    idx = np.where(spread[..., None], idx % np.maximum(count, 1)[..., None], j)
-    return np.where(j < k[..., None], idx, 0), k
+def _gather(device: str, rows: wp.array, index: np.ndarray) -> np.ndarray:
+    out = wp.empty((len(index), rows.shape[1]), dtype=wp.float64, device=device)
+    if len(index):
+        launch(kh.gather_rows_kernel, dim=out.shape, inputs=[rows, wp.array(index.astype(np.int32), dtype=int,
+               device=device)], outputs=[out], device=device)
+    return out.numpy()
 
 
-def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, keys, step_id, layers, scene_of, step, checker):
+def _connect(fw: _LayeredTree, bw: _LayeredTree, run: _Search, found, step_id: int) -> None:
     """Tries to join the trees: a forward node at layer l and a backward node at layer l + k (k <= CONNECT_SPAN)
     whose hands differ by at most k steps, bridged by linear interpolation (of hand and arm offset); all bridges
     of all guides are checked in one launch, and each guide keeps its first bridge that is free.
 
     Per (layer, layer + k) pair of a guide, the bridges tried are the CONNECT_PAIRS closest pairs of the two
-    layers' subsampled nodes, nearest first and, among equal distances, the first in (forward node, backward node)
-    order: one launch finds them for every pair of every guide. Equal distances are common (a sample that holds its
-    parent's hand repeats it), so the rule is explicit: NumPy's default sort orders them by whichever SIMD code the
-    processor runs.
+    layers' subsampled nodes (up to CONNECT_SUBSAMPLE, evenly spaced from a random start), nearest first and, among
+    equal distances, the first in (forward node, backward node) order: one launch finds them for every pair of
+    every guide, on the device; the host reads the counts, the closest pairs and the bridges' end nodes.
     """
-    n_layers, na = layers.shape[1], layers.shape[2]
-    guides = np.flatnonzero(active)
+    n_layers, na, dev = run.n_layers, run.na, run.device
+    guides = np.flatnonzero(run.active)
     if not len(guides):
         return
-    dev = checker.ra.device
-    r = _streams(dev, keys[guides], step_id, 2 * n_layers).reshape(len(guides), 2, n_layers)
-    f_idx, f_k = _subsample(fw, guides, r[:, 0])
-    b_idx, b_k = _subsample(bw, guides, r[:, 1])
-    ga = guides[:, None, None]
-    la = np.arange(n_layers)[None, :, None]
-    f_rows = fw.nodes[ga, la, f_idx]                      # (A, L, CONNECT_SUBSAMPLE, width)
-    b_rows = bw.nodes[ga, la, b_idx]
+    kk = CONNECT_SUBSAMPLE
+    starts = _uniform(dev, run.keys[guides], step_id, 2 * n_layers).reshape(len(guides), 2, n_layers)
+    width = run.robot.n
+    g_dev = wp.array(guides.astype(np.int32), dtype=int, device=dev)
+    subs = []
+    for tree, k in ((fw, 0), (bw, 1)):
+        rows = wp.empty((len(guides), n_layers, kk, width), dtype=wp.float64, device=dev)
+        index = wp.empty((len(guides), n_layers, kk), dtype=int, device=dev)
+        launch(kh.subsample_kernel, dim=(len(guides), n_layers, kk),
+               inputs=[tree.nodes, tree.count, g_dev, wp.array(np.ascontiguousarray(starts[:, k]), dtype=wp.float64,
+                                                              device=dev)],
+               outputs=[rows, index], device=dev)
+        subs.append((rows.reshape((len(guides) * n_layers * kk, width)), index,
+                     np.minimum(tree.count.numpy()[guides], kk)))
+    (f_rows, f_index, f_k), (b_rows, b_index, b_k) = subs
     # Block pairs in (guide, layer, l2) order.
     pairs = []
     for dl in range(1, CONNECT_SPAN + 1):
@@ -236,27 +191,24 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, keys, step_id, l
     if not len(pairs):
         return
     pairs = pairs[np.lexsort((pairs[:, 2], pairs[:, 1], pairs[:, 0]))]
-    width = f_rows.shape[3]
-    f_all = f_rows.reshape(-1, width)
-    b_all = b_rows.reshape(-1, width)
     f_block = pairs[:, 0] * n_layers + pairs[:, 1]
     b_block = pairs[:, 0] * n_layers + pairs[:, 2]
     f_count, b_count = f_k.reshape(-1)[f_block], b_k.reshape(-1)[b_block]
-    flat, gap = closest_pairs(dev, f_all[:, na:], b_all[:, na:], f_block * CONNECT_SUBSAMPLE, f_count,
-                              b_block * CONNECT_SUBSAMPLE, b_count)
+    flat, gap = closest_pairs(dev, f_rows, b_rows, f_block * kk, f_count, b_block * kk, b_count, col0=na)
     span = pairs[:, 2] - pairs[:, 1]
     # The first CONNECT_PAIRS of each pair, up to the first farther apart than the span's steps (a missing pair's
     # distance is inf, so it ends the run too).
-    close = np.cumprod(gap <= (step * span)[:, None], axis=1).astype(bool)
+    close = np.cumprod(gap <= (run.step * span)[:, None], axis=1).astype(bool)
     which, rank = np.nonzero(close)            # attempts in (pair, rank) order
     if not len(which):
         return
     k = flat[which, rank]
     i, j = k // b_count[which], k % b_count[which]
-    start = f_all[f_block[which] * CONNECT_SUBSAMPLE + i]
-    end = b_all[b_block[which] * CONNECT_SUBSAMPLE + j]
+    start = _gather(dev, f_rows, f_block[which] * kk + i)
+    end = _gather(dev, b_rows, b_block[which] * kk + j)
     g_of, first, last = guides[pairs[which, 0]], pairs[which, 1], pairs[which, 2]
     spans = span[which]
+    layers, scene_of = run.layers_np, run.scene_of_np
     # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included), assembled for
     # all bridges of one span at once.
     tests, owner, scen = [], [], []
@@ -273,17 +225,30 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, active, found, keys, step_id, l
         tests.append(pts.reshape(-1, q.shape[2]))
         owner.append(np.repeat(picked, pts.shape[1]))
         scen.append(np.repeat(scene_of[g], pts.shape[1]))
-    free = checker.free(np.concatenate(tests), np.concatenate(scen))
+    free = run.checker.free(np.concatenate(tests), np.concatenate(scen))
     ok_attempt = np.ones(len(which), bool)
     ok_attempt[np.concatenate(owner)[~free]] = False
     good = np.flatnonzero(ok_attempt)
     winners, at = np.unique(g_of[good], return_index=True)      # each guide's first free bridge
-    for g, m in zip(winners, good[at]):
-        node_i = f_idx[pairs[which[m], 0], first[m], i[m]]
-        node_j = b_idx[pairs[which[m], 0], last[m], j[m]]
-        mid = start[m] + (np.arange(1, spans[m]) / spans[m])[:, None] * (end[m] - start[m])
-        found[g] = np.array(fw.trace(g, first[m], node_i) + list(mid) + bw.trace(g, last[m], node_j))
-        active[g] = False
+    if not len(winners):
+        return
+    m = good[at]
+    a_of = pairs[which[m], 0]
+    node_i = f_index.numpy()[a_of, first[m], i[m]]
+    node_j = b_index.numpy()[a_of, last[m], j[m]]
+    path = wp.zeros((len(winners), n_layers, width), dtype=wp.float64, device=dev)
+    for tree, lay, node in ((fw, first[m], node_i), (bw, last[m], node_j)):
+        launch(kh.trace_kernel, dim=len(winners),
+               inputs=[tree.nodes, tree.parents, wp.array(winners.astype(np.int32), dtype=int, device=dev),
+                       wp.array(lay.astype(np.int32), dtype=int, device=dev),
+                       wp.array(node.astype(np.int32), dtype=int, device=dev), int(tree.forward)],
+               outputs=[path], device=dev)
+    path = path.numpy()
+    for w, (g, mm) in enumerate(zip(winners, m)):
+        s = (np.arange(1, spans[mm]) / spans[mm])[:, None]
+        path[w, first[mm] + 1: last[mm]] = start[mm] + s * (end[mm] - start[mm])
+        found[g] = path[w]
+        run.active[g] = False
 
 
 def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.ndarray, h_goal: np.ndarray,
@@ -296,6 +261,7 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         layers: (G, L, n_arm) arm configurations of each guide's layers.
         scene_of: (G,) scene index of each guide.
         h_start, h_goal: (G, n_hand) hands at the first and last layer.
+        robot, checker: the robot and its batch checker (on the device the search runs on).
         rngs: one random generator per guide; each gives its guide's stream key (one draw), so that a guide's
             search does not depend on the rest of the batch.
         deadline: a ``time.perf_counter()`` value after which no further growth round starts.
@@ -305,25 +271,23 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
     import time
 
     na = robot.n_arm
-    lo, hi = robot.lower[na:], robot.upper[na:]
-    step = options.hand_step
-    bound = options.arm_offset_bound if options.arm_relaxation else 0.0
     g_count, n_layers, _ = layers.shape
     keys = np.array([rng.integers(0, 2**62) for rng in rngs], np.uint64).reshape(g_count)
     found: list[np.ndarray | None] = [None] * g_count
+    dev = checker.ra.device
     zeros = np.zeros((g_count, na))
-    fw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_start], axis=1), True)
-    bw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_goal], axis=1), False)
-    active = np.ones(g_count, bool)
+    fw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_start], axis=1), True, dev)
+    bw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_goal], axis=1), False, dev)
+    run = _Search(layers, scene_of, robot, checker, options, keys)
     for rnd in range(options.hand_rounds):
-        _sweep(fw, bw, active, keys, 3 * rnd, layers, scene_of, lo, hi, step, bound, options.hand_samples, checker)
-        _sweep(bw, fw, active, keys, 3 * rnd + 1, layers, scene_of, lo, hi, step, bound, options.hand_samples,
-               checker)
-        _connect(fw, bw, active, found, keys, (3 * rnd + 2) * n_layers, layers, scene_of, step, checker)
-        if not active.any() or (deadline is not None and time.perf_counter() > deadline):
+        _sweep(fw, bw, run, 3 * rnd)
+        _sweep(bw, fw, run, 3 * rnd + 1)
+        _connect(fw, bw, run, found, (3 * rnd + 2) * n_layers)
+        if not run.active.any() or (deadline is not None and time.perf_counter() > deadline):
             break
     if stats is not None:
-        full = (fw.count >= MAX_NODES_PER_LAYER).any(axis=1) | (bw.count >= MAX_NODES_PER_LAYER).any(axis=1)
+        full = (fw.count.numpy() >= MAX_NODES_PER_LAYER).any(axis=1) | \
+            (bw.count.numpy() >= MAX_NODES_PER_LAYER).any(axis=1)
         stats["pool_full"] = np.array([found[g] is None for g in range(g_count)], bool) & full
     return [None if f is None else np.concatenate([layers[g] + f[:, :na], f[:, na:]], axis=1)
             for g, f in enumerate(found)]

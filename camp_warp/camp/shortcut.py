@@ -22,30 +22,32 @@ def shortcut_hands(paths: list[np.ndarray], scene_of: np.ndarray, checker: Check
     the optimisation's weight anchor keeps much of that: on narrow-passage seed 10 the candidates' hand paths
     were 8-12 rad long for a 1.9 rad change.
     """
-    paths = [p.copy() for p in paths]
-    if not paths:
-        return paths
-    n = len(paths[0])
+    if not len(paths):
+        return [p.copy() for p in paths]
+    paths = np.array(paths, dtype=float)                       # (C, n, width): every candidate at once
+    c_count, n = paths.shape[:2]
     for span in SHORTCUT_SPANS:
         for offset in (0, span // 2):
-            runs = [(c, i, min(i + span, n - 1)) for c in range(len(paths))
-                    for i in range(offset, n - 2, span) if min(i + span, n - 1) - i >= 2]
-            if not runs:
+            starts = [(i, min(i + span, n - 1)) for i in range(offset, n - 2, span) if min(i + span, n - 1) - i >= 2]
+            if not starts:
                 continue
-            tests, owner, scen, proposals = [], [], [], []
-            for k, (c, i, j) in enumerate(runs):
-                p = paths[c]
-                s = np.linspace(0.0, 1.0, j - i + 1)[:, None]
-                seg = p[i: j + 1].copy()
-                seg[:, n_arm:] = (1 - s) * p[i, n_arm:] + s * p[j, n_arm:]
-                proposals.append(seg)
-                pts = np.vstack([seg[1:-1], 0.5 * (seg[1:] + seg[:-1])])
-                tests.append(pts)
-                owner.append(np.full(len(pts), k))
-                scen.append(np.full(len(pts), scene_of[c]))
-            free = checker.free(np.concatenate(tests), np.concatenate(scen))
-            bad = set(np.concatenate(owner)[~free].tolist())
-            for k, (c, i, j) in enumerate(runs):
-                if k not in bad:
-                    paths[c][i: j + 1] = proposals[k]
-    return paths
+            # Runs of one length together (only the last run of a candidate can be shorter): (C, R, length, width).
+            groups = []
+            for length in sorted({j - i + 1 for i, j in starts}):
+                first = np.array([i for i, j in starts if j - i + 1 == length])
+                seg = paths[:, first[:, None] + np.arange(length)]
+                u = np.linspace(0.0, 1.0, length)[:, None]
+                seg[..., n_arm:] = (1 - u) * seg[:, :, :1, n_arm:] + u * seg[:, :, -1:, n_arm:]
+                pts = np.concatenate([seg[:, :, 1:-1], 0.5 * (seg[:, :, 1:] + seg[:, :, :-1])], axis=2)
+                groups.append((first, seg, pts))
+            tests = np.concatenate([pts.reshape(-1, pts.shape[-1]) for _, _, pts in groups])
+            scen = np.concatenate([np.repeat(scene_of, pts.shape[1] * pts.shape[2]) for _, _, pts in groups])
+            free = checker.free(tests, scen)
+            at = 0
+            for first, seg, pts in groups:
+                size = pts.shape[1] * pts.shape[2]
+                ok = free[at: at + c_count * size].reshape(c_count, pts.shape[1], pts.shape[2]).all(axis=2)
+                at += c_count * size
+                c, r = np.nonzero(ok)
+                paths[c[:, None], first[r][:, None] + np.arange(seg.shape[2])] = seg[c, r]
+    return list(paths)
