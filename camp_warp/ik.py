@@ -18,7 +18,7 @@ from camp_warp.types import Robot, Scene
 
 @dataclass(frozen=True)
 class PointTarget:
-    """Site ``site`` should be at ``position`` (3,) [m]."""
+    """Site ``site`` should be at ``position`` (3,) [m] (or one position per configuration, (B, 3))."""
 
     site: str
     position: np.ndarray
@@ -27,7 +27,8 @@ class PointTarget:
 
 @dataclass(frozen=True)
 class AxisTarget:
-    """The unit vector ``local_axis`` of ``body`` should point along ``direction`` (3,) in the world."""
+    """The unit vector ``local_axis`` of ``body`` should point along ``direction`` (3,) in the world (or one
+    direction per configuration, (B, 3))."""
 
     body: str
     local_axis: np.ndarray
@@ -97,8 +98,13 @@ def solve_ik(
         for t in axes:
             b = body_id[t.body]
             v = np.einsum("bij,j->bi", kin["xmat"][:, b], np.asarray(t.local_axis, float))
-            d = np.asarray(t.direction, float) / np.linalg.norm(t.direction)
-            aerr = np.maximum(aerr, 1.0 - v @ d)
+            d = np.asarray(t.direction, float)
+            if d.ndim == 1:
+                d = d / np.linalg.norm(d)
+                aerr = np.maximum(aerr, 1.0 - v @ d)
+            else:                               # a direction per configuration (B, 3)
+                d = d / np.linalg.norm(d, axis=1, keepdims=True)
+                aerr = np.maximum(aerr, 1.0 - np.einsum("bi,bi->b", v, d))
             rows.append(t.weight * (v - d))
             # d(R u)/dq_k = axis_k x (R u) for hinges above the body, zero for slides.
             qtype = robot.model.jnt_type[robot.joint_ids]

@@ -73,37 +73,67 @@ def retreat_line(scene: Scene, q_end: np.ndarray) -> np.ndarray:
     their own length (through a slot, into a tube or a box): the straight retreat is that approach, and the
     guide search connects to its far end (``approach_path``).
     """
-    from camp_warp.collision import kinematics_numpy, world_distance
-    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
+    return retreat_lines([(scene, q_end)])[0]
 
-    robot = scene.robot
+
+def retreat_lines(ends: list[tuple[Scene, np.ndarray]]) -> list[np.ndarray]:
+    """``retreat_line`` of many (scene, end) pairs of one robot at once: every IK step of every retreat still
+    going in one batch. Each row's arithmetic is its own, so a line does not depend on the others."""
+    from camp_warp.checkers import Checker
+    from camp_warp.collision import kinematics_numpy
+    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
+    from camp_warp.io import put_obstacles
+
+    if not ends:
+        return []
+    robot = ends[0][0].robot
     na = robot.n_arm
-    q_end = np.asarray(q_end, float)
-    if not scene.obstacles or world_distance(scene, q_end[None], device="cpu").min() >= APPROACH_CLEARANCE:
-        return q_end[None, :na].copy()
+    q_end = np.array([np.asarray(q, float) for _, q in ends]).reshape(len(ends), robot.n)
+    out = [q[None, :na].copy() for q in q_end]
+    cluttered = [k for k, (sc, _) in enumerate(ends) if sc.obstacles]
+    if not cluttered:
+        return out
+    check = Checker(robot, put_obstacles([ends[k][0].obstacles for k in cluttered], "cpu"), exact_below=np.inf,
+                    backend="probe")
+    index = np.arange(len(cluttered))
+    tight = check.clearance(q_end[cluttered], index) < APPROACH_CLEARANCE
+    rows, scene_index = np.array(cluttered)[tight], index[tight]
+    if not len(rows):
+        return out
     palm_body, local = robot.sites[robot.palm_site]
-    kin = kinematics_numpy(robot, q_end[None], "cpu")
-    rot = kin["xmat"][0, palm_body]
-    p0 = kin["xpos"][0, palm_body] + rot @ local
+    kin = kinematics_numpy(robot, q_end[rows], "cpu")
+    rot = kin["xmat"][:, palm_body]                                   # (R, 3, 3)
+    p0 = kin["xpos"][:, palm_body] + rot @ local
     axis = rot @ finger_axis(robot)
     body = robot.body_names[palm_body]
-    keep = [AxisTarget(body, np.eye(3)[k], rot[:, k], weight=1.0) for k in (0, 2)]
+    keep = [AxisTarget(body, np.eye(3)[k], rot[:, :, k], weight=1.0) for k in (0, 2)]
     active = np.zeros(robot.n, bool)
     active[:na] = True
     straight = np.clip(np.zeros(robot.n_hand), robot.lower[na:], robot.upper[na:])
     hand = robot.body_dofs[robot.capsule_body][:, na:].any(axis=1) | (robot.capsule_body == palm_body)
-    out, q = [q_end[:na].copy()], q_end.copy()
+    q = q_end[rows].copy()
+    going = np.ones(len(rows), bool)
+    lines = [[q_end[r, :na].copy()] for r in rows]
     for i in range(1, int(np.ceil(APPROACH_MAX / APPROACH_STEP)) + 1):
-        target = PointTarget(robot.palm_site, p0 - i * APPROACH_STEP * axis)
-        res = solve_ik(robot, q[None], [target], keep, active=active, iterations=6, device="cpu")
-        nxt = res.q[0]
-        if res.error[0] > 1e-3 or res.axis_error[0] > 1e-4 or np.abs(nxt[:na] - q[:na]).max() > 0.1:
+        live = np.flatnonzero(going)
+        if not len(live):
             break
-        out.append(nxt[:na].copy())
-        q = nxt
-        if world_distance(scene, np.r_[nxt[:na], straight][None], device="cpu")[0, hand].min() >= APPROACH_ROOM:
-            break
-    return np.array(out)
+        target = PointTarget(robot.palm_site, p0[live] - i * APPROACH_STEP * axis[live])
+        axes = [AxisTarget(t.body, t.local_axis, t.direction[live], weight=t.weight) for t in keep]
+        res = solve_ik(robot, q[live], [target], axes, active=active, iterations=6, device="cpu")
+        nxt = res.q
+        ok = (res.error <= 1e-3) & (res.axis_error <= 1e-4) & (np.abs(nxt[:, :na] - q[live, :na]).max(axis=1) <= 0.1)
+        going[live[~ok]] = False
+        live, nxt = live[ok], nxt[ok]
+        for k, x in zip(live, nxt):
+            lines[k].append(x[:na].copy())
+        q[live] = nxt
+        if len(live):
+            room = check.clearance(np.c_[nxt[:, :na], np.tile(straight, (len(live), 1))], scene_index[live], hand)
+            going[live[room >= APPROACH_ROOM]] = False
+    for r, line in zip(rows, lines):
+        out[r] = np.array(line)
+    return out
 
 
 def arm_checker(scene: Scene, hand: np.ndarray, margin: float = 0.0) -> Checker:
@@ -203,8 +233,8 @@ def _worker(args):
     return _solve_one(*args)
 
 
-def _line_worker(args):
-    return retreat_line(*args)
+def _line_worker(ends):
+    return retreat_lines(ends)
 
 
 def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | None = None
@@ -219,7 +249,10 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
     ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
     n = options.n_guides
     nproc = workers.worker_count(len(scenes) * n, options.guide_processes)
-    lines = workers.run(nproc, _line_worker, ends)
+    # The straight retreats of all ends, in one batch per worker.
+    size = -(-len(ends) // max(nproc, 1))
+    lines = [line for chunk in workers.run(nproc, _line_worker, [ends[k: k + size] for k in range(0, len(ends), size)])
+             for line in chunk]
     # With guide_enough, a search's slot in the pool's shared flags says that it found a path.
     early = options.guide_enough is not None and nproc > 1
     jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
