@@ -3,22 +3,26 @@
 import dataclasses
 
 import numpy as np
-from conftest import IDENTITY, SMALL, batch_checker, constructed_scene
+import pytest
+from conftest import IDENTITY, SMALL, batch_checker, constructed_scene, devices
 
 import camp_warp as cw
 from camp_warp.camp.hand_rrt import layered_hand_search
+from camp_warp.checkers import NODE_MARGIN, Checker
+from camp_warp.io import put_obstacles
 from camp_warp.scenes.tasks import HOME_ARM, POSTURES
 from camp_warp.types import Obstacle
 
 
-def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot):
+@pytest.mark.parametrize("device", devices())
+def test_layered_hand_search_succeeds_where_linear_hand_interpolation_collides(robot, device):
     start = np.r_[HOME_ARM, POSTURES["relaxed"]]
     goal = np.r_[HOME_ARM, POSTURES["flat"]]
     mid = 0.5 * (start + goal)
     tip = cw.site_positions(robot, mid, ["index_tip"], device="cpu")[0]
     pebble = Obstacle("sphere", tip, IDENTITY, np.array([0.008, 0, 0]), "pebble")
     sc = constructed_scene(robot, [pebble], start, goal)
-    check = batch_checker(robot, sc)
+    check = Checker(robot, put_obstacles([sc.obstacles], device), NODE_MARGIN, backend="batch")
     n_layers = 12
     layers = np.tile(HOME_ARM, (1, n_layers, 1))
     s = np.linspace(0, 1, n_layers)[:, None]

@@ -1,0 +1,135 @@
+"""The throughput targets in one run: valid plans per second of ``plan_batch`` on N distinct scenes of each task and
+of a mixed batch (wall time, the exact check included), the batch's speed-up over ``plan()`` of the same scenes one
+at a time, and the median wall time of one warm ``plan()`` per task. Every scene is new to the process (seeds
+from --first-seed on, one block per measurement). Writes OUT.json (every setting, the card, the stage times) and
+OUT.md; OUT.json is rewritten after each measurement.
+
+python benchmarks/batch_targets.py --scenes 100 --device cuda:0 --out benchmarks/results/gpu_h100/batch_targets
+python benchmarks/batch_targets.py --scenes 100 --set guide_enough=4 --tasks multi_sphere_avoidance
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import statistics
+import time
+from pathlib import Path
+
+import camp_warp as cw
+from camp_warp.settings import replace_from_strings
+
+
+def _batch(scenes, options, device) -> dict:
+    t0 = time.perf_counter()
+    results = cw.plan_batch(scenes, options, device=device)
+    wall = time.perf_counter() - t0
+    valid = sum(r.success for r in results)
+    lengths = [cw.normalized_trajectory_length(r.trajectory) for r in results if r.success]
+    return {"scenes": len(scenes), "valid": valid, "wall": wall, "valid_per_s": valid / wall,
+            "ntl_mean": statistics.fmean(lengths) if lengths else None,
+            "stages": {k: round(v, 4) for k, v in results[0].stage_times.items()},
+            "failures": sorted({r.failure.split(":")[0] for r in results if not r.success})}
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenes", type=int, default=100, help="scenes per batch")
+    p.add_argument("--tasks", nargs="+", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
+    p.add_argument("--no-mixed", action="store_true", help="no mixed batch (all tasks in turn)")
+    p.add_argument("--sequential", type=int, default=20, help="plan() calls one at a time, for the speed-up")
+    p.add_argument("--latency", type=int, default=5, help="single plans per task, for the median latency")
+    p.add_argument("--first-seed", type=int, default=5000)
+    p.add_argument("--device", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
+    p.add_argument("--out", default="batch_targets")
+    a = p.parse_args(argv)
+    options = replace_from_strings(cw.PlanOptions(time_limit=600), a.set)
+    device = a.device
+    robot = cw.load_robot()
+    import warp as wp
+
+    dev = device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    record = {"card": wp.get_device(dev).name, "device": dev, "cpus": os.cpu_count(),
+              "options": json.loads(json.dumps(dataclasses.asdict(options))), "scenes_per_batch": a.scenes,
+              "batches": {}, "sequential": None, "latency": {}}
+    out = Path(a.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+
+    def save():
+        tmp = out.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(record, indent=1))
+        tmp.replace(out.with_suffix(".json"))
+
+    seed = [a.first_seed]
+
+    def fresh(task, n):
+        s = [cw.make_scene(task, seed=seed[0] + i, robot=robot) for i in range(n)]
+        seed[0] += n
+        return s
+
+    t0 = time.perf_counter()
+    cw.warm_up(device, options, n_scenes=a.scenes)
+    cw.plan_batch([cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)], options,
+                  device=device)                              # compiles what a first plan compiles
+    record["warm_up_s"] = time.perf_counter() - t0
+    for task in a.tasks:
+        record["batches"][task] = _batch(fresh(task, a.scenes), options, device)
+        print(task, {k: v for k, v in record["batches"][task].items() if k != "stages"}, flush=True)
+        save()
+    if not a.no_mixed:
+        mixed = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot) for i in range(a.scenes)]
+        seed[0] += a.scenes
+        record["batches"]["mixed"] = _batch(mixed, options, device)
+        print("mixed", {k: v for k, v in record["batches"]["mixed"].items() if k != "stages"}, flush=True)
+        save()
+    if a.sequential:
+        # The same kind of scenes as a mixed batch, planned one call at a time, and then as one batch.
+        scenes = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot)
+                  for i in range(a.sequential)]
+        seed[0] += a.sequential
+        t1 = time.perf_counter()
+        valid = sum(cw.plan(s, options, device=device).success for s in scenes)
+        each = (time.perf_counter() - t1) / len(scenes)
+        batch = record["batches"].get("mixed") or next(iter(record["batches"].values()))
+        record["sequential"] = {"plans": len(scenes), "valid": valid, "seconds_per_plan": each,
+                                "batch_seconds_per_plan": batch["wall"] / batch["scenes"],
+                                "speedup": each / (batch["wall"] / batch["scenes"])}
+        print("sequential", record["sequential"], flush=True)
+        save()
+    for task in a.tasks if a.latency else ():
+        walls, valid = [], 0
+        for s in fresh(task, a.latency):
+            t1 = time.perf_counter()
+            valid += cw.plan(s, options, device=device).success
+            walls.append(time.perf_counter() - t1)
+        record["latency"][task] = {"median": statistics.median(walls), "walls": walls, "valid": valid}
+        print("latency", task, record["latency"][task], flush=True)
+        save()
+    lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
+             f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
+             f"defaults: {', '.join(a.set) or 'none'} (time_limit=600).", "",
+             "| batch | valid | wall [s] | valid plans/s | N.T.L. | guides | hand search | relaxation | shortcut "
+             "| optimiser | validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, b in record["batches"].items():
+        st = b["stages"]
+        opt = st.get("encode", 0) + st.get("coarse", 0) + st.get("fine", 0)
+        lines.append(f"| {name} | {b['valid']}/{b['scenes']} | {b['wall']:.2f} | {b['valid_per_s']:.2f} | "
+                     f"{b['ntl_mean'] or float('nan'):.3f} | {st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} "
+                     f"| {st.get('arm_relaxation', 0):.2f} | {st.get('shortcut', 0):.2f} | {opt:.2f} | "
+                     f"{st.get('validation', 0):.2f} |")
+    if record["sequential"]:
+        sq = record["sequential"]
+        lines += ["", f"Sequential plan() of {sq['plans']} mixed scenes: {sq['seconds_per_plan']:.3f} s a plan; the "
+                  f"batch: {sq['batch_seconds_per_plan']:.3f} s a plan; speed-up {sq['speedup']:.1f}x."]
+    if record["latency"]:
+        lines += ["", "| task | median single plan [s] | valid |", "| --- | --- | --- |"]
+        lines += [f"| {t} | {v['median']:.3f} | {v['valid']}/{len(v['walls'])} |" for t, v in record["latency"].items()]
+    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
