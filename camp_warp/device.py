@@ -13,6 +13,27 @@ if wp.config.log_level == wp.LOG_INFO:  # kernel-module load lines
 _initialised = False
 
 
+def _portable_cpu_flags() -> None:
+    """Warp compiles CPU kernels for the host (``-march=native``): float results could then differ between two
+    x86-64 machines (an AVX-512 one, an AVX2 one). Where the host has the x86-64-v3 features (AVX2, FMA), kernels
+    are compiled for that level instead, so that the CPU device gives the same results on every such machine."""
+    import platform
+
+    flags = wp.config.cpu_compiler_flags
+    if not flags or "-march=native" not in flags or platform.machine().lower() not in ("x86_64", "amd64"):
+        return
+    try:
+        with open("/proc/cpuinfo") as f:
+            have = set(next(line for line in f if line.startswith("flags")).split(":", 1)[1].split())
+    except (OSError, StopIteration):
+        return
+    if {"avx2", "fma", "bmi1", "bmi2", "movbe", "f16c", "lzcnt" if "lzcnt" in have else "abm"} <= have:
+        wp.config.cpu_compiler_flags = flags.replace("-march=native", "-target-cpu x86-64-v3")
+
+
+_portable_cpu_flags()
+
+
 def init_warp() -> None:
     global _initialised
     if not _initialised:

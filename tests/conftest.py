@@ -1,15 +1,19 @@
-import copy
-import dataclasses
-from pathlib import Path
-
-import mujoco
-import numpy as np
-import pytest
-import warp as wp
-
-import camp_warp as cw
-
 import os
+
+import portable_numerics
+
+portable_numerics.apply()   # before NumPy loads: the same arithmetic on every x86-64 machine with AVX2
+
+import copy  # noqa: E402
+import dataclasses  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+import warp as wp  # noqa: E402
+
+import camp_warp as cw  # noqa: E402
 
 # The Menagerie models live in ../shared beside the checkout; CAMP_WARP_MENAGERIE points elsewhere.
 MENAGERIE = Path(os.environ.get("CAMP_WARP_MENAGERIE",

@@ -1,7 +1,7 @@
-"""Behaviour unchanged since commit 89eed8e, bit for bit: arm guides, the 22-D RRT-Connect baseline and CAMP plans,
-recomputed with the current code under the settings that ``tests/data/behaviour_89eed8e.json`` records and compared
-with the arrays of ``tests/data/behaviour_89eed8e.npz`` (written by ``tests/data/record_behaviour.py`` from a
-checkout of that commit; its docstring gives the npz layout).
+"""Behaviour unchanged since the commit that ``tests/data/behaviour.json`` names, bit for bit: arm guides, the 22-D
+RRT-Connect baseline and CAMP plans, recomputed with the current code under the settings it records and compared
+with the arrays of ``tests/data/behaviour.npz`` (written by ``tests/data/record_behaviour.py`` in the commit that
+last changed results; its docstring gives the npz layout). A change of results re-records them in its commit.
 
 Every search is iteration-limited, so nothing depends on wall-clock limits. Bit-for-bit equality also assumes the
 same numerical stack (numpy, Warp, OMPL, MuJoCo): the JSON's "environment" names the versions recorded with.
@@ -25,7 +25,7 @@ plan = cw.plan
 plan_batch = cw.plan_batch
 
 DATA = Path(__file__).resolve().parent / "data"
-META = json.loads((DATA / "behaviour_89eed8e.json").read_text())
+META = json.loads((DATA / "behaviour.json").read_text())
 SETTINGS = META["settings"]
 
 

@@ -1,22 +1,18 @@
-"""Records the planner's behaviour files at commit 89eed8e: ``behaviour_89eed8e.npz`` and ``behaviour_89eed8e.json``
-beside this script, which ``tests/test_behaviour.py`` compares the current code against, bit for bit.
+"""Records the planner's behaviour files: ``behaviour.npz`` and ``behaviour.json`` beside this script, which
+``tests/test_behaviour.py`` compares the current code against, bit for bit. Run it in the commit that changes
+results, from a checkout whose tracked files are committed, with the project installed from it (``pip install -e
+.``)::
 
-Run it with the code of commit 89eed8e first on the path (a git worktree of that commit whose ``camp_warp/`` holds
-the links ``kernels -> ../kernels``, ``robots -> ../robots`` and ``scenes -> ../scenes``, which the installed
-package maps through package-dir)::
-
-    git -C /work/main worktree add /tmp/base89 89eed8e
-    for d in kernels robots scenes; do ln -s ../$d /tmp/base89/camp_warp/$d; done
-    PYTHONPATH=/tmp/base89 python tests/data/record_behaviour.py
-    git -C /work/main worktree remove --force /tmp/base89
+    python tests/data/record_behaviour.py
 
 It refuses to run when ``camp_warp`` (or any of its modules, in this process or in a guide worker) is imported
-from elsewhere than that checkout, or when the checkout is not at 89eed8e or has changed tracked files.
+from elsewhere than that checkout, or when the checkout has changed tracked files; the JSON names the commit. The
+arithmetic is set up as the tests set it (``tests/portable_numerics.py``), before NumPy loads.
 
 What it records (every search iteration-limited, so nothing depends on wall-clock limits; each is computed twice
 and must repeat bit for bit before anything is written):
 
-1. ``camp_warp.guides.plan_guides`` on four task scenes (seed 0, default robot), four guides each, in two worker
+1. ``camp_warp.camp.guides.plan_guides`` on four task scenes (seed 0, default robot), four guides each, in two worker
    processes: every guide's path (None or a float64 array).
 2. ``plan_batch(method="rrt_connect")``, the 22-D RRT-Connect baseline, on two task scenes in one batch, in this
    process (``guide_processes=1``: with several processes an instance may stop early once a lower-numbered one has
@@ -38,23 +34,28 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-COMMIT = "89eed8e"
 HERE = Path(__file__).resolve().parent
-NPZ = HERE / f"behaviour_{COMMIT}.npz"
-JSON = HERE / f"behaviour_{COMMIT}.json"
+sys.path.insert(0, str(HERE.parent))
+import portable_numerics  # noqa: E402
+
+portable_numerics.apply()
+
+import numpy as np  # noqa: E402
+
+NPZ = HERE / "behaviour.npz"
+JSON = HERE / "behaviour.json"
 
 SETTINGS = {
     "guides": {
         "tasks": ["wall_traversal", "multi_sphere_avoidance", "ball_in_box_pregrasp", "display_button_press"],
         "scene_seed": 0,
-        "call": "camp_warp.guides.plan_guides(scenes, PlanOptions(**options)) on all four scenes at once",
+        "call": "camp_warp.camp.guides.plan_guides(scenes, PlanOptions(**options)) on all four scenes at once",
         "options": {"n_guides": 4, "guide_iterations": 3000, "guide_processes": 2, "seed": 0},
     },
     "rrt_connect": {
@@ -103,7 +104,7 @@ def result_arrays(prefix: str, task: str, r) -> dict[str, np.ndarray]:
 
 def record(scene) -> dict[str, np.ndarray]:
     import camp_warp as cw
-    from camp_warp.guides import plan_guides
+    from camp_warp.camp.guides import plan_guides
 
     out = {}
     s = SETTINGS["guides"]
@@ -134,7 +135,7 @@ def module_files() -> dict[str, str]:
 
 def _worker_module_files(_):
     import camp_warp.collision  # noqa: F401
-    import camp_warp.guides  # noqa: F401
+    import camp_warp.camp.guides  # noqa: F401
     import camp_warp.kernels  # noqa: F401
 
     return module_files()
@@ -143,9 +144,9 @@ def _worker_module_files(_):
 def check_imports(root: Path, workers: bool) -> None:
     files = module_files()
     if workers:   # the guide workers (spawned) import the same code
-        from camp_warp.guides import _map
+        from camp_warp import workers
 
-        for more in _map(SETTINGS["guides"]["options"]["guide_processes"], _worker_module_files, [0, 1]):
+        for more in workers.run(SETTINGS["guides"]["options"]["guide_processes"], _worker_module_files, [0, 1]):
             files.update({f"worker:{k}": v for k, v in more.items()})
     stray = {k: v for k, v in files.items() if v and not Path(v).resolve().is_relative_to(root)}
     if stray or not files:
@@ -154,6 +155,14 @@ def check_imports(root: Path, workers: bool) -> None:
         print(f"  {name}: {files[name]}")
     if workers:
         print(f"  and {sum(k.startswith('worker:') for k in files)} camp_warp modules of the guide workers")
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        return "unknown"
 
 
 def git(root: Path, *args: str) -> str:
@@ -168,8 +177,6 @@ def main() -> None:
 
     root = Path(cw.__file__).resolve().parent.parent
     commit = git(root, "rev-parse", "HEAD")
-    if not commit.startswith(COMMIT):
-        sys.exit(f"{root} is at {commit}, not {COMMIT}: put a checkout of {COMMIT} first on PYTHONPATH")
     dirty = git(root, "status", "--porcelain", "--untracked-files=no")
     if dirty:
         sys.exit(f"{root} has changed tracked files:\n{dirty}")
@@ -213,7 +220,8 @@ def main() -> None:
         "settings": SETTINGS,
         # The full options these settings gave at the commit (defaults included), for the test to check.
         "resolved": json.loads(json.dumps(resolved)),
-        "environment": {"python": sys.version.split()[0], "platform": sys.platform,
+        "environment": {"python": sys.version.split()[0], "platform": sys.platform, "cpu": _cpu_name(),
+                        "numpy_cpu_features_off": os.environ.get("NPY_DISABLE_CPU_FEATURES", ""),
                         **{p: version(p) for p in ("numpy", "warp-lang", "ompl", "mujoco", "mujoco-warp", "scipy")}},
         "recorded": {"runs": 2, "identical": True, "seconds": round(time.perf_counter() - t0, 1)},
     }
