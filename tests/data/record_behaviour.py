@@ -133,21 +133,20 @@ def module_files() -> dict[str, str]:
             if name == "camp_warp" or name.startswith("camp_warp.")}
 
 
-def _worker_module_files(_):
-    import camp_warp.collision  # noqa: F401
-    import camp_warp.camp.guides  # noqa: F401
-    import camp_warp.kernels  # noqa: F401
-
-    return module_files()
+WORKER_MODULES = ("camp_warp", "camp_warp.collision", "camp_warp.camp.guides", "camp_warp.kernels")
 
 
 def check_imports(root: Path, workers: bool) -> None:
     files = module_files()
     if workers:   # the guide workers (spawned) import the same code
+        import importlib.util
+
         from camp_warp import workers
 
-        for more in workers.run(SETTINGS["guides"]["options"]["guide_processes"], _worker_module_files, [0, 1]):
-            files.update({f"worker:{k}": v for k, v in more.items()})
+        # (the jobs must be importable by name: the workers never import this script)
+        specs = workers.run(SETTINGS["guides"]["options"]["guide_processes"], importlib.util.find_spec,
+                            list(WORKER_MODULES))
+        files.update({f"worker:{name}": spec.origin or "" for name, spec in zip(WORKER_MODULES, specs)})
     stray = {k: v for k, v in files.items() if v and not Path(v).resolve().is_relative_to(root)}
     if stray or not files:
         sys.exit(f"camp_warp modules from outside {root}: {stray}")
