@@ -199,8 +199,8 @@ def test_unknown_option_fields_are_named_with_the_valid_ones():
         cw.BaselineOptions(colour=1)
     with pytest.raises(cw.InputError, match="Obstacle has no field 'radius'"):
         cw.Obstacle("sphere", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), radius=0.1)
-    with pytest.raises(cw.InputError, match="ValidationOptions takes at most 6 values"):
-        cw.ValidationOptions(*range(1, 8))
+    with pytest.raises(cw.InputError, match="ValidationOptions takes at most 7 values"):
+        cw.ValidationOptions(*range(1, 9))
     assert cw.PlanOptions(n_guides=4).n_guides == 4    # known fields as before
 
 
