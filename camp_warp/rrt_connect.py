@@ -87,13 +87,17 @@ class RRTConnectSetup:
         self.ss.solve(ptc)
         return bool(self.ss.haveExactSolutionPath())
 
-    def simplified(self, how: str) -> np.ndarray:
-        """(M, n) states of the solution path after ``how``: "ompl" (``SimpleSetup.simplifySolution``), "reduce"
-        (vertex reduction, close vertices collapsed, vertex reduction again) or "none"."""
+    def simplified(self, how: str, seconds: float | None = None) -> np.ndarray:
+        """(M, n) states of the solution path after ``how``: "ompl" (``SimpleSetup.simplifySolution``, for at most
+        ``seconds`` when given: none at all where that is not positive), "reduce" (vertex reduction, close vertices
+        collapsed, vertex reduction again) or "none"."""
         from ompl import geometric as og
 
         if how == "ompl":
-            self.ss.simplifySolution()
+            if seconds is None:
+                self.ss.simplifySolution()
+            elif seconds > 0:            # (OMPL reads a duration of 0 as no limit)
+                self.ss.simplifySolution(float(seconds))
             return self.states()
         path = self.ss.getSolutionPath()
         if how == "reduce":

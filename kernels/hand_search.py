@@ -2,7 +2,7 @@
 insertion into fixed-capacity node pools, for every (guide, sample) of one layer at once, with no host transfer.
 
 Node pools are (G, L, CAP, width) float64 (a node is [arm offset, hand]), with parents (G, L, CAP) and counts (G, L).
-Samples are rows i = g * S + s. Every random number comes from the counter-based stream of (seed[g], s): a sample's
+A step grows the guides still searching, ``guides`` (A,): their samples are rows i = a * S + s. Every random number comes from the counter-based stream of (seed[g], s): a sample's
 draws depend on its guide's seed and its own index only.
 """
 
@@ -22,7 +22,7 @@ def sample_kernel(
     other_root: int,                            # the other tree's root layer
     layer: int,                                 # the layer grown from ...
     nxt: int,                                   # ... and the one grown into
-    active: wp.array(dtype=int),                # (G,) guides still searching
+    guides: wp.array(dtype=int),                # (A,) the guides still searching: sample rows i = a * S + s
     seed: wp.array(dtype=int),                  # (G,) this step's stream of each guide
     layers: wp.array3d(dtype=wp.float64),       # (G, L, na) the guides' arms
     scene_of: wp.array(dtype=int),              # (G,)
@@ -34,20 +34,21 @@ def sample_kernel(
     at_end: int,                                # 1: nxt is the first or last layer (zero offset)
     offset_share: wp.float64,
     # out, per sample row i:
-    drawn: wp.array(dtype=int),                 # (G,) 1 where the guide grows at this step
-    target: wp.array2d(dtype=wp.float64),       # (G*S, nh) scratch
-    raw: wp.array2d(dtype=wp.float64),          # (G*S, W) the extended node, before the push
-    pidx: wp.array(dtype=int),                  # (G*S,) its parent in ``layer``
-    q32: wp.array2d(dtype=float),               # (G*S, n) its configuration, for the push
-    item: wp.array(dtype=int),                  # (2*G*S,) scene of each check row
+    drawn: wp.array(dtype=int),                 # (A,) 1 where the guide grows at this step
+    target: wp.array2d(dtype=wp.float64),       # (A*S, nh) scratch
+    raw: wp.array2d(dtype=wp.float64),          # (A*S, W) the extended node, before the push
+    pidx: wp.array(dtype=int),                  # (A*S,) its parent in ``layer``
+    q32: wp.array2d(dtype=float),               # (A*S, n) its configuration, for the push
+    item: wp.array(dtype=int),                  # (2*A*S,) scene of each check row
 ):
     """RRT extension of one sample: a target (uniform in the joint box; a node of the other tree at ``nxt`` or,
     before that tree reaches it, its root; a small move around a random node; the parent's own hand; the straight
     hand), the nearest node of ``layer`` in the max norm (the first on ties; the random node for a small move),
     one step towards the target, and, with arm relaxation, an arm offset move."""
-    g, s = wp.tid()
-    S = raw.shape[0] // nodes.shape[0]
-    i = g * S + s
+    a, s = wp.tid()
+    S = raw.shape[0] // guides.shape[0]
+    g = guides[a]
+    i = a * S + s
     na = layers.shape[2]
     nh = lo.shape[0]
     cap = nodes.shape[2]
@@ -55,10 +56,10 @@ def sample_kernel(
     item[raw.shape[0] + i] = scene_of[g]
     cur_n = count[g, layer]
     grows = int(0)
-    if active[g] != 0 and cur_n > 0 and count[g, nxt] < cap:
+    if cur_n > 0 and count[g, nxt] < cap:
         grows = 1
     if s == 0:
-        drawn[g] = grows
+        drawn[a] = grows
     if grows == 0:       # a placeholder inside the limits, so that the shared launches stay valid
         pidx[i] = 0
         for j in range(na):
@@ -111,22 +112,23 @@ def sample_kernel(
         q32[i, na + j] = float(x)
     u = wp.float64(wp.randf(state))
     for j in range(na):
-        a = nodes[g, layer, best, j]
+        arm = nodes[g, layer, best, j]
         off = -wp.float64(0.5) * bound + bound * wp.float64(wp.randf(state))
         if interior != 0:
             if u < offset_share:
-                a = wp.clamp(a + off, -bound, bound)
+                arm = wp.clamp(arm + off, -bound, bound)
             if u > wp.float64(1.0) - offset_share / wp.float64(2.0):
-                a = wp.float64(0.0)
+                arm = wp.float64(0.0)
         if at_end != 0:
-            a = wp.float64(0.0)
-        raw[i, j] = a
-        q32[i, j] = float(layers[g, nxt, j] + a)
+            arm = wp.float64(0.0)
+        raw[i, j] = arm
+        q32[i, j] = float(layers[g, nxt, j] + arm)
 
 
 @wp.kernel
 def bounded_kernel(
     nodes: wp.array4d(dtype=wp.float64),        # (G, L, CAP, W) the growing tree
+    guides: wp.array(dtype=int),                # (A,)
     layer: int,
     nxt: int,
     layers: wp.array3d(dtype=wp.float64),
@@ -135,18 +137,18 @@ def bounded_kernel(
     step: wp.float64,
     bound: wp.float64,
     interior: int,
-    raw: wp.array2d(dtype=wp.float64),          # (G*S, W)
+    raw: wp.array2d(dtype=wp.float64),          # (A*S, W)
     pidx: wp.array(dtype=int),
-    q32: wp.array2d(dtype=float),               # (G*S, n) the pushed samples
+    q32: wp.array2d(dtype=float),               # (A*S, n) the pushed samples
     # out:
-    bx: wp.array2d(dtype=wp.float64),           # (G*S, W) the pushed node within its bounds
-    check: wp.array2d(dtype=wp.float64),        # (2*G*S, n) rows i: pushed, G*S + i: as drawn
+    bx: wp.array2d(dtype=wp.float64),           # (A*S, W) the pushed node within its bounds
+    check: wp.array2d(dtype=wp.float64),        # (2*A*S, n) rows i: pushed, A*S + i: as drawn
 ):
     """The pushed sample within the limits, its arm offset within the bound (interior layers; elsewhere the drawn
     offset) and its hand within a step of the parent; and both configurations to check."""
     i = wp.tid()
-    S = raw.shape[0] // nodes.shape[0]
-    g = i // S
+    S = raw.shape[0] // guides.shape[0]
+    g = guides[i // S]
     na = layers.shape[2]
     nw = raw.shape[1]
     p = pidx[i]
@@ -170,23 +172,24 @@ def bounded_kernel(
 @wp.kernel
 def midpoint_kernel(
     nodes: wp.array4d(dtype=wp.float64),
+    guides: wp.array(dtype=int),
     layer: int,
     nxt: int,
     layers: wp.array3d(dtype=wp.float64),
     raw: wp.array2d(dtype=wp.float64),
     pidx: wp.array(dtype=int),
-    verdict: wp.array(dtype=int),               # (2*G*S,) free as pushed, free as drawn
+    verdict: wp.array(dtype=int),               # (2*A*S,) free as pushed, free as drawn
     # out:
     bx: wp.array2d(dtype=wp.float64),           # in and out: as drawn where only that was free
-    ok: wp.array(dtype=int),                    # (G*S,)
-    mid: wp.array2d(dtype=wp.float64),          # (G*S, n) the edge's midpoint configuration
+    ok: wp.array(dtype=int),                    # (A*S,)
+    mid: wp.array2d(dtype=wp.float64),          # (A*S, n) the edge's midpoint configuration
 ):
     """A sample the push made worse (it can overshoot between two close walls) stays as drawn; then the midpoint of
     its edge from the parent, at the arm between the two layers'."""
     i = wp.tid()
     nb = raw.shape[0]
-    S = nb // nodes.shape[0]
-    g = i // S
+    S = nb // guides.shape[0]
+    g = guides[i // S]
     na = layers.shape[2]
     good = verdict[i]
     if good == 0 and verdict[nb + i] != 0:
@@ -208,6 +211,7 @@ def insert_kernel(
     nodes: wp.array4d(dtype=wp.float64),        # in and out
     parents: wp.array3d(dtype=int),
     count: wp.array2d(dtype=int),
+    guides: wp.array(dtype=int),
     nxt: int,
     drawn: wp.array(dtype=int),
     bx: wp.array2d(dtype=wp.float64),
@@ -217,18 +221,19 @@ def insert_kernel(
 ):
     """Per guide, its free samples in order, up to the layer's room: those whose edge midpoint is free too, where it
     has any (else all free ones, for the midpoint checks and arm relaxation to repair)."""
-    g = wp.tid()
-    if drawn[g] == 0:
+    a = wp.tid()
+    if drawn[a] == 0:
         return
-    S = bx.shape[0] // nodes.shape[0]
+    g = guides[a]
+    S = bx.shape[0] // guides.shape[0]
     cap = nodes.shape[2]
     any_mid = int(0)
     for s in range(S):
-        if ok[g * S + s] != 0 and mid_ok[g * S + s] != 0:
+        if ok[a * S + s] != 0 and mid_ok[a * S + s] != 0:
             any_mid = 1
     c = count[g, nxt]
     for s in range(S):
-        i = g * S + s
+        i = a * S + s
         take = ok[i] != 0 and (any_mid == 0 or mid_ok[i] != 0)
         if take and c < cap:
             for j in range(bx.shape[1]):

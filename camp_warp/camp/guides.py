@@ -224,7 +224,8 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     if flags is not None:
         flags[mine] = 1
     t0 = time.perf_counter()
-    states = search.simplified("ompl")
+    # The simplification ends at the call's deadline too (a path past it stays as the search found it).
+    states = search.simplified("ompl", None if deadline is None else deadline - time.time())
     states = np.concatenate([lead, states[1:-1], tail[::-1]])
     return GuideResult(states, solve_time, time.perf_counter() - t0, seed, os.getpid(), time.time())
 

@@ -96,8 +96,12 @@ class _Search:
         self.ok = wp.empty(rows, dtype=int, device=dev)
         self.mid = wp.empty((rows, n), dtype=wp.float64, device=dev)
 
-    def active_device(self) -> wp.array:
-        return wp.array(self.active.astype(np.int32), dtype=int, device=self.device)
+    def rows(self, a: int) -> dict:
+        """The scratch arrays' first rows for ``a`` guides (views)."""
+        nb = a * self.samples
+        return {k: getattr(self, k)[: (2 if k in ("item", "check") else 1) * nb]
+                for k in ("target", "raw", "bx", "pidx", "q32", "item", "check", "ok", "mid")} | \
+            {"drawn": self.drawn[:a]}
 
 
 def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) -> None:
@@ -110,34 +114,39 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) 
     tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node
     of the current layer towards it by at most a step, and is pushed into the layer's fiber. With arm relaxation,
     half the samples also move the arm offset (|offset| <= b_a): where the guide's arm leaves no room for the
-    fingers (a fiber that is empty at the guide itself), the search can still pass. A sample that the push made
-    worse stays as drawn; edges whose midpoint is free are preferred (where a guide has any at this layer, only
+    fingers (a fiber that is empty at the guide itself), the search can still pass. Only the guides still searching
+    are sampled. A sample that the push made worse stays as drawn; edges whose midpoint is free are preferred (where a guide has any at this layer, only
     those are kept; where it has none, the others stay, for the midpoint checks and arm relaxation to repair).
     """
     n_layers, na, dev, c = run.n_layers, run.na, run.device, run.checker
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
-    active = run.active_device()
-    nb = run.raw.shape[0]
+    growing = np.flatnonzero(run.active)
+    if not len(growing):
+        return
+    guides = wp.array(growing.astype(np.int32), dtype=int, device=dev)
+    r = run.rows(len(growing))
+    nb = r["raw"].shape[0]
     for layer in order:
         nxt = layer + 1 if tree.forward else layer - 1
         interior = int(run.bound > 0 and nxt not in (0, n_layers - 1))
         seeds = wp.array(_seeds(run.keys, step_id * n_layers + layer), dtype=int, device=dev)
-        launch(kh.sample_kernel, dim=(len(run.keys), run.samples),
-               inputs=[tree.nodes, tree.count, other.nodes, other.count, other.root, layer, nxt, active, seeds,
+        launch(kh.sample_kernel, dim=(len(growing), run.samples),
+               inputs=[tree.nodes, tree.count, other.nodes, other.count, other.root, layer, nxt, guides, seeds,
                        run.layers, run.scene_of, run.lo, run.hi, run.step, run.bound, interior,
                        int(nxt in (0, n_layers - 1)), OFFSET_SHARE],
-               outputs=[run.drawn, run.target, run.raw, run.pidx, run.q32, run.item], device=dev)
-        c.repel_device(run.q32, run.item, np.arange(0 if interior else na, run.robot.n))
+               outputs=[r["drawn"], r["target"], r["raw"], r["pidx"], r["q32"], r["item"]], device=dev)
+        c.repel_device(r["q32"], r["item"][:nb], np.arange(0 if interior else na, run.robot.n))
         launch(kh.bounded_kernel, dim=nb,
-               inputs=[tree.nodes, layer, nxt, run.layers, run.lower, run.upper, run.step, run.bound, interior,
-                       run.raw, run.pidx, run.q32], outputs=[run.bx, run.check], device=dev)
-        verdict = c.free_device(run.check, run.item)
-        launch(kh.midpoint_kernel, dim=nb, inputs=[tree.nodes, layer, nxt, run.layers, run.raw, run.pidx, verdict],
-               outputs=[run.bx, run.ok, run.mid], device=dev)
-        mid_ok = c.free_device(run.mid, run.item)
-        launch(kh.insert_kernel, dim=len(run.keys),
-               inputs=[tree.nodes, tree.parents, tree.count, nxt, run.drawn, run.bx, run.pidx, run.ok, mid_ok],
-               device=dev)
+               inputs=[tree.nodes, guides, layer, nxt, run.layers, run.lower, run.upper, run.step, run.bound,
+                       interior, r["raw"], r["pidx"], r["q32"]], outputs=[r["bx"], r["check"]], device=dev)
+        verdict = c.free_device(r["check"], r["item"])
+        launch(kh.midpoint_kernel, dim=nb,
+               inputs=[tree.nodes, guides, layer, nxt, run.layers, r["raw"], r["pidx"], verdict],
+               outputs=[r["bx"], r["ok"], r["mid"]], device=dev)
+        mid_ok = c.free_device(r["mid"], r["item"][:nb])
+        launch(kh.insert_kernel, dim=len(growing),
+               inputs=[tree.nodes, tree.parents, tree.count, guides, nxt, r["drawn"], r["bx"], r["pidx"], r["ok"],
+                       mid_ok], device=dev)
 
 
 CONNECT_SPAN = 4          # a connection may bridge this many layers by linear interpolation
