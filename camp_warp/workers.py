@@ -215,6 +215,11 @@ def run(nproc: int, fn, jobs: list, slots: int = 0) -> list:
     cleared first), in order; in this process where ``nproc`` is 1 or less."""
     if nproc <= 1:
         return [fn(j) for j in jobs]
+    if _POOL is None or _POOL.nproc != nproc or _POOL.capacity < slots:
+        # Every worker started before the first job: the executor would otherwise start them one by one as jobs
+        # queue up, and a worker started late (once quick searches are done) would be starting when an interrupt
+        # reaches the process group, before it ignores SIGINT.
+        start(nproc, slots)
     p = pool(nproc, slots)
     if slots:
         p.flags[0:slots] = bytes(slots)
