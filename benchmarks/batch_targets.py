@@ -1,8 +1,9 @@
-"""The throughput targets in one run: valid plans per second of ``plan_batch`` on N distinct scenes of each task and
-of a mixed batch (wall time, the exact check included), the batch's speed-up over ``plan()`` of the same scenes one
-at a time, and the median wall time of one warm ``plan()`` per task. Every scene is new to the process (seeds
-from --first-seed on, one block per measurement). Writes OUT.json (every setting, the card, the stage times) and
-OUT.md; OUT.json is rewritten after each measurement.
+"""The throughput targets in one run, cheapest first: the median wall time of one warm ``plan()`` per task, ``plan()``
+of scenes of the six tasks one at a time, then valid plans per second of ``plan_batch`` on N distinct scenes of the
+six tasks in turn (the mixed batch; its speed-up over the one-at-a-time plans) and of each task (wall time, the exact
+check included). Every scene is new to the process (seeds from --first-seed on, one block per measurement).
+Writes OUT.json (every setting, the card, the stage times) and OUT.md; OUT.json is rewritten after each
+measurement, so a run stopped by its time limit keeps what it measured.
 
 python benchmarks/batch_targets.py --scenes 100 --device cuda:0 --out benchmarks/results/gpu_h100/batch_targets
 python benchmarks/batch_targets.py --scenes 100 --set guide_enough=4 --tasks multi_sphere_avoidance
@@ -42,11 +43,12 @@ def main(argv=None) -> None:
     p.add_argument("--sequential", type=int, default=20, help="plan() calls one at a time, for the speed-up")
     p.add_argument("--latency", type=int, default=5, help="single plans per task, for the median latency")
     p.add_argument("--first-seed", type=int, default=5000)
+    p.add_argument("--time-limit", type=float, default=600.0, help="PlanOptions.time_limit of every call [s]")
     p.add_argument("--device", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
     p.add_argument("--out", default="batch_targets")
     a = p.parse_args(argv)
-    options = replace_from_strings(cw.PlanOptions(time_limit=600), a.set)
+    options = replace_from_strings(cw.PlanOptions(time_limit=a.time_limit), a.set)
     device = a.device
     robot = cw.load_robot()
     import warp as wp
@@ -75,30 +77,7 @@ def main(argv=None) -> None:
     cw.plan_batch([cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)], options,
                   device=device)                              # compiles what a first plan compiles
     record["warm_up_s"] = time.perf_counter() - t0
-    for task in a.tasks:
-        record["batches"][task] = _batch(fresh(task, a.scenes), options, device)
-        print(task, {k: v for k, v in record["batches"][task].items() if k != "stages"}, flush=True)
-        save()
-    if not a.no_mixed:
-        mixed = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot) for i in range(a.scenes)]
-        seed[0] += a.scenes
-        record["batches"]["mixed"] = _batch(mixed, options, device)
-        print("mixed", {k: v for k, v in record["batches"]["mixed"].items() if k != "stages"}, flush=True)
-        save()
-    if a.sequential:
-        # The same kind of scenes as a mixed batch, planned one call at a time, and then as one batch.
-        scenes = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot)
-                  for i in range(a.sequential)]
-        seed[0] += a.sequential
-        t1 = time.perf_counter()
-        valid = sum(cw.plan(s, options, device=device).success for s in scenes)
-        each = (time.perf_counter() - t1) / len(scenes)
-        batch = record["batches"].get("mixed") or next(iter(record["batches"].values()))
-        record["sequential"] = {"plans": len(scenes), "valid": valid, "seconds_per_plan": each,
-                                "batch_seconds_per_plan": batch["wall"] / batch["scenes"],
-                                "speedup": each / (batch["wall"] / batch["scenes"])}
-        print("sequential", record["sequential"], flush=True)
-        save()
+    # Cheapest first, so that a slow batch (a task whose guide searches run to their limits) cuts nothing else.
     for task in a.tasks if a.latency else ():
         walls, valid = [], 0
         for s in fresh(task, a.latency):
@@ -108,9 +87,30 @@ def main(argv=None) -> None:
         record["latency"][task] = {"median": statistics.median(walls), "walls": walls, "valid": valid}
         print("latency", task, record["latency"][task], flush=True)
         save()
+    if a.sequential:
+        # The same kind of scenes as the mixed batch below, one call at a time.
+        scenes = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot)
+                  for i in range(a.sequential)]
+        seed[0] += a.sequential
+        t1 = time.perf_counter()
+        valid = sum(cw.plan(s, options, device=device).success for s in scenes)
+        each = (time.perf_counter() - t1) / len(scenes)
+        record["sequential"] = {"plans": len(scenes), "valid": valid, "seconds_per_plan": each}
+        print("sequential", record["sequential"], flush=True)
+        save()
+    if not a.no_mixed:
+        mixed = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot) for i in range(a.scenes)]
+        seed[0] += a.scenes
+        record["batches"]["mixed"] = _batch(mixed, options, device)
+        print("mixed", {k: v for k, v in record["batches"]["mixed"].items() if k != "stages"}, flush=True)
+        save()
+    for task in a.tasks:
+        record["batches"][task] = _batch(fresh(task, a.scenes), options, device)
+        print(task, {k: v for k, v in record["batches"][task].items() if k != "stages"}, flush=True)
+        save()
     lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
              f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
-             f"defaults: {', '.join(a.set) or 'none'} (time_limit=600).", "",
+             f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g}).", "",
              "| batch | valid | wall [s] | valid plans/s | N.T.L. | guides | hand search | relaxation | shortcut "
              "| optimiser | validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name, b in record["batches"].items():
@@ -120,9 +120,12 @@ def main(argv=None) -> None:
                      f"{b['ntl_mean'] or float('nan'):.3f} | {st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} "
                      f"| {st.get('arm_relaxation', 0):.2f} | {st.get('shortcut', 0):.2f} | {opt:.2f} | "
                      f"{st.get('validation', 0):.2f} |")
-    if record["sequential"]:
-        sq = record["sequential"]
-        lines += ["", f"Sequential plan() of {sq['plans']} mixed scenes: {sq['seconds_per_plan']:.3f} s a plan; the "
+    if record["sequential"] and "mixed" in record["batches"]:
+        sq, mixed = record["sequential"], record["batches"]["mixed"]
+        sq["batch_seconds_per_plan"] = mixed["wall"] / mixed["scenes"]
+        sq["speedup"] = sq["seconds_per_plan"] / sq["batch_seconds_per_plan"]
+        save()
+        lines += ["", f"Sequential plan() of {sq['plans']} scenes of the six tasks in turn: {sq['seconds_per_plan']:.3f} s a plan; the "
                   f"batch: {sq['batch_seconds_per_plan']:.3f} s a plan; speed-up {sq['speedup']:.1f}x."]
     if record["latency"]:
         lines += ["", "| task | median single plan [s] | valid |", "| --- | --- | --- |"]

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # On a machine with a CUDA GPU: the CUDA variants of the kernel and validation tests, the kernel benchmarks, and
 # the planner on every task.
-# Usage: bash benchmarks/run_gpu.sh [tests|bench|plan|all|baselines|throughput] [RESULTS_DIR]
+# Usage: bash benchmarks/run_gpu.sh [tests|bench|plan|all|baselines|throughput|targets] [RESULTS_DIR]
 #        BUDGET=SECONDS [RESULTS_DIR=DIR] bash benchmarks/run_gpu.sh cells CELL...
 #   plan: CAMP with plan_batch on TRIALS seeds (default 20) of each of the six tasks in batches of BATCH (default
 #         20), Table II's CAMP rows, summarised per task by camp_tasks.py; then Tables III and I, which take their
@@ -11,6 +11,8 @@
 #         16 instances have the 16 cores to themselves and a failure takes its 50 s time limit, as in the paper
 #         (in a batch of 20 they would share the cores and the batch would take 20 x 50 s).
 #   throughput: plan_batch on 1, 10 and 100 scenes of each task (plans per second, stage times).
+#   targets: benchmarks/batch_targets.py (single-plan latency, one-at-a-time plans, the mixed batch and a batch of
+#         SCENES (default 100) per task, valid plans/s with the exact check; TIME_LIMIT per call, default 120 s).
 #   cells CELL...: single cells, in order, for a run with a wall-time window of BUDGET seconds (default 3600):
 #         a cell starts only if its first batch (start-up included) fits what is left of the window, and is
 #         stopped (SIGINT) at its end; every script saves after each batch, so a later call resumes where this one
@@ -36,7 +38,7 @@ mkdir -p "$results"
 status=0
 if [[ $what == tests || $what == all ]]; then
   python3 -m pytest -q -rs tests/test_kernels.py tests/test_validation.py tests/test_optimize.py tests/test_checkers.py \
-    -k "cuda or warp" \
+    tests/test_hand_rrt.py -k "cuda or warp" \
     || status=1
 fi
 if [[ $what == bench || $what == all ]]; then
@@ -62,6 +64,10 @@ fi
 if [[ $what == throughput ]]; then
   python3 benchmarks/throughput.py --device cuda:0 --set time_limit=1200 --sizes ${SIZES:-1 10 100} \
     --out "$results/throughput" || status=1
+fi
+if [[ $what == targets ]]; then
+  python3 benchmarks/batch_targets.py --device cuda:0 --scenes ${SCENES:-100} --time-limit ${TIME_LIMIT:-120} \
+    --out "$results/batch_targets" || status=1
 fi
 if [[ $what == cells ]]; then
   t0=$SECONDS
