@@ -1,6 +1,7 @@
 """camp-warp: cooperative arm-hand motion planning (CAMP) as a GPU-parallel batched planner on NVIDIA Warp."""
 
-from camp_warp.errors import CampError, DeviceError, InputError, JointNameError, RobotModelError, TaskError
+from camp_warp.errors import (AssumedLimitWarning, CampError, DeviceError, InputError, JointNameError, RobotModelError,
+                              TaskError)
 from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
 from camp_warp.scenes.tasks import TASKS, make_scene
@@ -13,6 +14,7 @@ from camp_warp.scene_file import load_scene, save_scene
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
 __all__ = [
+    "AssumedLimitWarning",
     "BaselineOptions",
     "CampError",
     "DeviceError",

@@ -23,3 +23,7 @@ class TaskError(CampError):
 
 class DeviceError(CampError):
     """A device string that Warp does not know."""
+
+
+class AssumedLimitWarning(UserWarning):
+    """A limit the robot model does not give, which ``load_robot`` had to assume (``Robot.assumed_limits``)."""

@@ -11,7 +11,7 @@ import numpy as np
 from camp_warp import budget
 from camp_warp import capsules as cap
 from camp_warp import checks
-from camp_warp.errors import JointNameError, RobotModelError
+from camp_warp.errors import AssumedLimitWarning, JointNameError, RobotModelError
 from camp_warp.geometry import quat_to_mat, segment_segment
 from camp_warp.types import Robot
 
@@ -432,6 +432,20 @@ def load_robot(
                                   f"q order), got {velocity_limit!r}") from e
     if np.any(~np.isfinite(velocity)) or np.any(velocity <= 0):
         raise RobotModelError(f"velocity limits must be finite and positive, got {velocity}")
+    slide = model.jnt_type[joint_ids] == mujoco.mjtJoint.mjJNT_SLIDE
+    assumed = tuple(f"joint {names[k]!r}: range -2pi..2pi {'m' if slide[k] else 'rad'} (the model sets no limits)"
+                    for k in np.flatnonzero(~limited)) + \
+        ((f"every joint: velocity limit {DEFAULT_VELOCITY_LIMIT:.4g} rad/s (the model has no camp_velocity_limit "
+          f"numeric and no velocity_limit= was given)",) if velocity_limit is None and data is None else ())
+    if assumed:
+        import warnings
+
+        advice = [a for a, needed in (("set range= on those joints in the MJCF", (~limited).any()),
+                                      ("pass velocity_limit= (or add a camp_velocity_limit numeric)",
+                                       velocity_limit is None and data is None)) if needed]
+        warnings.warn(f"load_robot({source if not default else 'default'}) assumed limits the model does not give: "
+                      + "; ".join(assumed) + ". To state them, " + " and ".join(advice) + " (Robot.assumed_limits "
+                      "lists these).", AssumedLimitWarning, stacklevel=2)
 
     bodies = _robot_bodies(model, joint_ids)
     outside = [model.geom(g).name or f"geom{g}" for g in range(model.ngeom)
@@ -485,6 +499,7 @@ def load_robot(
         fingertip_sites=tips,
         palm_site=palm,
         unchecked_links=bare,
+        assumed_limits=assumed,
         source="default" if default else source,
         mjcf=mjcf,
     )

@@ -49,6 +49,8 @@ class Robot:
     palm_site: str
     # Moving links without collision geoms, accepted through load_robot(unchecked_links=...): nothing checks them.
     unchecked_links: tuple[str, ...] = ()
+    # Limits the model does not give and load_robot assumed, one line each ("joint 'j1': range -2pi..2pi ...").
+    assumed_limits: tuple[str, ...] = ()
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)

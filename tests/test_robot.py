@@ -313,3 +313,26 @@ def test_qpos_mapping(menagerie_robot):
     assert qp.shape == (3, model.nq)
     for i, name in enumerate(menagerie_robot.joint_names):   # each value at its joint's address in MuJoCo's qpos
         np.testing.assert_array_equal(qp[:, model.jnt_qposadr[model.joint(name).id]], q[:, i])
+
+
+def test_limits_the_model_lacks_are_said_not_assumed_silently():
+    """An unlimited hinge and slide and no velocity limits: load_robot warns, naming each joint and the value it
+    assumed, and Robot.assumed_limits lists them; given limits say nothing."""
+    import warnings
+
+    xml = """<mujoco><worldbody><body name="a"><joint name="free_hinge" axis="0 0 1"/>
+    <geom type="capsule" size="0.02 0.05"/>
+    <body name="b" pos="0.2 0 0"><joint name="rail" type="slide" axis="1 0 0"/><geom type="sphere" size="0.03"/>
+    <body name="c" pos="0.1 0 0"><joint name="finger" axis="0 1 0" range="-1 1"/><geom type="sphere" size="0.02"/>
+    </body></body></body></worldbody></mujoco>"""
+    with pytest.warns(cw.AssumedLimitWarning, match=r"'free_hinge': range -2pi..2pi rad.*'rail': range -2pi..2pi m"
+                                                    r".*velocity limit 3.142 rad/s"):
+        r = cw.load_robot(xml, arm_joints=["free_hinge", "rail"], hand_joints=["finger"])
+    assert len(r.assumed_limits) == 3 and "finger" not in " ".join(r.assumed_limits)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", cw.AssumedLimitWarning)
+        given = cw.load_robot(xml.replace('axis="0 0 1"/>', 'axis="0 0 1" range="-3 3"/>').replace(
+            'axis="1 0 0"/>', 'axis="1 0 0" range="-0.2 0.2"/>'), arm_joints=["free_hinge", "rail"],
+            hand_joints=["finger"], velocity_limit=2.0)
+        assert given.assumed_limits == ()
+        assert cw.load_robot().assumed_limits == ()
