@@ -62,7 +62,8 @@ def check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
             if env <= 0 or own <= 0:
                 where = "; ".join(w for d, w in ((env, env_where), (own, own_where)) if d <= 0)
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} is in collision on the robot's capsule "
-                                     f"model (environment {env * 1000:.1f} mm, self {own * 1000:.1f} mm; {where})")
+                                     f"model (environment {env * 1000:.1f} mm, self {own * 1000:.1f} mm; {where})"
+                                     + _exact_view(s, q, label, env, own))
             if env <= options.clearance or own <= options.clearance:
                 where = "; ".join(w for d, w in ((env, env_where), (own, own_where)) if d <= options.clearance)
                 raise PlanInputError(f"{s.task} seed {s.seed}: the {label} keeps {min(env, own) * 1000:.2f} mm "
@@ -76,6 +77,30 @@ def check_inputs(scenes: Sequence[Scene], options: PlanOptions) -> None:
             raise PlanInputError(f"{s.task} seed {s.seed}: within PlanOptions.duration ({options.duration:g} s) "
                                  f"joint {robot.joint_names[j]!r} cannot move from start to goal under its velocity "
                                  f"limit ({robot.velocity_limit[j]:g}); that takes at least {need[j]:.4g} s")
+
+
+def _exact_view(scene: Scene, q: np.ndarray, label: str, env: float, own: float) -> str:
+    """What MuJoCo says of a configuration the capsule model finds in collision, for the message: where MuJoCo finds
+    it free, that the capsule cover is conservative, with both distances and what to do."""
+    from camp_warp.validation import measure
+
+    from camp_warp.types import ValidationOptions
+
+    cap = ValidationOptions().margin                  # MuJoCo measures distances up to the margin
+    exact_env, exact_own = (float(v[0]) for v in measure(scene, np.asarray(q, float)[None], device="cpu"))
+    said = ", ".join(f"{what} {f'{d * 1000:.1f} mm' if d < cap else f'at least {cap * 1000:g} mm'}"
+                     for what, d in (("environment", exact_env), ("self", exact_own)))
+    if exact_env <= 0 or exact_own <= 0:
+        return f"; MuJoCo agrees ({said})"
+    fix = []
+    if env <= 0:
+        fix.append(f"move the {label} at least {-env * 1000:.1f} mm further from the obstacle")
+    if own <= 0:
+        fix.append("exclude the two links' pair with an MJCF <exclude body1=... body2=...> if they cannot touch, or "
+                   f"move the {label}")
+    return (f". MuJoCo finds it free ({said}): the planner's capsules cover box, cylinder and mesh geoms conservatively "
+            "(Robot.geom_volume_ratio says by how much), so the planner cannot start there; " + "; ".join(fix)
+            + ", or give the robot capsule or sphere collision geoms, which the capsule model holds exactly")
 
 
 def closest_contacts(scene: Scene, q: np.ndarray) -> tuple[float, float, str, str]:

@@ -16,13 +16,13 @@ def test_bad_plan_inputs(robot, monkeypatch):
     crossed = sc.q_start.copy()
     crossed[10], crossed[13] = 0.35, -0.26   # index and middle finger abducted into each other
     with pytest.raises(cw.CampError, match=r"start is in collision .*self -\d.*capsules index_proximal_col\[\d+\] "
-                       r"and middle_proximal_col\[\d+\] nearest each other\)$"):
+                       r"and middle_proximal_col\[\d+\] nearest each other\); MuJoCo agrees \(.*self -\d.*\)$"):
         cw.plan(dataclasses.replace(sc, q_start=crossed), SMALL, device="cpu")
     # A start in an obstacle names the capsule and the obstacle: a small ball around the thumb's tip.
     tip = site_positions(robot, sc.q_start, ["thumb_tip"], device="cpu")[0]
     ball = Obstacle("sphere", tip, np.array([1.0, 0, 0, 0]), np.array([0.004, 0, 0]), "probe")
     with pytest.raises(cw.CampError, match=r"start is in collision .*environment -\d.*capsule thumb\w*\[\d+\] nearest "
-                       r"obstacle 4 \(sphere 'probe'\)\)$"):
+                       r"obstacle 4 \(sphere 'probe'\)\); MuJoCo agrees \(environment -\d.*\)$"):
         cw.plan(dataclasses.replace(sc, obstacles=sc.obstacles + (ball,)), SMALL, device="cpu")
     outside = sc.q_goal.copy()
     outside[12] = robot.upper[12] + 0.2
@@ -160,3 +160,20 @@ def test_plan_options_accept_numpy_scalars_and_store_builtins():
     assert (o.n_guides, o.arm_relaxation, o.time_limit, o.duration) == (4, False, float("inf"), 5.0)
     assert type(o.n_guides) is int and type(o.learning_rate) is float and type(o.arm_relaxation) is bool
     assert abs(o.learning_rate - 0.02) < 1e-8 and type(o.duration) is float
+
+
+def test_a_start_only_the_conservative_capsule_cover_collides_says_mujoco_finds_it_free():
+    """A box plate's capsule cover reaches 12.8 mm past its end face; a small ball 6 mm from the face is inside the
+    cover but free for MuJoCo: the refusal names both measurements, the cover, and what to do."""
+    from conftest import constructed_scene
+
+    xml = """<mujoco><worldbody><body name="a"><joint name="j1" axis="0 0 1" range="-3 3"/>
+    <geom type="capsule" fromto="0 0 0 0.2 0 0" size="0.02"/>
+    <body name="b" pos="0.25 0 0"><joint name="j2" axis="0 1 0" range="-1 1"/>
+    <geom name="plate" type="box" size="0.05 0.04 0.008"/></body></body></worldbody></mujoco>"""
+    r = cw.load_robot(xml, arm_joints=["j1"], hand_joints=["j2"], velocity_limit=1.0)
+    ball = Obstacle("sphere", np.array([0.308, 0.01, 0.0]), np.array([1.0, 0, 0, 0]), np.array([0.002, 0, 0]), "bead")
+    sc = constructed_scene(r, [ball], np.zeros(2), np.array([1.0, 0.0]))
+    with pytest.raises(cw.CampError, match=r"start is in collision on the robot's capsule model \(environment -6\.8 mm"
+                       r".*MuJoCo finds it free \(environment 6\.0 mm.*conservatively.*move the start at least 6\.8 mm"):
+        cw.plan(sc, dataclasses.replace(SMALL, n_guides=1), device="cpu")
