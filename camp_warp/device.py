@@ -34,11 +34,44 @@ def _portable_cpu_flags() -> None:
 _portable_cpu_flags()
 
 
+NO_DRIVER = "Could not find or load the NVIDIA CUDA driver"   # Warp's notice on a machine without a GPU driver
+_no_driver = False
+
+
 def init_warp() -> None:
-    global _initialised
-    if not _initialised:
+    """Starts Warp once. On a machine without a GPU driver, Warp's native library prints a CUDA warning at start-up
+    on every command; that one line is dropped (a device error names the missing driver instead) and anything else
+    it prints is passed on."""
+    global _initialised, _no_driver
+    if _initialised:
+        return
+    import os
+    import sys
+    import tempfile
+
+    try:
+        if sys.stderr is not None:
+            sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):        # no stderr to redirect: start Warp as it is
         wp.init()
         _initialised = True
+        return
+    with tempfile.TemporaryFile() as caught:
+        try:
+            os.dup2(caught.fileno(), 2)
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        caught.seek(0)
+        text = caught.read().decode(errors="replace")
+    _initialised = True
+    kept = [line for line in text.splitlines(keepends=True) if NO_DRIVER not in line]
+    _no_driver = len(kept) < len(text.splitlines())
+    if kept and sys.stderr is not None:
+        sys.stderr.write("".join(kept))
+        sys.stderr.flush()
 
 
 def resolve_device(device: str | None = None) -> str:
@@ -55,7 +88,8 @@ def resolve_device(device: str | None = None) -> str:
     if device == "cuda" and wp.is_cuda_available():
         return "cuda:0"
     if device not in names:
-        raise DeviceError(f"unknown device {device!r}; this machine has {names}")
+        why = " (Warp found no NVIDIA CUDA driver on this machine)" if _no_driver and device.startswith("cuda") else ""
+        raise DeviceError(f"unknown device {device!r}; this machine has {names}{why}")
     return device
 
 

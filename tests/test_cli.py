@@ -264,3 +264,21 @@ def test_set_reads_each_field_by_its_declared_type():
             replace_from_strings(cw.PlanOptions(), [item])
     with pytest.raises(cw.InputError, match="preshapes is a tuple.*cannot set"):
         replace_from_strings(BaselineOptions(), ["preshapes=open"])
+
+
+def test_no_cuda_warning_without_a_gpu():
+    """On a machine without a GPU driver, Warp's native start-up notice is not printed: not by --help, not by a
+    command that starts Warp; asking for a CUDA device then names the missing driver."""
+    import warp as wp
+
+    if wp.is_cuda_available():
+        pytest.skip("this machine has a GPU")
+    for args in (["-m", "camp_warp", "--help"], ["-m", "camp_warp", "plan", "--help"],
+                 ["-c", "import camp_warp as cw; cw.load_robot(); cw.world_distance(cw.make_scene('wall_traversal', "
+                        "0), cw.make_scene('wall_traversal', 0).q_start, device='cpu'); print('ok')"]):
+        run = subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr[-2000:]
+        assert "CUDA" not in run.stderr, (args, run.stderr[-2000:])
+    run = subprocess.run([sys.executable, "-c", "import camp_warp as cw; cw.plan(cw.make_scene('wall_traversal', 0), "
+                          "device='cuda:0')"], capture_output=True, text=True, timeout=300)
+    assert "found no NVIDIA CUDA driver" in run.stderr and run.stderr.count("CUDA warning") == 0, run.stderr[-2000:]
