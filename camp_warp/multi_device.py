@@ -92,9 +92,7 @@ def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str,
 def _child(conn, parent: int, *job) -> None:
     """A device's worker process: says it has started (its arguments unpickled), then sends its shard's outcome;
     it ends with its parent, whatever ended that, and leaves an interrupt to its parent, which stops it."""
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    workers.ignore_interrupts()
     workers.watch_parent(parent)
     conn.send(("started", None))
     conn.send(("done", _worker(*job)))

@@ -7,7 +7,8 @@ caller's ``__main__``: a script piped to Python, ``python -c`` and a script with
 Every worker:
 
 - watches its parent and exits within a quarter of a second of its death, whatever killed it (SIGKILL included);
-- ignores SIGINT, which the terminal sends to the whole process group: the parent stops the pool (``shutdown``),
+- ignores SIGINT, which the terminal sends to the whole process group (blocked while it starts, so that one that
+  comes then is dropped too): the parent stops the pool (``shutdown``),
   so that an interrupt ends with one line, not a traceback per worker;
 - holds two arrays shared with every other worker (``shared()``): one flag byte and one start time per search
   instance, with which the instances of one search stop each other (the baselines' first-wins rule).
@@ -51,9 +52,13 @@ class _Spawned(mp.context.SpawnProcess):
 
         main = sys.modules["__main__"]
         sys.modules["__main__"] = types.ModuleType("__main__")
+        # SIGINT blocked while the child starts (it inherits the mask): an interrupt that reaches the process group
+        # then waits in the child until it ignores SIGINT (``ignore_interrupts``), instead of breaking its start-up.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             return popen_spawn_posix.Popen(process_obj)
         finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
             sys.modules["__main__"] = main
 
 
@@ -112,10 +117,18 @@ def init_warp_quietly() -> None:
         os.close(saved)
 
 
+def ignore_interrupts() -> None:
+    """In a worker: SIGINT ignored, then unblocked (it was blocked while the worker started, so that one arriving
+    then is dropped here rather than interrupting the start-up)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):   # (POSIX; elsewhere nothing was blocked)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
 def _init_worker(parent: int, flags, starts) -> None:
     global _FLAGS, _STARTS
     _FLAGS, _STARTS = flags, starts
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    ignore_interrupts()
     watch_parent(parent)
     init_warp_quietly()
 
