@@ -46,56 +46,52 @@ class _FreeTest:
         self._allocate(64)
 
     def _allocate(self, capacity: int) -> None:
-        c, dev = self.checker, self.checker.ra.device
-        ra, r = c.ra, c.robot
+        dev = self.checker.ra.device
         self.capacity, self._rows, self._cmds = capacity, None, {}
         self._q = wp.zeros((capacity, self.width), dtype=wp.float64, device=dev)
         self._item = wp.zeros(capacity, dtype=int, device=dev)
         self._ok = wp.zeros(capacity, dtype=int, device=dev)
-        self._scratch = [wp.zeros((capacity, r.n), dtype=float, device=dev),
-                         wp.zeros((capacity, ra.nbody), dtype=wp.vec3, device=dev),
-                         wp.zeros((capacity, ra.nbody), dtype=wp.quat, device=dev),
-                         wp.zeros((capacity, r.n), dtype=wp.vec3, device=dev),
-                         wp.zeros((capacity, r.n), dtype=wp.vec3, device=dev),
-                         wp.zeros((capacity, r.ncapsule), dtype=wp.vec3, device=dev),
-                         wp.zeros((capacity, r.ncapsule), dtype=wp.vec3, device=dev)]
+        self._scratch = self._scratch_rows(capacity)
         self._host = dev == "cpu"
         if self._host:   # on the CPU, .numpy() views the arrays' own memory: writes reach the kernel, no copies
             self._q_np, self._item_np, self._ok_np, self._any_np = (
                 self._q.numpy(), self._item.numpy(), self._ok.numpy(), self._any.numpy())
 
+    def _scratch_rows(self, rows: int, make=wp.zeros) -> list[wp.array]:
+        """The kernel's per-configuration scratch (every row written before it is read): (rows, n), (rows, nbody)
+        and (rows, ncapsule) arrays."""
+        c, dev = self.checker, self.checker.ra.device
+        n, nbody, ncap = c.robot.n, c.ra.nbody, c.robot.ncapsule
+        return [make((rows, n), dtype=float, device=dev), make((rows, nbody), dtype=wp.vec3, device=dev),
+                make((rows, nbody), dtype=wp.quat, device=dev), make((rows, n), dtype=wp.vec3, device=dev),
+                make((rows, n), dtype=wp.vec3, device=dev), make((rows, ncap), dtype=wp.vec3, device=dev),
+                make((rows, ncap), dtype=wp.vec3, device=dev)]
+
+    def _launch(self, rows: int, q: wp.array, item: wp.array, stop_at_first: int, scratch, ok: wp.array,
+                record: bool = False):
+        """``ks.free_kernel`` over ``rows`` configurations (recorded, not run, with ``record``)."""
+        c = self.checker
+        ra, obs = c.ra, c.obs
+        return launch(ks.free_kernel, dim=rows,
+                      inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
+                              ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
+                              ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
+                              len(c.pairs), c.margin, item, obs.start, obs.type, obs.pos, obs.quat, obs.size,
+                              obs.plane_start, obs.planes, obs.radius, q, self._held, stop_at_first, *scratch],
+                      outputs=[ok, self._any], device=ra.device, record=record)
+
     def _cmd(self, stop_at_first: int):
         if stop_at_first not in self._cmds:
-            c = self.checker
-            ra, obs = c.ra, c.obs
-            self._cmds[stop_at_first] = Replay(launch(
-                ks.free_kernel, dim=self.capacity,
-                inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
-                        ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
-                        ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
-                        len(c.pairs), c.margin, self._item, obs.start, obs.type, obs.pos, obs.quat,
-                        obs.size, obs.plane_start, obs.planes, obs.radius, self._q, self._held, stop_at_first, *self._scratch],
-                outputs=[self._ok, self._any], device=ra.device, record=True))
+            self._cmds[stop_at_first] = Replay(self._launch(self.capacity, self._q, self._item, stop_at_first,
+                                                            self._scratch, self._ok, record=True))
         return self._cmds[stop_at_first]
 
     def on_device(self, q: wp.array, item: wp.array) -> wp.array:
         """Verdicts (B,) int of configurations q (B, width) already on the device, in one plain launch."""
-        c = self.checker
-        ra, obs, r, nb = c.ra, c.obs, c.robot, q.shape[0]
-        dev = ra.device
-        ok = wp.empty(nb, dtype=int, device=dev)
-        scratch = [wp.empty((nb, r.n), dtype=float, device=dev), wp.empty((nb, ra.nbody), dtype=wp.vec3, device=dev),
-                   wp.empty((nb, ra.nbody), dtype=wp.quat, device=dev), wp.empty((nb, r.n), dtype=wp.vec3, device=dev),
-                   wp.empty((nb, r.n), dtype=wp.vec3, device=dev), wp.empty((nb, r.ncapsule), dtype=wp.vec3, device=dev),
-                   wp.empty((nb, r.ncapsule), dtype=wp.vec3, device=dev)]
-        launch(ks.free_kernel, dim=nb,
-               inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
-                       ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
-                       ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
-                       len(c.pairs), c.margin, item, obs.start, obs.type, obs.pos, obs.quat, obs.size,
-                       obs.plane_start, obs.planes, obs.radius, q, self._held, 0, *scratch],
-               outputs=[ok, self._any], device=dev)
-        c.launches += 1
+        nb = q.shape[0]
+        ok = wp.empty(nb, dtype=int, device=self.checker.ra.device)
+        self._launch(nb, q, item, 0, self._scratch_rows(nb, wp.empty), ok)
+        self.checker.launches += 1
         return ok
 
     def __call__(self, q: np.ndarray, scene_index, stop_at_first: bool) -> np.ndarray | bool:
