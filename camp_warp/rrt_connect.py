@@ -64,27 +64,25 @@ class RRTConnectSetup:
 
     def solve(self, iterations: int | None = None, seconds: float | None = None, stop=None) -> bool:
         """Searches until ``iterations`` termination checks have passed, or ``seconds`` of wall time, or ``stop()``
-        says so (checked with the iteration count); True when it found an exact solution."""
+        says so (checked with the iteration count); True when it found an exact solution. ``self.iterations``: the
+        termination checks the search made (one per planner iteration, and OMPL's own)."""
         import time
 
         from ompl import base as ob
 
-        if iterations is None and stop is None:
-            ptc = ob.timedPlannerTerminationCondition(float(seconds))
-        else:
-            calls = [0]
-            until = None if seconds is None else time.perf_counter() + float(seconds)
+        calls = [0]
+        until = None if seconds is None else time.perf_counter() + float(seconds)
 
-            def done() -> bool:
-                calls[0] += 1
-                if iterations is not None and calls[0] > iterations:
-                    return True
-                if until is not None and time.perf_counter() > until:
-                    return True
-                return stop is not None and bool(stop())
+        def done() -> bool:
+            calls[0] += 1
+            if iterations is not None and calls[0] > iterations:
+                return True
+            if until is not None and time.perf_counter() > until:
+                return True
+            return stop is not None and bool(stop())
 
-            ptc = ob.PlannerTerminationCondition(done)
-        self.ss.solve(ptc)
+        self.ss.solve(ob.PlannerTerminationCondition(done))
+        self.iterations = calls[0]
         return bool(self.ss.haveExactSolutionPath())
 
     def simplified(self, how: str, seconds: float | None = None) -> np.ndarray:

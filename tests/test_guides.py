@@ -18,6 +18,8 @@ def test_guides_are_valid_and_reproducible():
     assert any(g.path is not None for g in a)
     check = arm_checker(sc, sc.q_start[6:])
     for g, h in zip(a, b):
+        # Its planner iterations, counted, repeat too, within the iteration limit (one check more: the last).
+        assert g.iterations == h.iterations and 0 < g.iterations <= SMALL.guide_iterations + 1
         if g.path is None:
             continue
         np.testing.assert_array_equal(g.path, h.path)

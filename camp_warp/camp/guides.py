@@ -29,6 +29,7 @@ class GuideResult:
     seed: int
     worker: int = 0           # pid of the process that ran the search
     ended: float = 0.0        # time.time() when the search (simplification included) returned
+    iterations: int = 0       # the search's planner iterations (its termination checks)
 
 
 APPROACH_CLEARANCE = 0.02   # [m] an end closer than this to an obstacle (whole robot) is left along the fingers ...
@@ -220,14 +221,15 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
         found = search.solve(None, seconds, stop=stop if flags is not None else None)
     solve_time = time.perf_counter() - t0
     if not found:
-        return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time())
+        return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time(), search.iterations)
     if flags is not None:
         flags[mine] = 1
     t0 = time.perf_counter()
     # The simplification ends at the call's deadline too (a path past it stays as the search found it).
     states = search.simplified("ompl", None if deadline is None else deadline - time.time())
     states = np.concatenate([lead, states[1:-1], tail[::-1]])
-    return GuideResult(states, solve_time, time.perf_counter() - t0, seed, os.getpid(), time.time())
+    return GuideResult(states, solve_time, time.perf_counter() - t0, seed, os.getpid(), time.time(),
+                       search.iterations)
 
 
 def _worker(args):
