@@ -67,8 +67,8 @@ def main(argv=None) -> None:
 
     seed = [a.first_seed]
 
-    def fresh(task, n):
-        s = [cw.make_scene(task, seed=seed[0] + i, robot=robot) for i in range(n)]
+    def fresh(task, n):      # drawn in the worker processes (make_scenes: the scenes of make_scene)
+        s = cw.make_scenes(task, range(seed[0], seed[0] + n), robot=robot)
         seed[0] += n
         return s
 
@@ -89,8 +89,8 @@ def main(argv=None) -> None:
         save()
     if a.sequential:
         # The same kind of scenes as the mixed batch below, one call at a time.
-        scenes = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot)
-                  for i in range(a.sequential)]
+        scenes = cw.make_scenes([cw.TASKS[i % len(cw.TASKS)] for i in range(a.sequential)],
+                                range(seed[0], seed[0] + a.sequential), robot=robot)
         seed[0] += a.sequential
         t1 = time.perf_counter()
         valid = sum(cw.plan(s, options, device=device).success for s in scenes)
@@ -99,7 +99,8 @@ def main(argv=None) -> None:
         print("sequential", record["sequential"], flush=True)
         save()
     if not a.no_mixed:
-        mixed = [cw.make_scene(cw.TASKS[i % len(cw.TASKS)], seed=seed[0] + i, robot=robot) for i in range(a.scenes)]
+        mixed = cw.make_scenes([cw.TASKS[i % len(cw.TASKS)] for i in range(a.scenes)],
+                               range(seed[0], seed[0] + a.scenes), robot=robot)
         seed[0] += a.scenes
         record["batches"]["mixed"] = _batch(mixed, options, device)
         print("mixed", {k: v for k, v in record["batches"]["mixed"].items() if k != "stages"}, flush=True)

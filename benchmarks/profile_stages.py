@@ -11,12 +11,14 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
+import logging
 import pstats
 import time
 
 import numpy as np
 
 import camp_warp as cw
+from camp_warp.settings import replace_from_strings
 
 
 def main(argv=None) -> None:
@@ -26,23 +28,31 @@ def main(argv=None) -> None:
     p.add_argument("--first-seed", type=int, default=1000)
     p.add_argument("--device", default=None)
     p.add_argument("--top", type=int, default=45)
+    p.add_argument("--time-limit", type=float, default=1200.0, help="PlanOptions.time_limit [s]")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
+    p.add_argument("--log", action="store_true", help="the planner's log on stderr, with time stamps")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
-    options = cw.PlanOptions(time_limit=1200)
+    options = replace_from_strings(cw.PlanOptions(time_limit=a.time_limit), a.set)
+    if a.log:
+        logging.basicConfig(format="%(relativeCreated)9.0f ms %(message)s")
+        logging.getLogger("camp_warp").setLevel(logging.DEBUG)
     robot = cw.load_robot()
     cw.warm_up(a.device, options, n_scenes=a.scenes)
     warm = [cw.make_scene(a.task, seed=a.first_seed + 10_000 + i, robot=robot) for i in range(2)]
     cw.plan_batch(warm, options, device=a.device)            # compiles what the first plan compiles
-    scenes = [cw.make_scene(a.task, seed=a.first_seed + i, robot=robot) for i in range(a.scenes)]
+    scenes = cw.make_scenes(a.task, range(a.first_seed, a.first_seed + a.scenes), robot=robot)
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
     results = cw.plan_batch(scenes, options, device=a.device)
     prof.disable()
     wall = time.perf_counter() - t0
+    failures = sorted({r.failure for r in results if not r.success})
     lines = [f"{a.task}: {a.scenes} scenes, {sum(r.success for r in results)} valid, wall {wall:.2f} s "
              f"({sum(r.success for r in results) / wall:.2f} valid plans/s)",
-             "stages: " + ", ".join(f"{k} {v:.2f}" for k, v in results[0].stage_times.items())]
+             "stages: " + ", ".join(f"{k} {v:.2f}" for k, v in results[0].stage_times.items()),
+             *(f"failure: {f}" for f in failures[:10])]
     # The exact check's work: configurations per trajectory, and plain MuJoCo's rate on one core.
     from camp_warp.robot import qpos_from_q
     from camp_warp.validation import _contacts_cpu, densify, validation_model

@@ -4,7 +4,7 @@ from camp_warp.errors import (AssumedLimitWarning, CampError, DeviceError, Input
                               TaskError)
 from camp_warp.collision import forward_kinematics, self_distance, site_positions, world_distance
 from camp_warp.robot import load_robot
-from camp_warp.scenes.tasks import TASKS, make_scene
+from camp_warp.scenes.tasks import TASKS, make_scene, make_scenes
 from camp_warp.api import normalized_trajectory_length, plan, plan_batch, warm_up
 from camp_warp.baselines import BaselineOptions
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
@@ -37,6 +37,7 @@ __all__ = [
     "load_scene",
     "load_trajectory",
     "make_scene",
+    "make_scenes",
     "normalized_trajectory_length",
     "plan",
     "plan_batch",

@@ -14,7 +14,7 @@ World frame: the robot base at the origin, z up, the workspace in front of it (+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -467,6 +467,50 @@ def _screen(scene: Scene, draw: _Draw, rng, q_start):
         if _free(scene, swapped)[0]:
             return "witness free with the start hand"
     return q_goal, witness
+
+
+def make_scenes(tasks: str | Sequence[str], seeds: Iterable[int], robot: Robot | None = None,
+                processes: int | None = None) -> list[Scene]:
+    """``make_scene(task, seed, robot)`` of many scenes, drawn in the worker processes: the same scenes as one at a
+    time (each scene's draws are its own), generated up to ``processes`` (default: the CPU count) at once.
+
+    Args:
+        tasks: one task for every seed, or one task per seed.
+        seeds: the scenes' seeds.
+        robot: the robot (default: ``load_robot()``), as for ``make_scene``.
+        processes: worker processes (1: in this process).
+
+    Raises:
+        TaskError: an unknown task, tasks and seeds of different lengths, or a scene ``make_scene`` refuses.
+    """
+    from camp_warp import workers
+
+    seeds = [checks.seed(s) for s in seeds]
+    tasks = [tasks] * len(seeds) if isinstance(tasks, str) else list(tasks)
+    if len(tasks) != len(seeds):
+        raise TaskError(f"make_scenes: {len(tasks)} tasks for {len(seeds)} seeds; give one task, or one per seed")
+    for task in tasks:
+        if not isinstance(task, str) or task not in _BUILDERS:
+            raise TaskError(f"unknown task {task!r}; the tasks are {TASKS}")
+    if robot is not None and not isinstance(robot, Robot):
+        raise TaskError(f"robot must be a Robot (from load_robot()) or None for the default; got "
+                        f"{type(robot).__name__} {robot!r}")
+    if processes is not None and (isinstance(processes, bool) or not isinstance(processes, int) or processes < 1):
+        raise TaskError(f"make_scenes: processes must be a positive integer or None; got {processes!r}")
+    mine = robot if robot is not None else _default_robot()
+    nproc = workers.worker_count(len(seeds), processes)
+    if nproc <= 1:
+        return [make_scene(t, s, mine) for t, s in zip(tasks, seeds)]
+    # The workers draw with the default robot (loaded once each) or the given one, and send back everything but
+    # the robot, which every scene then shares with the caller.
+    drawn = workers.run(nproc, _drawn, [(t, s, robot) for t, s in zip(tasks, seeds)])
+    return [Scene(t, s, mine, *fields) for t, s, fields in zip(tasks, seeds, drawn)]
+
+
+def _drawn(job) -> tuple:
+    task, seed, robot = job
+    sc = make_scene(task, seed, robot)
+    return sc.obstacles, sc.q_start, sc.q_goal, sc.witness, sc.info
 
 
 _DEFAULT_ROBOT: list[Robot] = []

@@ -62,6 +62,25 @@ def test_reproducible(task):
     assert not np.allclose([o.pos for o in a.obstacles][0], [o.pos for o in c.obstacles][0])
 
 
+def test_make_scenes_draws_the_scenes_of_make_scene_in_worker_processes(robot):
+    tasks = ["wall_traversal", "ball_in_box_pregrasp", "display_button_press"]
+    many = cw.make_scenes(tasks, [3, 4, 5], robot=robot, processes=2)
+    for sc, task, seed in zip(many, tasks, [3, 4, 5]):
+        one = scene(task, seed)
+        assert (sc.task, sc.seed) == (task, seed) and sc.robot is robot
+        assert np.array_equal(sc.q_goal, one.q_goal) and np.array_equal(sc.witness, one.witness)
+        assert sc.obstacle_hash() == one.obstacle_hash() and sc.info == one.info
+    assert [s.seed for s in cw.make_scenes("wall_traversal", [7, 8], processes=1)] == [7, 8]
+    with pytest.raises(cw.TaskError, match="2 tasks for 3 seeds"):
+        cw.make_scenes(tasks[:2], [1, 2, 3])
+    with pytest.raises(cw.TaskError, match="unknown task 'wall'"):
+        cw.make_scenes(["wall_traversal", "wall"], [1, 2])
+    with pytest.raises(cw.TaskError, match="processes must be a positive integer"):
+        cw.make_scenes("wall_traversal", [1], processes=0)
+    with pytest.raises(cw.InputError, match="seed must be an integer >= 0"):
+        cw.make_scenes("wall_traversal", [1, -2])
+
+
 @pytest.mark.parametrize("task", cw.TASKS)
 def test_scenes_are_free_by_mujoco(task):
     for seed in SEEDS:
