@@ -123,15 +123,15 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=
     m = options.relaxation_samples
     bound = options.arm_offset_bound if options.arm_relaxation else 0.0
     step = options.hand_step
-    lo, hi = robot.lower, robot.upper
     joints = np.arange(n) if options.arm_relaxation else np.arange(na, n)
     last = len(paths[runs[0][0]]) - 1
     n_windows = last // 2
     # How far each run may widen into the free windows around it: half of each gap to the next run of its guide.
+    # (Runs come in guide order, and a guide's runs in window order, disjoint: its neighbours in the list.)
     lim = {}
     for r, (g, w0, w1) in enumerate(runs):
-        before = max([e for gg, _, e in runs if gg == g and e < w0], default=-1)
-        after = min([b for gg, b, _ in runs if gg == g and b > w1], default=n_windows)
+        before = runs[r - 1][2] if r > 0 and runs[r - 1][0] == g else -1
+        after = runs[r + 1][1] if r + 1 < len(runs) and runs[r + 1][0] == g else n_windows
         lim[r] = (w0 - (w0 - before - 1) // 2 if before >= 0 else 0,
                   w1 + (after - w1 - 1) // 2 if after < n_windows else n_windows - 1)
     out: list = [None] * len(runs)
@@ -151,75 +151,38 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=
             stage = [r for r in todo if r in alive and k < len(base[r])]
             if not stage:
                 break
-            xs, parents, prevs, nexts = [], [], [], []
-            for r in stage:
-                g, w0, _ = span[r]
-                rng, b = rngs[g], base[r]
-                if k == 0:
-                    prev = np.repeat(paths[g][2 * w0 - 1: 2 * w0] if w0 > 0 else b[:1], m, axis=0)
-                    pidx = np.zeros(m, int)
-                else:
-                    nodes_prev = kept[r][k - 1][0]
-                    pidx = rng.integers(0, len(nodes_prev), m)
-                    prev = nodes_prev[pidx]
-                x = np.repeat(b[k][None], m, axis=0)
-                index = 2 * w0 + k
-                if 0 < index < last:
-                    scale = rng.uniform(0.0, 1.0, (m, 1))
-                    near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
-                    # ... stepping towards the anchor after the run by an equal share of the stages left, so
-                    # that the last node can reach it within a step.
-                    after_run = 2 * w0 + len(b)
-                    toward = prev[:, na:]
-                    if after_run <= last:
-                        toward = toward + (paths[g][after_run][na:] - toward) / (len(b) - k)
-                    x[:, na:] = np.where(near[:, None], toward, x[:, na:])
-                    x[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
-                    # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
-                    a = ref[r]
-                    a_prev = a[k - 1] if k else (refs[g][2 * w0 - 1] if w0 > 0 else a[0])
-                    offset = np.where(near[:, None], prev[:, :na] - a_prev, b[k, :na] - a[k])
-                    x[:, :na] = a[k] + np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
-                xs.append(np.clip(x, lo, hi))
-                parents.append(pidx)
-                prevs.append(prev)
-                after = 2 * w0 + k + 1
-                nexts.append(paths[g][after] if k == len(b) - 1 and after <= last else None)
-            scen = np.concatenate([np.full(m, scene_of[runs[r][0]]) for r in stage])
-            drawn = np.concatenate(xs).reshape(len(stage), m, n)
-            pushed = checker.repel(drawn.reshape(-1, n), scen, joints).reshape(len(stage), m, n)
+            x, pidx, prev, nxt, has_next, at_end = _stage_samples(stage, k, span, base, ref, kept, paths, refs,
+                                                                  rngs, robot, options, bound, last)
+            rows = len(stage)
+            scen = np.repeat(scene_of[[runs[r][0] for r in stage]], m)
+            drawn = x
+            pushed = checker.repel(drawn.reshape(-1, n), scen, joints).reshape(rows, m, n)
             # Each sample is tried as pushed and as drawn: the push can overshoot between two close walls.
-            tests, owners, step_ok = [], [], []
+            both = np.stack([pushed, drawn], axis=1)                                  # (R, 2, m, n)
+            ref_k = np.stack([ref[r][k] for r in stage])                              # (R, n_arm)
+            both[..., :na] = np.clip(both[..., :na], (ref_k - bound)[:, None, None], (ref_k + bound)[:, None, None])
+            base_k = np.stack([base[r][k] for r in stage])
+            both = np.where(at_end[:, None, None, None], base_k[:, None, None], both)
+            step_ok = np.abs(both[..., na:] - prev[:, None, :, na:]).max(axis=-1) <= step           # (R, 2, m)
+            step_ok &= ~has_next[:, None, None] | \
+                (np.abs(both[..., na:] - nxt[:, None, None, na:]).max(axis=-1) <= step)
+            # Per sample its node, the midpoint from its parent and, for a run's last node, the midpoint to the
+            # anchor after the run; checked in one call.
+            parts = np.stack([both, 0.5 * (prev[:, None] + both), 0.5 * (both + nxt[:, None, None])], axis=3)
+            wanted = np.ones((rows, 2, m, 3), bool)
+            wanted[..., 2] = has_next[:, None, None]
+            free = np.ones((rows, 2, m, 3), bool)
+            free[wanted] = checker.free(parts[wanted], np.broadcast_to(scen.reshape(rows, 1, m, 1),
+                                                                       wanted.shape)[wanted])
+            good2 = free.all(axis=3) & step_ok                                        # (R, 2, m)
+            use_drawn = ~good2[:, 0] & good2[:, 1]
+            nodes = np.where(use_drawn[..., None], both[:, 1], both[:, 0])
+            good = good2[:, 0] | good2[:, 1]
             for i, r in enumerate(stage):
-                g, w0, _ = span[r]
-                b = base[r]
-                index = 2 * w0 + k
-                for x in (pushed[i], drawn[i]):
-                    x[:, :na] = np.clip(x[:, :na], ref[r][k] - bound, ref[r][k] + bound)
-                    if index in (0, last):
-                        x[:] = b[k]
-                    ok = np.abs(x[:, na:] - prevs[i][:, na:]).max(axis=1) <= step
-                    parts = [x, 0.5 * (prevs[i] + x)]
-                    if nexts[i] is not None:
-                        ok &= np.abs(x[:, na:] - nexts[i][na:]).max(axis=1) <= step
-                        parts.append(0.5 * (x + nexts[i]))
-                    tests.append(np.stack(parts, axis=1).reshape(-1, n))
-                    step_ok.append(ok)
-                owners.append(len(parts))
-            scen = np.concatenate([np.full(2 * m * c, scene_of[runs[r][0]]) for r, c in zip(stage, owners)])
-            free = checker.free(np.concatenate(tests), scen)
-            at = 0
-            for i, r in enumerate(stage):
-                c = owners[i]
-                good_pushed = free[at: at + m * c].reshape(m, c).all(axis=1) & step_ok[2 * i]
-                good_drawn = free[at + m * c: at + 2 * m * c].reshape(m, c).all(axis=1) & step_ok[2 * i + 1]
-                at += 2 * m * c
-                pushed[i][~good_pushed & good_drawn] = drawn[i][~good_pushed & good_drawn]
-                good = good_pushed | good_drawn
-                if not good.any():
+                if not good[i].any():
                     alive.discard(r)
                     continue
-                kept[r].append((pushed[i][good], parents[i][good]))
+                kept[r].append((nodes[i][good[i]], pidx[i][good[i]]))
         for r in todo:
             if r not in alive or len(kept[r]) < len(base[r]):
                 continue
@@ -230,3 +193,53 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=
                 j = parent_k[j]
             out[r] = (span[r][1], span[r][2], np.array(chain[::-1]))
     return out
+
+
+def _stage_samples(stage, k, span, base, ref, kept, paths, refs, rngs, robot, options, bound, last):
+    """Stage k's samples of every run in ``stage``: (R, m, n) drawn nodes, (R, m) parent indices, (R, m, n) parent
+    nodes, (R, n) the anchor after the run where node k is the run's last (``has_next``), and whether node k is the
+    start or the goal (``at_end``), held fixed. Each run draws from its guide's stream in the order of the runs,
+    so a guide's draws do not depend on the other guides."""
+    na, n = robot.n_arm, robot.n
+    m = options.relaxation_samples
+    step = options.hand_step
+    rows = len(stage)
+    x = np.empty((rows, m, n))
+    pidx = np.zeros((rows, m), int)
+    prev = np.empty((rows, m, n))
+    nxt = np.zeros((rows, n))
+    has_next = np.zeros(rows, bool)
+    at_end = np.zeros(rows, bool)
+    for i, r in enumerate(stage):
+        g, w0, _ = span[r]
+        rng, b = rngs[g], base[r]
+        if k == 0:
+            prev[i] = paths[g][2 * w0 - 1] if w0 > 0 else b[0]
+        else:
+            nodes_prev = kept[r][k - 1][0]
+            pidx[i] = rng.integers(0, len(nodes_prev), m)
+            prev[i] = nodes_prev[pidx[i]]
+        xi = np.repeat(b[k][None], m, axis=0)
+        index = 2 * w0 + k
+        at_end[i] = index in (0, last)
+        if 0 < index < last:
+            scale = rng.uniform(0.0, 1.0, (m, 1))
+            near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
+            # ... stepping towards the anchor after the run by an equal share of the stages left, so that the last
+            # node can reach it within a step.
+            after_run = 2 * w0 + len(b)
+            toward = prev[i, :, na:]
+            if after_run <= last:
+                toward = toward + (paths[g][after_run][na:] - toward) / (len(b) - k)
+            xi[:, na:] = np.where(near[:, None], toward, xi[:, na:])
+            xi[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
+            # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
+            a = ref[r]
+            a_prev = a[k - 1] if k else (refs[g][2 * w0 - 1] if w0 > 0 else a[0])
+            offset = np.where(near[:, None], prev[i, :, :na] - a_prev, b[k, :na] - a[k])
+            xi[:, :na] = a[k] + np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
+        x[i] = np.clip(xi, robot.lower, robot.upper)
+        after = 2 * w0 + k + 1
+        if k == len(b) - 1 and after <= last:
+            nxt[i], has_next[i] = paths[g][after], True
+    return x, pidx, prev, nxt, has_next, at_end

@@ -16,6 +16,8 @@ reads the node counts and the connection candidates once per round.
 from __future__ import annotations
 
 
+import logging
+
 import numpy as np
 import warp as wp
 
@@ -24,6 +26,8 @@ from camp_warp.device import launch
 from camp_warp.kernels import hand_search as kh
 from camp_warp.kernels import search as ks
 from camp_warp.types import PlanOptions, Robot
+
+LOG = logging.getLogger("camp_warp")
 
 MAX_NODES_PER_LAYER = 160
 OFFSET_SHARE = 0.5     # share of the samples that also move the arm offset (when arm relaxation is on)
@@ -292,6 +296,7 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         _sweep(fw, bw, run, 3 * rnd)
         _sweep(bw, fw, run, 3 * rnd + 1)
         _connect(fw, bw, run, found, (3 * rnd + 2) * n_layers)
+        LOG.debug("hand search round %d: %d of %d guides still searching", rnd + 1, run.active.sum(), g_count)
         if not run.active.any() or (deadline is not None and time.perf_counter() > deadline):
             break
     if stats is not None:
