@@ -166,18 +166,32 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=
             step_ok = np.abs(both[..., na:] - prev[:, None, :, na:]).max(axis=-1) <= step           # (R, 2, m)
             step_ok &= ~has_next[:, None, None] | \
                 (np.abs(both[..., na:] - nxt[:, None, None, na:]).max(axis=-1) <= step)
-            # Per sample its node, the midpoint from its parent and, for a run's last node, the midpoint to the
-            # anchor after the run; checked in one call.
-            parts = np.stack([both, 0.5 * (prev[:, None] + both), 0.5 * (both + nxt[:, None, None])], axis=3)
-            wanted = np.ones((rows, 2, m, 3), bool)
-            wanted[..., 2] = has_next[:, None, None]
-            free = np.ones((rows, 2, m, 3), bool)
-            free[wanted] = checker.free(parts[wanted], np.broadcast_to(scen.reshape(rows, 1, m, 1),
-                                                                       wanted.shape)[wanted])
-            good2 = free.all(axis=3) & step_ok                                        # (R, 2, m)
-            use_drawn = ~good2[:, 0] & good2[:, 1]
+            scen2 = scen.reshape(rows, m)
+
+            def passes(variant: int, tried: np.ndarray) -> np.ndarray:
+                """(R, m): the samples of ``variant`` in ``tried`` whose node, midpoint from the parent and, for a
+                run's last node, midpoint to the anchor after the run are free (one check of them all)."""
+                out = np.zeros((rows, m), bool)
+                ri, si = np.nonzero(tried)
+                if not len(ri):
+                    return out
+                node, p = both[ri, variant, si], prev[ri, si]
+                last_node = has_next[ri]
+                q = np.concatenate([node, 0.5 * (p + node), 0.5 * (node[last_node] + nxt[ri[last_node]])])
+                sc = scen2[ri, si]
+                ok = checker.free(q, np.concatenate([sc, sc, sc[last_node]]))
+                count = len(ri)
+                verdict = ok[:count] & ok[count: 2 * count]
+                verdict[last_node] &= ok[2 * count:]
+                out[ri, si] = verdict
+                return out
+
+            # The drawn sample only where its pushed twin fails: the node kept is the same.
+            good_pushed = passes(0, step_ok[:, 0])
+            good_drawn = passes(1, step_ok[:, 1] & ~good_pushed)
+            use_drawn = ~good_pushed & good_drawn
             nodes = np.where(use_drawn[..., None], both[:, 1], both[:, 0])
-            good = good2[:, 0] | good2[:, 1]
+            good = good_pushed | good_drawn
             for i, r in enumerate(stage):
                 if not good[i].any():
                     alive.discard(r)
