@@ -228,6 +228,10 @@ class PlanOptions:
     # own limit). A batch-level rule: one hopeless search no longer holds the batch for guide_time_limit. Which
     # searches finish first depends on timing, so results then do too (off in the reproducibility tests).
     guide_enough: int | None = None
+    # [planner iterations] per search besides guide_time_limit, whichever ends first (None: the time limit alone).
+    # Counted, not timed, so a search ends at the same point on any machine and under any load: a scene's result
+    # stays its own, and a hopeless search costs the iterations, not the seconds. Ignored with guide_iterations.
+    guide_budget: int | None = None
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
@@ -279,7 +283,7 @@ class PlanOptions:
                              "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
             **dict.fromkeys(("n_waypoints", "n_layers"), partial(checks.integer, low=2)),
             **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
-            **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough"),
+            **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough", "guide_budget"),
                             partial(checks.integer, low=1, none_ok=True)),
             **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",
                              "duration"), positive),

@@ -92,3 +92,20 @@ def test_guide_enough_stops_a_scenes_searches_once_enough_have_found_a_path():
     for guides in pooled:
         found = sum(g.path is not None for g in guides)
         assert 1 <= found <= 8, found
+
+
+def test_guide_budget_ends_each_search_after_that_many_iterations():
+    """A counted limit besides the time limit: the searches that need more iterations end without a path, the
+    others find the same path as without the budget."""
+    sc = cached_scene("wall_traversal", 10)
+    free = dataclasses.replace(SMALL, guide_iterations=None, n_guides=3)
+    wide = plan_guides([sc], dataclasses.replace(free, guide_budget=3000))[0]
+    tight = plan_guides([sc], dataclasses.replace(free, guide_budget=3))[0]
+    assert all(g.path is not None for g in wide) and max(g.iterations for g in wide) > 4
+    for w, t in zip(wide, tight):
+        assert t.iterations <= 4 and t.solve_time < free.guide_time_limit
+        if w.iterations <= 3:
+            np.testing.assert_array_equal(t.path, w.path)
+        else:
+            assert t.path is None
+    assert sum(t.path is None for t in tight) >= 1

@@ -167,7 +167,8 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None,
                slots: tuple[int, int, int] | None = None) -> GuideResult:
-    """One search; it ends at its own limit (``guide_iterations``, else ``guide_time_limit``) or at ``deadline``
+    """One search; it ends at its own limit (``guide_iterations``, else ``guide_time_limit`` or ``guide_budget``,
+    whichever comes first) or at ``deadline``
     (``time.time()``: the plan call's ``PlanOptions.time_limit``), whichever comes first; with ``slots`` (this
     search's slot, and the first and the end of its scene's slots in the pool's shared flags) also once
     ``guide_enough`` of its scene's searches have found a path (and it does not start after that)."""
@@ -218,7 +219,7 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
         seconds = float(options.guide_time_limit)
         if deadline is not None:
             seconds = max(0.0, min(seconds, deadline - time.time()))
-        found = search.solve(None, seconds, stop=stop if flags is not None else None)
+        found = search.solve(options.guide_budget, seconds, stop=stop if flags is not None else None)
     solve_time = time.perf_counter() - t0
     if not found:
         return GuideResult(None, solve_time, 0.0, seed, os.getpid(), time.time(), search.iterations)

@@ -115,9 +115,11 @@ def _arm_guides(run: _Run) -> list:
     run.times["guides_simplify"] = simplification_wall([g for gs in guides for g in gs])   # not in P.T.
     flat = [g for gs in guides for g in gs]
     limit = options.guide_time_limit
-    LOG.info("arm guides: %d found in %.1f s; %d searches ran to their %g s limit, the slowest success took %.2f s",
+    LOG.info("arm guides: %d found in %.1f s; %d searches ran to their limit (%g s, guide_budget %s), the slowest "
+             "success took %.2f s",
              sum(g.path is not None for g in flat), run.times["guides"],
-             sum(g.path is None and g.solve_time >= 0.95 * limit for g in flat), limit,
+             sum(g.path is None and (g.solve_time >= 0.95 * limit or g.iterations >= (options.guide_budget or np.inf))
+                 for g in flat), limit, options.guide_budget,
              max((g.solve_time for g in flat if g.path is not None), default=0.0))
     for si, gs in enumerate(guides):
         run.counts[si]["n_guides_found"] = sum(g.path is not None for g in gs)
