@@ -121,6 +121,25 @@ def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
     assert result.counts["n_guides_found"] == 0
 
 
+def test_workers_are_idle_within_a_second_of_a_plan_cut_by_its_time_limit():
+    """The searches of a scene whose guides cannot connect (wall traversal seed 61: no path in 60 s) run in the
+    worker processes; the plan returns at its time limit, and within 1 s both workers take new jobs."""
+    from camp_warp import workers
+
+    options = dataclasses.replace(SMALL, guide_iterations=None, guide_time_limit=60.0, guide_processes=2,
+                                  time_limit=3.0)
+    scene = cached_scene("wall_traversal", 61)
+    cw.warm_up("cpu", options)
+    t0 = time.perf_counter()
+    result = cw.plan(scene, options, device="cpu")
+    assert time.perf_counter() - t0 <= 3.0 * 1.1 + 2.5
+    assert not result.success and result.failure.startswith("time limit: 3 s passed during the arm guides")
+    # Two jobs that each hold their worker for a second: both workers take one only if both are free by then.
+    t1 = time.perf_counter()
+    pids = workers.run(2, workers._ready, [time.time() + 1.0] * 2)
+    assert len(set(pids)) == 2 and time.perf_counter() - t1 <= 2.0
+
+
 def test_a_check_cut_short_by_the_time_limit_is_never_a_success(monkeypatch):
     from camp_warp.validation import CutShort
 
