@@ -513,6 +513,8 @@ def test_summary_groups_trials_for_mean_and_std():
                   failure="time limit: 1 s passed during the coarse optimisation (1.2 s)")
     c = tables.summarise([*trials, guides, coarse], group=2)    # stopped after the count was final: counted
     assert c.low_initial == 2 and c.low_counted == 5 and c.n == 6
+    relaxed = dict(late, failure="time limit: 1 s passed during the arm relaxation (1.2 s)")
+    assert tables.summarise([*trials, relaxed], group=2).low_counted == 4    # its count was cut short too
     one = tables.summarise(trials, group=10)
     assert one.sr_std is None and one.pt_std is None
     assert tables.summarise([], group=10) is None

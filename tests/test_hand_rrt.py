@@ -62,7 +62,8 @@ def test_a_full_node_pool_is_reported_not_silent(robot):
 
 
 def test_no_growth_round_starts_after_the_deadline(robot, monkeypatch):
-    """Trees that cannot meet grow for every round they are given, and for one once the deadline has passed."""
+    """Trees that cannot meet grow for every round they are given (two sweeps each), and not at all once the
+    deadline has passed: the first sweep returns before its first layer, and no round follows."""
     import time
 
     import camp_warp.camp.hand_rrt as hand_rrt
@@ -75,7 +76,7 @@ def test_no_growth_round_starts_after_the_deadline(robot, monkeypatch):
     check = batch_checker(robot, constructed_scene(robot, [], start, goal))
     layers = np.tile(HOME_ARM, (1, 4, 1))
     opts = dataclasses.replace(SMALL, n_layers=4, hand_rounds=6, hand_step=1e-3)
-    for deadline, sweeps in ((time.perf_counter() + 3600, 12), (time.perf_counter() - 1.0, 2)):
+    for deadline, sweeps in ((time.perf_counter() + 3600, 12), (time.perf_counter() - 1.0, 1)):
         calls.clear()
         out = layered_hand_search(layers, np.zeros(1, int), start[None, 6:], goal[None, 6:], robot, check, opts,
                                   [np.random.default_rng(0)], deadline)

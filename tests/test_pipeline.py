@@ -121,6 +121,74 @@ def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
     assert result.counts["n_guides_found"] == 0
 
 
+STAGE_ORDER = ("guides", "guides_simplify", "layering", "hand_search", "arm_relaxation", "shortcut", "encode",
+               "coarse", "fine", "validation")
+
+
+def _cut_inside(stage: str, name: str, options, patch=None):
+    """Plans wall traversal seed 10 with ``options`` under a time limit that the stages before ``stage`` leave room
+    for (twice what they took in a plan without the limit, plus 2 s): the plan fails on the limit, naming
+    ``name``, within limit x 1.1 + 2.5 s (2 cores, pytest), with no later stage run."""
+    scene = cached_scene("wall_traversal", 10)
+    cw.warm_up("cpu", options)
+    free = cw.plan(scene, SMALL, device="cpu")
+    before = sum(free.stage_times.get(s, 0.0) for s in STAGE_ORDER[: STAGE_ORDER.index(stage)])
+    limit = round(2 * before + 2.0, 1)
+    if patch is not None:     # what slows the stage down comes after the plan that measured the stages before it
+        patch()
+    t0 = time.perf_counter()
+    result = cw.plan(scene, dataclasses.replace(options, time_limit=limit), device="cpu")
+    took = time.perf_counter() - t0
+    assert took <= limit * 1.1 + 2.5, (took, limit)
+    assert not result.success and result.trajectory is None
+    assert result.failure.startswith(f"time limit: {limit:g} s passed during {name}"), result.failure
+    later = STAGE_ORDER[STAGE_ORDER.index(stage) + 1:]
+    assert not any(s in result.stage_times for s in later if s != "guides_simplify"), result.stage_times
+    return result
+
+
+def test_the_time_limit_binds_inside_the_hand_search(monkeypatch):
+    """Trees that never join (their connection step is skipped) and rounds without end: the limit ends the search
+    between two layers of a sweep."""
+    import camp_warp.camp.hand_rrt as hand_rrt
+
+    _cut_inside("hand_search", "the hand search", dataclasses.replace(SMALL, hand_rounds=10**6),
+                lambda: monkeypatch.setattr(hand_rrt, "_connect", lambda *args: None))
+
+
+def test_the_time_limit_binds_inside_the_arm_relaxation(monkeypatch):
+    """Every window blocked and each stage of the local search slowed to 0.3 s (a round of it takes over 10 s): the
+    limit ends the relaxation between two stages."""
+    import camp_warp.camp.arm_relaxation as relaxation
+
+    real_checks, real_samples = relaxation._node_checks, relaxation._stage_samples
+    calls = []
+
+    def blocked(paths, scene_of, live, checker):
+        calls.append(1)
+        gaps = real_checks(paths, scene_of, live, checker)
+        return [np.zeros_like(g) for g in gaps] if len(calls) == 1 else gaps
+
+    def slow(*args):
+        time.sleep(0.3)
+        return real_samples(*args)
+
+    def patch():
+        monkeypatch.setattr(relaxation, "_node_checks", blocked)
+        monkeypatch.setattr(relaxation, "_stage_samples", slow)
+
+    _cut_inside("arm_relaxation", "the arm relaxation", SMALL, patch)
+
+
+def test_the_time_limit_binds_inside_the_coarse_optimisation():
+    """10^6 coarse iterations: the clock, read every 25 iterations, ends the stage."""
+    _cut_inside("coarse", "the coarse optimisation", dataclasses.replace(SMALL, coarse_iterations=10**6))
+
+
+def test_the_time_limit_binds_inside_the_fine_optimisation():
+    _cut_inside("fine", "the fine optimisation", dataclasses.replace(SMALL, fine_iterations=10**6))
+
+
 def test_workers_are_idle_within_a_second_of_a_plan_cut_by_its_time_limit():
     """The searches of a scene whose guides cannot connect (wall traversal seed 61: no path in 60 s) run in the
     worker processes; the plan returns at its time limit, and within 1 s both workers take new jobs."""

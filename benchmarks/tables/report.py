@@ -33,10 +33,10 @@ class Cell:
 
 def cut_before_candidates(trial: dict) -> bool:
     """Whether the time limit stopped a trial's plan before its valid initial candidates were all counted (during
-    the arm guides or the hand search, which the relaxation ends)."""
+    the arm guides, the hand search or the arm relaxation, which ends with that count)."""
     failure = trial.get("failure") or ""
-    return failure.startswith("time limit") and ("during the arm guides" in failure
-                                                 or "during the hand search" in failure)
+    return failure.startswith("time limit") and any(f"during the {stage}" in failure
+                                                    for stage in ("arm guides", "hand search", "arm relaxation"))
 
 
 def summarise(trials: list[dict], group: int) -> Cell | None:

@@ -51,7 +51,8 @@ def relax_and_assemble(layers: np.ndarray, hands: list[np.ndarray | None], scene
     the straight joint-space segment between the midpoint and either layer does (checked at its middle: the
     candidate is later interpolated through these points). Consecutive blocked windows share layers, so each
     run of them is replanned as one local window (``_relax``) and spliced back whole. No relaxation round starts
-    after ``deadline`` (a ``time.perf_counter()`` value): the runs not repaired by then leave their guide incomplete.
+    after ``deadline`` (a ``time.perf_counter()`` value), nor a stage of one: the runs not repaired by then leave
+    their guide incomplete.
     """
     g_count, n_layers, _ = layers.shape
     paths: list[np.ndarray | None] = []
@@ -151,6 +152,8 @@ def _relax(paths, refs, runs, scene_of, robot, checker, options, rngs, deadline=
             stage = [r for r in todo if r in alive and k < len(base[r])]
             if not stage:
                 break
+            if deadline is not None and time.perf_counter() > deadline:   # nor a stage: the runs left stay unrepaired
+                return out
             x, pidx, prev, nxt, has_next, at_end = _stage_samples(stage, k, span, base, ref, kept, paths, refs,
                                                                   rngs, robot, options, bound, last)
             rows = len(stage)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 
 import logging
+import time
 
 import numpy as np
 import warp as wp
@@ -108,11 +109,12 @@ class _Search:
             {"drawn": self.drawn[:a]}
 
 
-def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) -> None:
+def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int, deadline: float | None = None
+           ) -> bool:
     """One growth sweep over all layers (away from the root) for the active guides: per layer, one launch samples
     and extends every guide's samples, the push (``Checker.repel_device``) moves them into the layer's fiber, and
     two fused free tests check them and their edges' midpoints; one launch inserts the kept ones. Nothing is read
-    back.
+    back. No layer starts after ``deadline`` (a ``time.perf_counter()`` value); returns whether the sweep ended.
 
     RRT extension in the hand space: each sample draws a target (uniform in the joint box, a node of the other
     tree at the target layer, the straight hand, a small move, or the parent's own hand), extends the nearest node
@@ -126,11 +128,13 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) 
     order = range(n_layers - 1) if tree.forward else range(n_layers - 1, 0, -1)
     growing = np.flatnonzero(run.active)
     if not len(growing):
-        return
+        return True
     guides = wp.array(growing.astype(np.int32), dtype=int, device=dev)
     r = run.rows(len(growing))
     nb = r["raw"].shape[0]
     for layer in order:
+        if deadline is not None and time.perf_counter() > deadline:
+            return False
         nxt = layer + 1 if tree.forward else layer - 1
         interior = int(run.bound > 0 and nxt not in (0, n_layers - 1))
         seeds = wp.array(_seeds(run.keys, step_id * n_layers + layer), dtype=int, device=dev)
@@ -151,6 +155,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int) 
         launch(kh.insert_kernel, dim=len(growing),
                inputs=[tree.nodes, tree.parents, tree.count, guides, nxt, r["drawn"], r["bx"], r["pidx"], r["ok"],
                        mid_ok], device=dev)
+    return True
 
 
 CONNECT_SPAN = 4          # a connection may bridge this many layers by linear interpolation
@@ -277,12 +282,11 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
         robot, checker: the robot and its batch checker (on the device the search runs on).
         rngs: one random generator per guide; each gives its guide's stream key (one draw), so that a guide's
             search does not depend on the rest of the batch.
-        deadline: a ``time.perf_counter()`` value after which no further growth round starts.
+        deadline: a ``time.perf_counter()`` value after which no further layer of a sweep, and no further round,
+            starts (the search then returns what had joined).
         stats: if given, filled with ``pool_full`` (G,) bool: the guides whose trees did not meet and that filled a
             layer's node pool (MAX_NODES_PER_LAYER), which stops that layer's growth, so that a failure says so.
     """
-    import time
-
     na = robot.n_arm
     g_count, n_layers, _ = layers.shape
     keys = np.array([rng.integers(0, 2**62) for rng in rngs], np.uint64).reshape(g_count)
@@ -293,8 +297,8 @@ def layered_hand_search(layers: np.ndarray, scene_of: np.ndarray, h_start: np.nd
     bw = _LayeredTree(g_count, n_layers, robot.n, np.concatenate([zeros, h_goal], axis=1), False, dev)
     run = _Search(layers, scene_of, robot, checker, options, keys)
     for rnd in range(options.hand_rounds):
-        _sweep(fw, bw, run, 3 * rnd)
-        _sweep(bw, fw, run, 3 * rnd + 1)
+        if not (_sweep(fw, bw, run, 3 * rnd, deadline) and _sweep(bw, fw, run, 3 * rnd + 1, deadline)):
+            break
         _connect(fw, bw, run, found, (3 * rnd + 2) * n_layers)
         LOG.debug("hand search round %d: %d of %d guides still searching", rnd + 1, run.active.sum(), g_count)
         if not run.active.any() or (deadline is not None and time.perf_counter() > deadline):

@@ -176,13 +176,13 @@ def _layers(run: _Run, guides: _Guides, checker: Checker) -> np.ndarray:
 
 
 def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: Checker):
-    """Stages 3-4: the layered Hand-RRT, then midpoint checks and local arm relaxation: the assembled candidates
-    (``arm_relaxation.HandSearchResult``; None where no guide reached the hand search)."""
+    """Stage 3: the layered Hand-RRT: per guide its joined layer path (None where the trees did not meet), and the
+    search's statistics; None where no guide reached the hand search."""
     robot, options = run.scenes[0].robot, run.options
     run.stage("hand_search")
     t0 = time.perf_counter()
     if not len(layers):
-        run.times["hand_search"] = run.times["arm_relaxation"] = 0.0
+        run.times["hand_search"] = 0.0
         return None
     stats: dict = {}
     hands = layered_hand_search(layers, guides.scene_of, np.stack(guides.h0), np.stack(guides.h1), robot, checker,
@@ -190,10 +190,20 @@ def _hand_search(run: _Run, guides: _Guides, layers: np.ndarray, checker: Checke
     run.timed("hand_search", t0)
     LOG.info("layered hand search: %d of %d guides connected in %.1f s", sum(h is not None for h in hands),
              len(hands), run.times["hand_search"])
+    return hands, stats
+
+
+def _relaxation(run: _Run, guides: _Guides, layers: np.ndarray, searched, checker: Checker):
+    """Stage 4: midpoint checks and local arm relaxation of the hand search's paths: the assembled candidates
+    (``arm_relaxation.HandSearchResult``; None where no guide reached the hand search)."""
     run.stage("arm_relaxation")
     t0 = time.perf_counter()
-    assembled = relax_and_assemble(layers, hands, guides.scene_of, robot, checker, options, guides.rngs,
-                                   run.deadline)
+    if searched is None:
+        run.times["arm_relaxation"] = 0.0
+        return None
+    hands, stats = searched
+    assembled = relax_and_assemble(layers, hands, guides.scene_of, run.scenes[0].robot, checker, run.options,
+                                   guides.rngs, run.deadline)
     assembled.stats.update(stats)
     run.timed("arm_relaxation", t0)
     LOG.info("midpoint checks and arm relaxation: %d windows blocked, %d repaired, %d complete candidates "
@@ -359,8 +369,11 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
     ra, obs = put_robot(robot, device), put_obstacles([s.obstacles for s in scenes], device)
     checker = Checker(robot, obs, NODE_MARGIN, backend="batch")
     layers = _layers(run, guides, checker)
-    assembled = _hand_search(run, guides, layers, checker)
+    searched = _hand_search(run, guides, layers, checker)
     if (late := run.out_of_time("the hand search")) is not None:
+        return late
+    assembled = _relaxation(run, guides, layers, searched, checker)
+    if (late := run.out_of_time("the arm relaxation")) is not None:
         return late
     cand, cand_scene = _candidates(run, assembled, guides.scene_of)
     if not cand:
