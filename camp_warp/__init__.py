@@ -10,6 +10,7 @@ from camp_warp.baselines import BaselineOptions
 from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, ValidationOptions, ValidationReport
 from camp_warp.validation import validate, validate_batch
 from camp_warp.export import Trajectory, load_trajectory, save_trajectory
+from camp_warp.timing import TimedTrajectory, load_joint_trajectory, save_joint_trajectory, time_parameterize
 from camp_warp.scene_file import load_scene, save_scene
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
@@ -28,11 +29,13 @@ __all__ = [
     "Scene",
     "TASKS",
     "TaskError",
+    "TimedTrajectory",
     "Trajectory",
     "ValidationOptions",
     "ValidationReport",
     "forward_kinematics",
     "gl_backend",
+    "load_joint_trajectory",
     "load_robot",
     "load_scene",
     "load_trajectory",
@@ -44,10 +47,12 @@ __all__ = [
     "plot_traces",
     "render_animation",
     "render_frames",
+    "save_joint_trajectory",
     "save_scene",
     "save_trajectory",
     "self_distance",
     "site_positions",
+    "time_parameterize",
     "validate",
     "validate_batch",
     "warm_up",

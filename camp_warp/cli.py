@@ -271,6 +271,43 @@ def _validate(args) -> int:
     return 0 if rep.success else 1
 
 
+def _retime(args) -> int:
+    import camp_warp as cw
+    from camp_warp import checks
+
+    out = checks.path("--out", args.out)
+    scene, q = _scene_and_trajectory(args)
+    robot = scene.robot
+    timed = cw.time_parameterize(getattr(q, "positions", q), robot, args.velocity_limit, args.acceleration_limit,
+                                 args.jerk_limit)
+    peaks = timed.peaks()
+    worst = {k: float((v.max(axis=0) / lim).max()) for k, v, lim in
+             (("velocity", peaks["velocity"], timed.velocity_limit),
+              ("acceleration", peaks["acceleration"], timed.acceleration_limit))}
+    if timed.jerk_limit is not None:
+        worst["jerk"] = float((peaks["jerk"].max(axis=0) / timed.jerk_limit).max())
+    print(f"timed: {len(timed.time)} waypoints over {timed.duration:.3f} s; peak share of the limits: "
+          + ", ".join(f"{k} {v:.3f}" for k, v in worst.items()))
+    if not args.no_check:
+        # The spline leaves the straight segments between the waypoints: check what the controller will run.
+        dense = timed.sample(args.samples)
+        rep = cw.validate(scene, dense, device=args.device)
+        ok = bool(rep.collision_free) and rep.joint_limits_ok
+        print(f"{'VALID' if ok else 'INVALID'}: the timed spline at {args.samples} samples a segment in {scene} "
+              f"({rep.n_checked} configurations checked, min distance {rep.min_distance * 1000:.1f} mm, joint limits "
+              f"{'kept' if rep.joint_limits_ok else 'broken'})")
+        if not ok:
+            print(f"not written: {out} (the spline between the waypoints is not collision-free; plan with more "
+                  f"waypoints, or --no-check to write it anyway)")
+            return 1
+    else:
+        print("not checked (--no-check): between the waypoints the spline leaves the straight segments that the "
+              "plan's exact check densified")
+    cw.save_joint_trajectory(out, timed)
+    print(f"wrote {out} (trajectory_msgs/JointTrajectory, {len(timed.joint_names)} joints)")
+    return 0
+
+
 def _render(args) -> int:
     from camp_warp.device import resolve_device
     from camp_warp.render import plot_traces, render_animation, render_frames
@@ -380,6 +417,19 @@ def _parser() -> argparse.ArgumentParser:
                      help="check the velocity limits with the waypoints spread evenly over this many seconds "
                           "(default: the file's time stamps; an .npy file has none)")
 
+    ret = sub.add_parser("retime", help="time a trajectory within velocity and acceleration limits and write it as a "
+                                        "ROS 2 JointTrajectory (YAML or JSON)")
+    ret.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory (e.g. from camp-warp plan)")
+    common(ret)
+    ret.add_argument("--out", default="trajectory.yaml", help="output file: .yaml, .yml or .json")
+    ret.add_argument("--velocity-limit", type=float, default=None,
+                     help="one limit for every joint [rad/s] (default: the robot's)")
+    ret.add_argument("--acceleration-limit", type=float, default=None,
+                     help="one limit for every joint [rad/s^2] (default: the model's camp_acceleration_limit)")
+    ret.add_argument("--jerk-limit", type=float, default=None, help="one limit for every joint [rad/s^3]")
+    ret.add_argument("--samples", type=int, default=8, help="spline samples a segment for the check (default 8)")
+    ret.add_argument("--no-check", action="store_true", help="write without checking the spline against the scene")
+
     ren = sub.add_parser("render", help="PNG frames, a GIF and a trace plot of a trajectory")
     ren.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
     common(ren)
@@ -408,7 +458,8 @@ def main(argv=None) -> int:
     if not getattr(args, "quiet", False) and not LOG.handlers:
         LOG.addHandler(_StderrLines())
         LOG.setLevel(logging.INFO)
-    run = {"demo": _demo, "plan": _plan, "validate": _validate, "render": _render, "bench": _bench}[args.command]
+    run = {"demo": _demo, "plan": _plan, "validate": _validate, "retime": _retime, "render": _render,
+           "bench": _bench}[args.command]
     from camp_warp.errors import CampError
 
     try:

@@ -344,10 +344,11 @@ def _sites(model, robot_bodies, hand_bodies, capsule_body, capsule_p0, capsule_p
     return sites, tips, palm
 
 
-def _numeric_mismatch(nvalues: int, names: list[str]) -> str:
-    """Why a camp_velocity_limit numeric does not fit the model: it has one value per joint, so a joint was added
-    or removed without its value. Where the model is the default robot's with joints removed or added, they are
-    named."""
+def _numeric_mismatch(nvalues: int, names: list[str], numeric: str = "camp_velocity_limit",
+                      option: str = "velocity_limit") -> str:
+    """Why a per-joint numeric (camp_velocity_limit, camp_acceleration_limit) does not fit the model: it has one
+    value per joint, so a joint was added or removed without its value. Where the model is the default robot's with
+    joints removed or added, they are named."""
     from camp_warp.robots.default_robot import ARM_JOINTS, hand_joint_names
 
     default = list(ARM_JOINTS) + list(hand_joint_names())
@@ -357,9 +358,32 @@ def _numeric_mismatch(nvalues: int, names: list[str]) -> str:
     if nvalues == len(default) and (missing or extra) and len(missing) + len(extra) < len(default):
         diff = (f": the model lacks the default robot's joints {missing}" if missing else ":") + \
             (f"{' and' if missing else ''} adds the joints {extra}" if extra else "")
-    return (f"the model's camp_velocity_limit numeric has {nvalues} values, one per joint in the model's joint order, "
+    return (f"the model's {numeric} numeric has {nvalues} values, one per joint in the model's joint order, "
             f"but the model has {len(names)} joints{diff}. Remove (or add) the values of the joints removed (or "
-            f"added), or pass velocity_limit= (one value, or one per arm and hand joint)")
+            f"added), or pass {option}= (one value, or one per arm and hand joint)")
+
+
+def _joint_limits(model, numeric: str, option: str, given, names: list[str], joint_ids: np.ndarray,
+                  all_names: list[str]) -> np.ndarray | None:
+    """Per q entry: ``given`` (one value or one per joint), else the model's ``numeric`` (one value per model
+    joint), else None."""
+    if given is None:
+        try:
+            data = np.asarray(model.numeric(numeric).data, float)
+        except KeyError:
+            return None
+        if len(data) != model.njnt:
+            raise RobotModelError(_numeric_mismatch(len(data), all_names, numeric, option))
+        out = data[joint_ids]
+    else:
+        try:
+            out = np.broadcast_to(np.asarray(given, float), (len(names),)).copy()
+        except (TypeError, ValueError) as e:
+            raise RobotModelError(f"{option} must be one number or {len(names)} numbers (one per joint, in "
+                                  f"q order), got {given!r}") from e
+    if np.any(~np.isfinite(out)) or np.any(out <= 0):
+        raise RobotModelError(f"{option.replace('_', ' ')}s must be finite and positive, got {out}")
+    return out
 
 
 def load_robot(
@@ -369,6 +393,7 @@ def load_robot(
     velocity_limit: float | Sequence[float] | None = None,
     seed: int = 0,
     unchecked_links: Sequence[str] = (),
+    acceleration_limit: float | Sequence[float] | None = None,
 ) -> Robot:
     """Loads an arm + hand robot.
 
@@ -384,6 +409,9 @@ def load_robot(
         unchecked_links: names of moving links (bodies) whose geoms all have contype = conaffinity = 0, accepted
             although nothing checks them for collision; ``Robot.unchecked_links`` and every ``ValidationReport``
             list them. Without it such a link is refused.
+        acceleration_limit: per-joint acceleration limits (or one value for all), for ``time_parameterize``; by
+            default the model's ``camp_acceleration_limit`` custom numeric, else none (``Robot.acceleration_limit``
+            is then None, and timing a trajectory asks for them).
 
     Raises:
         RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom, an arm or hand without
@@ -413,36 +441,24 @@ def load_robot(
     rng_lo = np.where(limited, model.jnt_range[joint_ids, 0], -2 * np.pi)
     rng_hi = np.where(limited, model.jnt_range[joint_ids, 1], 2 * np.pi)
 
-    if velocity_limit is None:
-        try:
-            data = np.asarray(model.numeric("camp_velocity_limit").data, float)
-        except KeyError:
-            data = None
-        if data is None:
-            velocity = np.full(len(names), DEFAULT_VELOCITY_LIMIT)
-        elif len(data) == model.njnt:
-            velocity = data[joint_ids]
-        else:
-            raise RobotModelError(_numeric_mismatch(len(data), all_names))
-    else:
-        try:
-            velocity = np.broadcast_to(np.asarray(velocity_limit, float), (len(names),)).copy()
-        except (TypeError, ValueError) as e:
-            raise RobotModelError(f"velocity_limit must be one number or {len(names)} numbers (one per joint, in "
-                                  f"q order), got {velocity_limit!r}") from e
-    if np.any(~np.isfinite(velocity)) or np.any(velocity <= 0):
-        raise RobotModelError(f"velocity limits must be finite and positive, got {velocity}")
+    velocity = _joint_limits(model, "camp_velocity_limit", "velocity_limit", velocity_limit, names, joint_ids,
+                             all_names)
+    velocity_assumed = velocity is None
+    if velocity_assumed:
+        velocity = np.full(len(names), DEFAULT_VELOCITY_LIMIT)
+    acceleration = _joint_limits(model, "camp_acceleration_limit", "acceleration_limit", acceleration_limit, names,
+                                 joint_ids, all_names)
     slide = model.jnt_type[joint_ids] == mujoco.mjtJoint.mjJNT_SLIDE
     assumed = tuple(f"joint {names[k]!r}: range -2pi..2pi {'m' if slide[k] else 'rad'} (the model sets no limits)"
                     for k in np.flatnonzero(~limited)) + \
         ((f"every joint: velocity limit {DEFAULT_VELOCITY_LIMIT:.4g} rad/s (the model has no camp_velocity_limit "
-          f"numeric and no velocity_limit= was given)",) if velocity_limit is None and data is None else ())
+          f"numeric and no velocity_limit= was given)",) if velocity_assumed else ())
     if assumed:
         import warnings
 
         advice = [a for a, needed in (("set range= on those joints in the MJCF", (~limited).any()),
                                       ("pass velocity_limit= (or add a camp_velocity_limit numeric)",
-                                       velocity_limit is None and data is None)) if needed]
+                                       velocity_assumed)) if needed]
         warnings.warn(f"load_robot({source if not default else 'default'}) assumed limits the model does not give: "
                       + "; ".join(assumed) + ". To state them, " + " and ".join(advice) + " (Robot.assumed_limits "
                       "lists these).", AssumedLimitWarning, stacklevel=2)
@@ -484,6 +500,7 @@ def load_robot(
         lower=rng_lo.astype(float),
         upper=rng_hi.astype(float),
         velocity_limit=velocity,
+        acceleration_limit=acceleration,
         joint_ids=joint_ids,
         qpos_adr=qpos_adr,
         body_names=tuple(model.body(b).name for b in range(model.nbody)),

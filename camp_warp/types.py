@@ -51,6 +51,9 @@ class Robot:
     unchecked_links: tuple[str, ...] = ()
     # Limits the model does not give and load_robot assumed, one line each ("joint 'j1': range -2pi..2pi ...").
     assumed_limits: tuple[str, ...] = ()
+    # (n,) [rad/s^2 or m/s^2] for time_parameterize: load_robot's acceleration_limit= or the model's
+    # camp_acceleration_limit numeric; None where neither gives them (nothing is assumed).
+    acceleration_limit: np.ndarray | None = None
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
