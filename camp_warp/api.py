@@ -15,6 +15,7 @@ from camp_warp.errors import InputError
 from camp_warp.inputs import PlanInputError, scene_list
 from camp_warp.methods import METHODS, plan_on_device
 from camp_warp.multi_device import plan_sharded
+from camp_warp.progress import make as make_progress
 from camp_warp.types import PlanOptions, PlanResult, Scene, check_basis
 
 __all__ = ["METHODS", "normalized_trajectory_length", "plan", "plan_batch", "warm_up"]
@@ -43,7 +44,7 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
 
 
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
-               device: str | None = None, baseline=None, devices=None) -> list[PlanResult]:
+               device: str | None = None, baseline=None, devices=None, progress=None) -> list[PlanResult]:
     """Plans every scene; all stages after the arm guides run the scenes' candidates together.
 
     Args:
@@ -57,6 +58,9 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
             scenes are split into contiguous shards, one worker process per device (``camp_warp.multi_device``);
             each scene's result is the one a single device gives it, except where ``options.time_limit`` binds:
             it bounds each device's shard, so a batch that runs out of time on one device may not on several.
+        progress: None or False (quiet, the default); True: a tqdm bar on stderr with the stage and the number of
+            scenes; or a function called as ``progress(stage, step, steps, n_scenes)`` when each stage starts and
+            with ``"done"`` at the end (``camp_warp.progress``). Several devices report their start and end only.
 
     Returns:
         One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
@@ -70,22 +74,39 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
     if method == "camp":
         check_basis(options)
+    report = make_progress(progress, len(scenes), method if devices is None else "sharded")
     if devices is not None:
         if device is not None:
             raise PlanInputError("give device or devices, not both")
-        return plan_sharded(scenes, options, method, devices, baseline)
+        return _reported(report, lambda: plan_sharded(scenes, options, method, devices, baseline))
     device = resolve_device(device)
     budget.check_plan(scenes, options, method, device)
-    return plan_on_device(scenes, options, method, device, baseline)
+    return _reported(report, lambda: plan_on_device(scenes, options, method, device, baseline))
+
+
+def _reported(report, planning):
+    """``planning()`` with ``report`` as the process's active progress (its stages reported as they start)."""
+    from camp_warp import progress
+
+    if report is None:
+        return planning()
+    outer, progress.active = progress.active, report
+    try:
+        if report.stages == ("planning",):
+            report.stage("planning")
+        return planning()
+    finally:
+        progress.active = outer
+        report.done()
 
 
 def plan(scene: Scene, options: PlanOptions | None = None, method: str = "camp",
-         device: str | None = None, baseline=None) -> PlanResult:
+         device: str | None = None, baseline=None, progress=None) -> PlanResult:
     """Plans one scene; see ``plan_batch``."""
     if not isinstance(scene, Scene):
         raise PlanInputError(f"plan takes one Scene; got {type(scene).__name__}"
                              + (" (for several scenes call plan_batch)" if isinstance(scene, (list, tuple)) else ""))
-    return plan_batch([scene], options, method, device, baseline)[0]
+    return plan_batch([scene], options, method, device, baseline, progress=progress)[0]
 
 
 def normalized_trajectory_length(trajectory) -> float:

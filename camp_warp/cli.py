@@ -153,7 +153,7 @@ def _demo(args) -> int:
     scene = cw.make_scene(args.task, args.seed, robot=robot)
     print(f"\nPlanning {args.task} seed {args.seed} with CAMP (paper settings) on {device} ...", flush=True)
     t0 = time.perf_counter()
-    result = cw.plan(scene, options, device=device)
+    result = _with_progress(args, lambda progress: cw.plan(scene, options, device=device, progress=progress))
     _print_result(result, time.perf_counter() - t0)
     if result.success:
         _save(args, result, scene)
@@ -174,13 +174,27 @@ def _plan(args) -> int:
     scene = _scene(args)
     _say(args, f"planning {scene} with {args.method} on {device}")
     t0 = time.perf_counter()
-    result = cw.plan(scene, options, method=args.method, device=device)
+    result = _with_progress(args, lambda progress: cw.plan(scene, options, method=args.method, device=device,
+                                                           progress=progress))
     _print_result(result, time.perf_counter() - t0)
     if not result.success:
         print(f"camp-warp: planning failed: {result.failure}", file=sys.stderr)
         return 1
     _save(args, result, scene)
     return 0
+
+
+def _with_progress(args, planning):
+    """``planning(progress)``: on a terminal a bar on stderr with the stage (the planner's log lines held back
+    meanwhile, as the bar says the same); elsewhere (a log file, a pipe) the log lines; nothing with --quiet."""
+    if getattr(args, "quiet", False) or not sys.stderr.isatty():
+        return planning(None)
+    level = LOG.level
+    LOG.setLevel(logging.WARNING)
+    try:
+        return planning(True)
+    finally:
+        LOG.setLevel(level)
 
 
 def _load_any(path: str):

@@ -3,6 +3,7 @@
 
 import numpy as np
 import pytest
+from conftest import SMALL, cached_scene
 
 import camp_warp as cw
 
@@ -22,3 +23,23 @@ def test_normalized_trajectory_length():
         cw.normalized_trajectory_length(q)
     with pytest.raises(cw.InputError, match=r"shape \(T >= 2, n\)"):
         cw.normalized_trajectory_length(q[0])
+
+
+def test_progress_reports_each_stage_then_done(capsys):
+    events = []
+    scene = cached_scene("wall_traversal", 10)
+    result = cw.plan(scene, SMALL, device="cpu", progress=lambda *e: events.append(e))
+    stages = [e[0] for e in events]
+    assert stages[0] == "guides" and stages[-1] == "done" and result.success
+    assert stages[:-1] == [s for s in ("guides", "layering", "hand_search", "arm_relaxation", "shortcut", "coarse",
+                                       "ranking", "fine", "validation") if s in stages]    # in order, none twice
+    assert {"hand_search", "coarse", "fine", "validation"} <= set(stages)
+    assert all(n == 1 and 0 <= step <= steps == 9 for _, step, steps, n in events)
+    assert capsys.readouterr().err == ""           # a function, no bar
+    cw.plan_batch([scene, cached_scene("wall_traversal", 11)], SMALL, device="cpu", progress=True)
+    err = capsys.readouterr().err
+    assert "CAMP, 2 scenes" in err and "exact check" in err
+    cw.plan(scene, SMALL, device="cpu")
+    assert capsys.readouterr().err == ""           # quiet by default
+    with pytest.raises(cw.InputError, match="progress takes True"):
+        cw.plan(scene, SMALL, device="cpu", progress="yes")

@@ -21,7 +21,7 @@ def run(*args, cwd=None):
                           timeout=600)
 
 
-@pytest.mark.parametrize("command", ["demo", "plan", "validate", "render", "bench"])
+@pytest.mark.parametrize("command", ["demo", "plan", "validate", "retime", "render", "bench"])
 def test_every_command_has_help(command):
     out = run(command, "--help")
     assert out.returncode == 0, out.stderr
@@ -282,3 +282,16 @@ def test_no_cuda_warning_without_a_gpu():
     run = subprocess.run([sys.executable, "-c", "import camp_warp as cw; cw.plan(cw.make_scene('wall_traversal', 0), "
                           "device='cuda:0')"], capture_output=True, text=True, timeout=300)
     assert "found no NVIDIA CUDA driver" in run.stderr and run.stderr.count("CUDA warning") == 0, run.stderr[-2000:]
+
+
+def test_plan_on_a_terminal_shows_a_progress_bar_instead_of_log_lines(tmp_path, capsys, monkeypatch):
+    from camp_warp.cli import main
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    args = ["plan", "--task", "wall_traversal", "--seed", "10", "--device", "cpu", "--out", str(tmp_path / "t.npz"),
+            *TINY]
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    assert "CAMP, 1 scene" in err and "exact check" in err and "[camp-warp] arm guides" not in err
+    assert main([*args, "--quiet"]) == 0
+    assert "CAMP, 1 scene" not in capsys.readouterr().err

@@ -17,6 +17,7 @@ from typing import Sequence
 
 import numpy as np
 
+from camp_warp import progress
 from camp_warp.camp.arm_relaxation import relax_and_assemble
 from camp_warp.camp.guides import plan_guides
 from camp_warp.camp.hand_rrt import MAX_NODES_PER_LAYER, layered_hand_search
@@ -71,6 +72,7 @@ class _Run:
 
     def stage(self, name: str) -> None:
         LAUNCHES.stage = name
+        progress.stage(name)
 
     def timed(self, key: str, t0: float) -> float:
         self.times[key] = time.perf_counter() - t0
