@@ -231,10 +231,15 @@ class PlanOptions:
     # own limit). A batch-level rule: one hopeless search no longer holds the batch for guide_time_limit. Which
     # searches finish first depends on timing, so results then do too (off in the reproducibility tests).
     guide_enough: int | None = None
-    # [planner iterations] per search besides guide_time_limit, whichever ends first (None: the time limit alone).
-    # Counted, not timed, so a search ends at the same point on any machine and under any load: a scene's result
-    # stays its own, and a hopeless search costs the iterations, not the seconds. Ignored with guide_iterations.
-    guide_budget: int | None = None
+    # [planner iterations] per search besides guide_time_limit, whichever ends first (None: the time limit alone,
+    # as in the paper). Counted, not timed, so a search ends at the same point on any machine and under any load: a
+    # scene's result stays its own, and a hopeless search costs the iterations, not the seconds (10,000 are 1.4 s on
+    # a 2-core CPU, 1.6-2.2 s a worker on the H100's host, where 10 s are 45,000-62,000). Not in the paper; chosen by
+    # measurement (benchmarks/NOTES.md, "the guides' budget"): on seeds 0-99 of every task the searches that need
+    # more than 10,000 iterations are 0-27 of 1,600, no scene loses all its guides, and planning the only scenes
+    # that can change under both settings gave the same successes and mean N.T.L. +0.8 % on cabinet (0 elsewhere).
+    # Ignored with guide_iterations.
+    guide_budget: int | None = 10_000
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers

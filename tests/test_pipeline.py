@@ -110,7 +110,8 @@ def test_the_time_limit_binds_inside_the_arm_guides(monkeypatch):
 
     real = guides.arm_checker
     monkeypatch.setattr(guides, "arm_checker", lambda *a, **k: _NoEdge(real(*a, **k)))
-    options = dataclasses.replace(SMALL, guide_iterations=None, guide_time_limit=60.0, time_limit=3.0)
+    options = dataclasses.replace(SMALL, guide_iterations=None, guide_budget=None, guide_time_limit=60.0,
+                                  time_limit=3.0)
     scene = cached_scene("wall_traversal", 10)
     cw.warm_up("cpu", options)
     t0 = time.perf_counter()
@@ -194,8 +195,8 @@ def test_workers_are_idle_within_a_second_of_a_plan_cut_by_its_time_limit():
     worker processes; the plan returns at its time limit, and within 1 s both workers take new jobs."""
     from camp_warp import workers
 
-    options = dataclasses.replace(SMALL, guide_iterations=None, guide_time_limit=60.0, guide_processes=2,
-                                  time_limit=3.0)
+    options = dataclasses.replace(SMALL, guide_iterations=None, guide_budget=None, guide_time_limit=60.0,
+                                  guide_processes=2, time_limit=3.0)
     scene = cached_scene("wall_traversal", 61)
     cw.warm_up("cpu", options)
     t0 = time.perf_counter()
