@@ -137,18 +137,23 @@ class TrajectoryOptimizer:
     # decode, FK bodies, FK capsules, wrench, active slots, waypoint grad, weight grad, step, Adam
     LAUNCHES_PER_ITERATION = 9
 
-    CLOCK_EVERY = 25   # iterations between two readings of the clock, where a deadline is given
+    # Iterations between two readings of the clock on CUDA, where a deadline is given (each reading waits for the
+    # device). On the CPU, where a launch returns when its kernel has run, the clock is read after every iteration:
+    # 25 iterations of a batch of four scenes there take about 3 s.
+    CLOCK_EVERY = 25
 
     def run(self, iterations: int, deadline: float | None = None) -> int:
         """``iterations`` optimiser steps: a captured graph on CUDA, plain launches on the CPU. With ``deadline`` (a
-        ``time.perf_counter()`` value) the clock is read every CLOCK_EVERY iterations, after the device has caught
-        up, and no further iterations start once it has passed. Returns the iterations run."""
+        ``time.perf_counter()`` value) the clock is read every CLOCK_EVERY iterations on CUDA (after the device has
+        caught up) and after every iteration on the CPU, and no further iterations start once it has passed.
+        Returns the iterations run."""
         if iterations <= 0:
             return 0
         if deadline is not None:
             done = 0
+            every = self.CLOCK_EVERY if wp.get_device(self.device).is_cuda else 1
             while done < iterations and time.perf_counter() <= deadline:
-                chunk = min(self.CLOCK_EVERY, iterations - done)
+                chunk = min(every, iterations - done)
                 self.run(chunk)
                 wp.synchronize_device(self.device)
                 done += chunk

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+import warp as wp
 from conftest import cached_scene, devices
 
 import camp_warp as cw
@@ -334,4 +335,5 @@ def test_a_deadline_stops_the_iterations_and_otherwise_changes_nothing(device, r
     opt.run(opt.CLOCK_EVERY)
     chunk = time.perf_counter() - t0
     done = opt.run(100 * opt.CLOCK_EVERY, time.perf_counter() + 2.5 * chunk)
-    assert opt.CLOCK_EVERY <= done < 100 * opt.CLOCK_EVERY and done % opt.CLOCK_EVERY == 0
+    every = opt.CLOCK_EVERY if wp.get_device(device).is_cuda else 1    # the CPU reads the clock every iteration
+    assert opt.CLOCK_EVERY <= done < 100 * opt.CLOCK_EVERY and done % every == 0
