@@ -125,10 +125,12 @@ def check_plan(scenes: list[Scene], options: PlanOptions, method: str, device: s
                           f"fewer scenes per call")
 
 
-def check_self_pairs(ncapsule: int, pairs: int, samples: int, device: str = "cpu") -> None:
+def check_self_pairs(ncapsule: int, pairs: int, samples: int, device: str = "cpu", at_once: int | None = None
+                     ) -> None:
     """Refuses a robot whose self-pair search (its ``pairs`` candidate capsule pairs in ``samples`` sampled
-    configurations, in float64 on the host) cannot fit in memory."""
-    need = pairs * samples * F64 * 12   # the segment-segment distance's temporaries, per pair and sample
+    configurations, ``at_once`` of them at a time (default all), in float64 on the host) cannot fit in memory."""
+    # the segment-segment distance's temporaries, per pair and sample measured at once
+    need = pairs * min(samples, at_once or samples) * F64 * 12
     have = available_memory(device)
     if need > have:
         raise BudgetError(f"the robot has {ncapsule} collision capsules: finding its self pairs measures {pairs} "

@@ -10,7 +10,7 @@ import numpy as np
 
 from camp_warp import budget
 from camp_warp import capsules as cap
-from camp_warp import checks
+from camp_warp import checks, cover_cache
 from camp_warp.errors import AssumedLimitWarning, JointNameError, RobotModelError
 from camp_warp.geometry import quat_to_mat, segment_segment
 from camp_warp.types import Robot
@@ -208,6 +208,42 @@ def _check_links(model, bodies, body_dofs, hand_bodies, unchecked) -> tuple[str,
     return tuple(name[b] for b in bare)
 
 
+def _box_cover(half: np.ndarray):
+    shapes = cap.cover_box(half)
+    return shapes, cap.union_volume(shapes) / float(8 * np.prod(half))
+
+
+def _cylinder_cover(rh: np.ndarray):
+    shapes = cap.cover_cylinder(float(rh[0]), float(rh[1]))
+    return shapes, cap.union_volume(shapes) / float(np.pi * rh[0] ** 2 * 2 * rh[1])
+
+
+def _mesh_cover(verts: np.ndarray):
+    import trimesh
+
+    shapes, _, _ = cap.cover_points(verts)
+    return shapes, cap.union_volume(shapes) / float(trimesh.Trimesh(vertices=verts).convex_hull.volume)
+
+
+def _cover_of(memo: dict, kind: str, data: np.ndarray, compute) -> tuple[list, float]:
+    """The capsules covering one geom and their volume over the geom's: from this load's memo, else from the cover
+    cache on disk (``cover_cache``), else ``compute()``d and stored in both."""
+    k = cover_cache.key(kind, data)
+    if k not in memo:
+        hit = cover_cache.load("cover", k)
+        if hit is not None:
+            memo[k] = ([cap.CapsuleShape(a, b, float(r)) for a, b, r in zip(hit["p0"], hit["p1"], hit["radius"])],
+                       float(hit["ratio"]))
+        else:
+            shapes, ratio = compute()
+            memo[k] = (shapes, float(ratio))
+            cover_cache.store("cover", k, {"p0": np.array([s.p0 for s in shapes], float).reshape(-1, 3),
+                                           "p1": np.array([s.p1 for s in shapes], float).reshape(-1, 3),
+                                           "radius": np.array([s.radius for s in shapes], float),
+                                           "ratio": np.array(ratio)})
+    return memo[k]
+
+
 def _body_capsules(model, robot_bodies):
     """Capsules of every collision geom on the robot's bodies, in the body frame."""
     bodies, geoms, p0s, p1s, radii, ratios = [], [], [], [], [], {}
@@ -223,26 +259,17 @@ def _body_capsules(model, robot_bodies):
             shapes = [cap.CapsuleShape(np.array([0, 0, -size[1]]), np.array([0, 0, size[1]]), float(size[0]))]
         elif gtype == mujoco.mjtGeom.mjGEOM_SPHERE:
             shapes = [cap.CapsuleShape(np.zeros(3), np.zeros(3), float(size[0]))]
-        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
-            key = ("box", tuple(np.round(size, 9)))
-            if key not in memo:
-                memo[key] = cap.cover_box(size.copy())
-            shapes = memo[key]
-            ratios[name] = cap.union_volume(shapes) / float(8 * np.prod(size))
+        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:   # sizes equal to 1e-9 share the cover of the first
+            half = size.copy()
+            shapes, ratios[name] = _cover_of(memo, "box", np.round(half, 9), lambda: _box_cover(half))
         elif gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
-            key = ("cyl", tuple(np.round(size[:2], 9)))
-            if key not in memo:
-                memo[key] = cap.cover_cylinder(float(size[0]), float(size[1]))
-            shapes = memo[key]
-            ratios[name] = cap.union_volume(shapes) / float(np.pi * size[0] ** 2 * 2 * size[1])
+            rh = size[:2].copy()
+            shapes, ratios[name] = _cover_of(memo, "cylinder", np.round(rh, 9), lambda: _cylinder_cover(rh))
         elif gtype == mujoco.mjtGeom.mjGEOM_MESH:
             mid = int(model.geom_dataid[g])
             adr, num = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
             verts = np.array(model.mesh_vert[adr: adr + num], float)
-            shapes, _, _ = cap.cover_points(verts)
-            import trimesh
-
-            ratios[name] = cap.union_volume(shapes) / float(trimesh.Trimesh(vertices=verts).convex_hull.volume)
+            shapes, ratios[name] = _cover_of(memo, "mesh", verts, lambda: _mesh_cover(verts))
         else:
             raise RobotModelError(
                 f"robot geom {name!r} is a {mujoco.mjtGeom(gtype).name}; robot collision geoms must be one of "
@@ -290,6 +317,9 @@ def world_capsules_mujoco(robot_like, model, qpos: np.ndarray) -> tuple[np.ndarr
     return out0, out1
 
 
+_PAIR_CHUNK = 16   # samples a chunk of the self-pair distances
+
+
 def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.ndarray:
     ncap = len(body)
     ii, jj = np.triu_indices(ncap, 1)
@@ -302,15 +332,35 @@ def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.
     excl = _excluded_bodies(model)
     keep &= np.array([(min(a, b), max(a, b)) not in excl for a, b in zip(body[ii], body[jj])], bool)
     ii, jj = ii[keep], jj[keep]
-    budget.check_self_pairs(ncap, len(ii), SELF_PAIR_SAMPLES)
+    budget.check_self_pairs(ncap, len(ii), SELF_PAIR_SAMPLES, at_once=_PAIR_CHUNK)
     # Pairs that touch in every sampled configuration touch by construction: checking them forbids everything.
     qpos = np.tile(model.qpos0, (SELF_PAIR_SAMPLES, 1))
     lo, hi = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
     qpos[:, qpos_adr] = rng.uniform(lo, hi, (SELF_PAIR_SAMPLES, len(qpos_adr)))
     w0, w1 = world_capsules_mujoco((body, p0, p1), model, qpos)
-    _, _, dist = segment_segment(w0[:, ii], w1[:, ii], w0[:, jj], w1[:, jj])
-    always = np.all(dist - radius[ii] - radius[jj] <= 0.0, axis=0)
+    # In chunks of samples, so that a robot of 255 capsules and 21,000 pairs needs tens of MB, not 4 GB; each
+    # distance is the same computation as all at once.
+    always = np.ones(len(ii), bool)
+    for k in range(0, SELF_PAIR_SAMPLES, _PAIR_CHUNK):
+        _, _, dist = segment_segment(w0[k: k + _PAIR_CHUNK, ii], w1[k: k + _PAIR_CHUNK, ii],
+                                     w0[k: k + _PAIR_CHUNK, jj], w1[k: k + _PAIR_CHUNK, jj])
+        always &= np.all(dist - radius[ii] - radius[jj] <= 0.0, axis=0)
     return np.stack([ii[~always], jj[~always]], axis=1).astype(np.int32)
+
+
+def _cached_self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, seed: int) -> np.ndarray:
+    """``_self_pairs`` through the cover cache: keyed by everything it reads (the kinematic tree and its joints,
+    the capsules, the ranges sampled, the contact excludes and the seed)."""
+    k = cover_cache.key("self_pairs", SELF_PAIR_SAMPLES, seed, model.nq, model.qpos0, model.body_parentid,
+                        model.body_pos, model.body_quat, model.body_jntadr, model.body_jntnum, model.jnt_type,
+                        model.jnt_pos, model.jnt_axis, model.jnt_qposadr, model.jnt_bodyid,
+                        model.exclude_signature[: model.nexclude], body, p0, p1, radius, qpos_adr, lower, upper)
+    hit = cover_cache.load("pairs", k)
+    if hit is not None:
+        return hit["pairs"].astype(np.int32)
+    pairs = _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, np.random.default_rng(seed))
+    cover_cache.store("pairs", k, {"pairs": pairs})
+    return pairs
 
 
 def _sites(model, robot_bodies, hand_bodies, capsule_body, capsule_p0, capsule_p1, capsule_radius):
@@ -487,8 +537,7 @@ def load_robot(
                          {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
     bare = _check_links(model, bodies, body_dofs, set(hand_bodies), unchecked_links)
     cb, cg, p0, p1, radius, ratios = _body_capsules(model, set(bodies.tolist()))
-    rng = np.random.default_rng(seed)
-    pairs = _self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, rng)
+    pairs = _cached_self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, seed)
 
     sites, tips, palm = _sites(model, set(bodies.tolist()), set(hand_bodies), cb, p0, p1, radius)
 

@@ -70,8 +70,10 @@ def test_the_paper_settings_for_a_hundred_scenes_fit_an_80_gb_card_many_times_ov
 def test_a_robot_too_large_to_find_its_self_pairs_is_refused(monkeypatch):
     with pytest.raises(budget.BudgetError, match=r"10000 collision capsules: .* 49995000 capsule pairs"):
         budget.check_self_pairs(10_000, 49_995_000, 512)
-    # The default robot's search (a few hundred pairs) needs about 10 MB: refused below that.
-    monkeypatch.setattr(budget, "available_memory", lambda device: 10**6)
+    # The default robot's search (a few hundred pairs, 16 samples at a time) needs about 0.3 MB: refused below
+    # that, when it runs (not read from the cover cache).
+    monkeypatch.setenv("CAMP_WARP_COVER_CACHE", "0")
+    monkeypatch.setattr(budget, "available_memory", lambda device: 10**5)
     with pytest.raises(budget.BudgetError, match=r"24 collision capsules: .* capsule pairs on different links"):
         cw.load_robot()
 

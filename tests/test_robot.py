@@ -336,3 +336,44 @@ def test_limits_the_model_lacks_are_said_not_assumed_silently():
             hand_joints=["finger"], velocity_limit=2.0)
         assert given.assumed_limits == ()
         assert cw.load_robot().assumed_limits == ()
+
+
+def test_covers_and_self_pairs_come_from_the_cover_cache_the_second_time(tmp_path, monkeypatch):
+    """A robot with mesh and box geoms loads its covers and self pairs from the cache the second time (the fitting
+    then never runs), bit for bit the first load's; a geom 1 % larger, or the cache turned off, fits again."""
+    import trimesh
+
+    import camp_warp.capsules as capsules
+    import camp_warp.robot as robot_module
+
+    mesh = trimesh.creation.icosphere(2, 0.04)
+    mesh.apply_scale([1.0, 0.6, 0.25])
+    mesh.export(tmp_path / "blob.stl")
+
+    def model(box):
+        return f"""<mujoco><compiler meshdir="{tmp_path}"/><asset><mesh name="blob" file="blob.stl"/></asset>
+        <worldbody><body name="a"><joint name="j1" axis="0 0 1" range="-3 3"/><geom type="box" size="{box} 0.02 0.05"/>
+        <body name="b" pos="0.2 0 0"><joint name="j2" axis="0 1 0" range="-3 3"/><geom type="mesh" mesh="blob"/>
+        <body name="c" pos="0.1 0 0"><joint name="j3" axis="0 1 0" range="-3 3"/><geom type="capsule" size="0.01 0.03"/>
+        </body></body></body></worldbody></mujoco>"""
+
+    monkeypatch.setenv("CAMP_WARP_COVER_CACHE", str(tmp_path / "cache"))
+    first = cw.load_robot(model(0.03), arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=2.0)
+    assert len(list((tmp_path / "cache").glob("cover-*.npz"))) == 2
+    assert len(list((tmp_path / "cache").glob("pairs-*.npz"))) == 1
+
+    def never(*args, **kwargs):
+        raise AssertionError("fitted again")
+
+    for name in ("cover_points", "cover_box", "union_volume"):
+        monkeypatch.setattr(capsules, name, never)
+    monkeypatch.setattr(robot_module, "_self_pairs", never)
+    again = cw.load_robot(model(0.03), arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=2.0)
+    for field in ("capsule_body", "capsule_geom", "capsule_p0", "capsule_p1", "capsule_radius", "self_pairs"):
+        np.testing.assert_array_equal(getattr(again, field), getattr(first, field), strict=True)
+    assert again.geom_volume_ratio == first.geom_volume_ratio and len(first.self_pairs)
+    with pytest.raises(AssertionError, match="fitted again"):     # the box 1 % larger: its own cover
+        cw.load_robot(model(0.0303), arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=2.0)
+    monkeypatch.setenv("CAMP_WARP_COVER_CACHE", "0")
+    with pytest.raises(AssertionError, match="fitted again"):
+        cw.load_robot(model(0.03), arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=2.0)
