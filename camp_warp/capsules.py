@@ -10,6 +10,7 @@ tight (a flat box gets several thin capsules, not one fat one).
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import dataclass
 
@@ -54,22 +55,20 @@ def _fit_piece(verts: np.ndarray, axis: int, symmetric: bool = False) -> Capsule
     rho = np.linalg.norm(verts[:, others] - c2, axis=1)
     s = verts[:, axis]
     rho_max = float(rho.max())
-    best = None
     span = float(s.max() - s.min())
-    for r in np.linspace(max(rho_max, 1e-9), max(rho_max, 1e-9) + 0.5 * span + 1e-9, 41):
-        reach = np.sqrt(np.maximum(r * r - rho * rho, 0.0))
-        a = float(np.min(s + reach))
-        b = float(np.max(s - reach))
-        if a > b:  # a sphere is enough; put it where it contains every vertex, if it can
-            mid = 0.5 * (a + b)
-            if np.all((s - mid) ** 2 + rho**2 <= r * r * (1 + 1e-12)):
-                a = b = mid
-            else:
-                continue
-        vol = np.pi * r * r * (b - a) + 4.0 / 3.0 * np.pi * r**3
-        if best is None or vol < best[0]:
-            best = (vol, a, b, r)
-    _, a, b, r = best
+    # The scan of radii, all at once (each radius's numbers are the ones a loop over them computes).
+    radii = np.linspace(max(rho_max, 1e-9), max(rho_max, 1e-9) + 0.5 * span + 1e-9, 41)
+    reach = np.sqrt(np.maximum(radii[:, None] * radii[:, None] - rho * rho, 0.0))     # (41, V)
+    a = np.min(s + reach, axis=1)
+    b = np.max(s - reach, axis=1)
+    sphere = a > b   # a sphere is enough; put it where it contains every vertex, if it can
+    mid = 0.5 * (a + b)
+    fits = np.all((s - mid[:, None]) ** 2 + rho ** 2 <= (radii * radii * (1 + 1e-12))[:, None], axis=1)
+    a, b = np.where(sphere, mid, a), np.where(sphere, mid, b)
+    vol = np.pi * radii * radii * (b - a) + 4.0 / 3.0 * np.pi * radii ** 3
+    vol[sphere & ~fits] = np.inf
+    k = int(np.argmin(vol))      # the first of equal volumes, as the loop kept it
+    a, b, r = float(a[k]), float(b[k]), float(radii[k])
     p0 = np.zeros(3)
     p1 = np.zeros(3)
     p0[others] = c2
@@ -79,27 +78,72 @@ def _fit_piece(verts: np.ndarray, axis: int, symmetric: bool = False) -> Capsule
     return CapsuleShape(p0, p1, r * (1 + 1e-6) + 1e-7)
 
 
-def _clip_hull(hull_eq: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
-    """Vertices of {x : hull_eq x <= 0} intersected with the box lo <= x <= hi, or None when it is empty."""
-    from scipy.optimize import linprog
-    from scipy.spatial import HalfspaceIntersection
+# Box corners and edges as index patterns over (lo, hi) per axis.
+_CORNERS = np.array(list(itertools.product((0, 1), repeat=3)))
+_BOX_EDGES = np.array([(i, j) for i in range(8) for j in range(i + 1, 8)
+                       if np.sum(_CORNERS[i] != _CORNERS[j]) == 1])
 
-    box = []
-    for i in range(3):
-        e = np.zeros(4)
-        e[i], e[3] = 1.0, -hi[i]
-        box.append(e)
-        e = np.zeros(4)
-        e[i], e[3] = -1.0, lo[i]
-        box.append(e)
-    hs = np.vstack([hull_eq, np.array(box)])
-    a, b = hs[:, :3], -hs[:, 3]
-    norm = np.linalg.norm(a, axis=1)
-    # Chebyshev centre: a strictly interior point, needed by HalfspaceIntersection.
-    res = linprog(np.r_[0, 0, 0, -1.0], A_ub=np.c_[a, norm], b_ub=b, bounds=[(None, None)] * 3 + [(0, None)])
-    if not res.success or res.x[3] < 1e-9:
+
+def _hull_parts(hull) -> tuple:
+    """What ``_clip_hull`` reads of a hull, computed once per hull: its facet planes, vertices, edges (start and
+    direction) and the tolerance of its inside tests."""
+    parts = getattr(hull, "_camp_parts", None)
+    if parts is None:
+        tri = hull.simplices
+        edges = np.unique(np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [0, 2]]]), axis=1), axis=0)
+        u = hull.points[edges[:, 0]]
+        parts = (hull.equations, hull.points[hull.vertices], u, hull.points[edges[:, 1]] - u,
+                 1e-12 * max(1.0, float(np.abs(hull.points).max())))
+        hull._camp_parts = parts
+    return parts
+
+
+def _clip_hull(hull, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """Vertices of a convex hull (scipy ``ConvexHull``) intersected with the box lo <= x <= hi, or None when the
+    intersection has no interior (thinner than 1e-9 m).
+
+    Every vertex of the intersection is where three of the two polytopes' planes meet inside both: a hull vertex
+    inside the box, a box corner inside the hull, a hull edge through a box face, or a box edge through a hull
+    facet. All four kinds are found at once, so the points returned contain the intersection's vertices (and
+    points on its boundary besides, which change nothing of a cover that contains them).
+    """
+    eq, pts, u, d, tol = _hull_parts(hull)
+
+    def in_box(x):
+        return np.all((x >= lo - tol) & (x <= hi + tol), axis=-1)
+
+    def in_hull(x):
+        return np.all(x @ eq[:, :3].T + eq[:, 3] <= tol, axis=-1)
+
+    found = [pts[in_box(pts)]]
+    corners = np.where(_CORNERS == 0, lo, hi)
+    found.append(corners[in_hull(corners)])
+    # Hull edges (from the facets' triangles) through the box's six face planes.
+    for axis in range(3):
+        for plane in (lo[axis], hi[axis]):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = (plane - u[:, axis]) / d[:, axis]
+            ok = np.isfinite(t) & (t >= 0.0) & (t <= 1.0)
+            x = u[ok] + t[ok, None] * d[ok]
+            x[:, axis] = plane
+            found.append(x[in_box(x)])
+    # Box edges through the hull's facets: each edge's part inside the hull (the parameters where it enters and
+    # leaves, clipped against every facet plane at once); its ends are the points.
+    p0, p1 = corners[_BOX_EDGES[:, 0]], corners[_BOX_EDGES[:, 1]]
+    e = p1 - p0
+    a = p0 @ eq[:, :3].T + eq[:, 3]                 # (12, F): the facet's value at the edge's start
+    b = e @ eq[:, :3].T                             # its change along the edge
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -a / b
+    t_lo = np.maximum(0.0, np.max(np.where(b < 0, t, -np.inf), axis=1))
+    t_hi = np.minimum(1.0, np.min(np.where(b > 0, t, np.inf), axis=1))
+    crosses = (t_lo <= t_hi) & ~np.any((b == 0) & (a > tol), axis=1)
+    for tt in (t_lo, t_hi):
+        found.append((p0 + tt[:, None] * e)[crosses])
+    out = np.concatenate(found)
+    if len(out) < 4 or np.any(out.max(axis=0) - out.min(axis=0) < 2e-9):
         return None
-    return HalfspaceIntersection(hs, res.x[:3]).intersections
+    return out
 
 
 def union_volume(caps: list[CapsuleShape], n: int = 40000) -> float:
@@ -111,7 +155,9 @@ def union_volume(caps: list[CapsuleShape], n: int = 40000) -> float:
     return float(point_in_capsules(pts, caps).mean() * np.prod(hi - lo))
 
 
+@functools.lru_cache(maxsize=4)
 def _halton(n: int) -> np.ndarray:
+    """The first n points of the 3-D Halton sequence (bases 2, 3, 5), computed once per n (read-only)."""
     out = np.empty((n, 3))
     for d, base in enumerate((2, 3, 5)):
         i = np.arange(1, n + 1)
@@ -121,6 +167,7 @@ def _halton(n: int) -> np.ndarray:
             r = r + f * (i % base)
             i = i // base
         out[:, d] = r
+    out.flags.writeable = False
     return out
 
 
@@ -174,7 +221,7 @@ def _hull_pieces(points: np.ndarray):
 
     def pieces(axis, n1, n2):
         for clo, chi in _grid_cells(lo, hi, axis, n1, n2):
-            v = _clip_hull(hull.equations, clo, chi)
+            v = _clip_hull(hull, clo, chi)
             if v is not None and len(v) >= 4:
                 yield v
 

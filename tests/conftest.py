@@ -40,6 +40,25 @@ def menagerie_spec():
     return arm
 
 
+def gen3_leap_spec():
+    """Menagerie's Kinova Gen3 with the LEAP right hand on its pinch site, visual geoms (and their meshes, which
+    are not shipped) stripped."""
+    def stripped(path):
+        spec = mujoco.MjSpec.from_file(str(path))
+        for g in list(spec.geoms):
+            if g.contype == 0 and g.conaffinity == 0:
+                spec.delete(g)
+        used = {g.meshname for g in spec.geoms}
+        for m in list(spec.meshes):
+            if m.name not in used:
+                spec.delete(m)
+        return spec
+
+    arm = stripped(MENAGERIE / "kinova_gen3" / "gen3.xml")
+    arm.attach(stripped(MENAGERIE / "leap_hand" / "right_hand.xml"), prefix="hand/", site=arm.site("pinch_site"))
+    return arm
+
+
 @pytest.fixture(scope="session")
 def menagerie_robot():
     if not MENAGERIE.is_dir():

@@ -377,3 +377,43 @@ def test_covers_and_self_pairs_come_from_the_cover_cache_the_second_time(tmp_pat
     monkeypatch.setenv("CAMP_WARP_COVER_CACHE", "0")
     with pytest.raises(AssertionError, match="fitted again"):
         cw.load_robot(model(0.03), arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=2.0)
+
+
+def test_every_mesh_and_box_of_a_real_arm_and_hand_lies_inside_its_cover():
+    """Menagerie's Gen3 (mesh links) with the LEAP hand (boxes, capsules, mesh fingertips): each geom's vertices and
+    10^4 points sampled on its surface lie inside the capsules that cover it."""
+    import warnings
+
+    import trimesh
+
+    from conftest import MENAGERIE, gen3_leap_spec
+
+    if not MENAGERIE.is_dir():
+        pytest.skip("../shared/robots/menagerie is absent")
+    spec = gen3_leap_spec()
+    names = [j.name for j in spec.joints]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")      # the Gen3's unlimited joints and missing velocity limits, said
+        r = cw.load_robot(spec, arm_joints=names[:7], hand_joints=names[7:])
+    m = r.model
+    checked = 0
+    for g in np.unique(r.capsule_geom):
+        gtype = m.geom_type[g]
+        if gtype == mujoco.mjtGeom.mjGEOM_MESH:
+            mid = m.geom_dataid[g]
+            verts = m.mesh_vert[m.mesh_vertadr[mid]: m.mesh_vertadr[mid] + m.mesh_vertnum[mid]].astype(float)
+            hull = trimesh.Trimesh(vertices=verts).convex_hull
+        elif gtype == mujoco.mjtGeom.mjGEOM_BOX:
+            hull = trimesh.creation.box(extents=2 * m.geom_size[g])
+            verts = hull.vertices
+        else:
+            continue
+        pts = np.vstack([verts, trimesh.sample.sample_surface(hull, 10_000, seed=int(g))[0]])
+        rot = quat_to_mat(m.geom_quat[g])
+        idx = np.flatnonzero(r.capsule_geom == g)
+        caps = [CapsuleShape(rot.T @ (r.capsule_p0[i] - m.geom_pos[g]), rot.T @ (r.capsule_p1[i] - m.geom_pos[g]),
+                             r.capsule_radius[i]) for i in idx]
+        inside = point_in_capsules(pts, caps)
+        assert inside.all(), (m.geom(g).name, int((~inside).sum()))
+        checked += 1
+    assert checked >= 20
