@@ -55,9 +55,16 @@ class _Spawned(mp.context.SpawnProcess):
         # SIGINT blocked while the child starts (it inherits the mask): an interrupt that reaches the process group
         # then waits in the child until it ignores SIGINT (``ignore_interrupts``), instead of breaking its start-up.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        # A worker never renders: without MUJOCO_GL its `import mujoco` loads GLFW, whose library probe runs
+        # helper processes of its own; an interrupt that stops the workers then left those printing tracebacks.
+        gl = os.environ.get("MUJOCO_GL")
+        if gl is None:
+            os.environ["MUJOCO_GL"] = "disable"
         try:
             return popen_spawn_posix.Popen(process_obj)
         finally:
+            if gl is None:
+                os.environ.pop("MUJOCO_GL", None)
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
             sys.modules["__main__"] = main
 

@@ -179,14 +179,28 @@ def test_a_killed_bench_wrapper_leaves_nothing_behind(tmp_path):
     assert not _gone_within(below | _descendants(min(below)), 5.0)
 
 
+def _workers_below(pid: int) -> set[int]:
+    out = set()
+    for p in _descendants(pid):
+        try:
+            if b"multiprocessing.spawn" in Path(f"/proc/{p}/cmdline").read_bytes():
+                out.add(p)
+        except OSError:
+            continue
+    return out
+
+
 def test_an_interrupt_stops_with_one_line_and_exit_code_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "camp_warp", "plan", "--task", "wall_traversal", "--device", "cpu",
                              "--set", "n_guides=4", "--set", "guide_processes=2", "--set", "guide_time_limit=300",
                              "--out", str(tmp_path / "t.npz")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     deadline = time.time() + 120
-    while time.time() < deadline and len(_descendants(proc.pid)) < 2:   # the guides are under way
+    # The guides are under way once both workers run: counted by their command line, since other processes come
+    # and go below the plan too (the resource tracker; GLFW's library probe when mujoco is imported).
+    while time.time() < deadline and len(_workers_below(proc.pid)) < 2:
         time.sleep(0.2)
+    assert proc.poll() is None, "the plan ended before its workers were seen"
     time.sleep(1.0)
     below = _descendants(proc.pid)
     os.killpg(proc.pid, signal.SIGINT)                      # as the terminal does: the whole process group
