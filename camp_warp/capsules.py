@@ -270,3 +270,23 @@ def point_in_capsules(points: np.ndarray, caps: list[CapsuleShape]) -> np.ndarra
         closest = c.p0 + t[:, None] * d
         inside |= np.sum((points - closest) ** 2, axis=1) <= c.radius**2
     return inside
+
+
+# A geom's cover with its volume over the geom's (Robot.geom_volume_ratio), per geom type.
+def box_cover_and_ratio(half: np.ndarray) -> tuple[list[CapsuleShape], float]:
+    shapes = cover_box(half)
+    return shapes, union_volume(shapes) / float(8 * np.prod(half))
+
+
+def cylinder_cover_and_ratio(radius_half_height: np.ndarray) -> tuple[list[CapsuleShape], float]:
+    r, h = float(radius_half_height[0]), float(radius_half_height[1])
+    shapes = cover_cylinder(r, h)
+    return shapes, union_volume(shapes) / float(np.pi * radius_half_height[0] ** 2 * 2 * radius_half_height[1])
+
+
+def mesh_cover_and_ratio(verts: np.ndarray) -> tuple[list[CapsuleShape], float]:
+    """(Against the volume of the vertices' convex hull, which is what MuJoCo collides.)"""
+    import trimesh
+
+    shapes, _, _ = cover_points(verts)
+    return shapes, union_volume(shapes) / float(trimesh.Trimesh(vertices=verts).convex_hull.volume)

@@ -95,3 +95,24 @@ def store(kind: str, k: str, arrays: dict[str, np.ndarray]) -> None:
     finally:
         if tmp is not None and os.path.exists(tmp):
             os.unlink(tmp)
+
+
+def cached_cover(memo: dict, kind: str, data: np.ndarray, compute) -> tuple[list, float]:
+    """The capsules covering one geom and their volume over the geom's: from this load's ``memo``, else from the
+    cache on disk, else ``compute()``d (``(shapes, ratio)``) and stored in both."""
+    from camp_warp.capsules import CapsuleShape
+
+    k = key(kind, data)
+    if k not in memo:
+        hit = load("cover", k)
+        if hit is not None:
+            memo[k] = ([CapsuleShape(a, b, float(r)) for a, b, r in zip(hit["p0"], hit["p1"], hit["radius"])],
+                       float(hit["ratio"]))
+        else:
+            shapes, ratio = compute()
+            memo[k] = (shapes, float(ratio))
+            store("cover", k, {"p0": np.array([s.p0 for s in shapes], float).reshape(-1, 3),
+                               "p1": np.array([s.p1 for s in shapes], float).reshape(-1, 3),
+                               "radius": np.array([s.radius for s in shapes], float),
+                               "ratio": np.array(ratio)})
+    return memo[k]

@@ -142,7 +142,8 @@ def _real(where: str, value) -> np.ndarray:
     return np.array(a, dtype=np.float64)
 
 
-def _positions(robot: Robot, trajectory) -> np.ndarray:
+def trajectory_positions(robot: Robot, trajectory) -> np.ndarray:
+    """The (T >= 2, n) float64 positions of ``trajectory`` for ``robot``, checked: finite, numeric, the robot's width."""
     try:
         q = _real("a trajectory", trajectory)
     except InputError:
@@ -247,7 +248,7 @@ def save_trajectory(path, trajectory, robot: Robot, duration: float | str | None
 
         check_scene(scene)
     positions, duration, timing = _timing(trajectory, duration)
-    q = _positions(robot, positions)
+    q = trajectory_positions(robot, positions)
     out = Trajectory(
         joint_names=tuple(robot.joint_names),
         time=_time_stamps(robot, q, duration),

@@ -96,8 +96,12 @@ def _exact_view(scene: Scene, q: np.ndarray, label: str, env: float, own: float)
     if env <= 0:
         fix.append(f"move the {label} at least {-env * 1000:.1f} mm further from the obstacle")
     if own <= 0:
-        fix.append("exclude the two links' pair with an MJCF <exclude body1=... body2=...> if they cannot touch, or "
-                   f"move the {label}")
+        robot = scene.robot
+        a, b = robot.self_pairs[int(np.argmin(self_distance(robot, q, device="cpu")))]
+        links = [robot.body_names[robot.capsule_body[c]] for c in (a, b)]
+        fix.append(f"if links {links[0]!r} and {links[1]!r} cannot touch, load the robot with "
+                   f"load_robot(..., exclude_pairs=[({links[0]!r}, {links[1]!r})]) (or exclude_pairs in the scene "
+                   f"file's [robot], or an MJCF <exclude body1=... body2=...>), or move the {label}")
     return (f". MuJoCo finds it free ({said}): the planner's capsules cover box, cylinder and mesh geoms conservatively "
             "(Robot.geom_volume_ratio says by how much), so the planner cannot start there; " + "; ".join(fix)
             + ", or give the robot capsule or sphere collision geoms, which the capsule model holds exactly")

@@ -208,42 +208,6 @@ def _check_links(model, bodies, body_dofs, hand_bodies, unchecked) -> tuple[str,
     return tuple(name[b] for b in bare)
 
 
-def _box_cover(half: np.ndarray):
-    shapes = cap.cover_box(half)
-    return shapes, cap.union_volume(shapes) / float(8 * np.prod(half))
-
-
-def _cylinder_cover(rh: np.ndarray):
-    shapes = cap.cover_cylinder(float(rh[0]), float(rh[1]))
-    return shapes, cap.union_volume(shapes) / float(np.pi * rh[0] ** 2 * 2 * rh[1])
-
-
-def _mesh_cover(verts: np.ndarray):
-    import trimesh
-
-    shapes, _, _ = cap.cover_points(verts)
-    return shapes, cap.union_volume(shapes) / float(trimesh.Trimesh(vertices=verts).convex_hull.volume)
-
-
-def _cover_of(memo: dict, kind: str, data: np.ndarray, compute) -> tuple[list, float]:
-    """The capsules covering one geom and their volume over the geom's: from this load's memo, else from the cover
-    cache on disk (``cover_cache``), else ``compute()``d and stored in both."""
-    k = cover_cache.key(kind, data)
-    if k not in memo:
-        hit = cover_cache.load("cover", k)
-        if hit is not None:
-            memo[k] = ([cap.CapsuleShape(a, b, float(r)) for a, b, r in zip(hit["p0"], hit["p1"], hit["radius"])],
-                       float(hit["ratio"]))
-        else:
-            shapes, ratio = compute()
-            memo[k] = (shapes, float(ratio))
-            cover_cache.store("cover", k, {"p0": np.array([s.p0 for s in shapes], float).reshape(-1, 3),
-                                           "p1": np.array([s.p1 for s in shapes], float).reshape(-1, 3),
-                                           "radius": np.array([s.radius for s in shapes], float),
-                                           "ratio": np.array(ratio)})
-    return memo[k]
-
-
 def _body_capsules(model, robot_bodies):
     """Capsules of every collision geom on the robot's bodies, in the body frame."""
     bodies, geoms, p0s, p1s, radii, ratios = [], [], [], [], [], {}
@@ -261,15 +225,18 @@ def _body_capsules(model, robot_bodies):
             shapes = [cap.CapsuleShape(np.zeros(3), np.zeros(3), float(size[0]))]
         elif gtype == mujoco.mjtGeom.mjGEOM_BOX:   # sizes equal to 1e-9 share the cover of the first
             half = size.copy()
-            shapes, ratios[name] = _cover_of(memo, "box", np.round(half, 9), lambda: _box_cover(half))
+            shapes, ratios[name] = cover_cache.cached_cover(memo, "box", np.round(half, 9),
+                                                              lambda: cap.box_cover_and_ratio(half))
         elif gtype == mujoco.mjtGeom.mjGEOM_CYLINDER:
             rh = size[:2].copy()
-            shapes, ratios[name] = _cover_of(memo, "cylinder", np.round(rh, 9), lambda: _cylinder_cover(rh))
+            shapes, ratios[name] = cover_cache.cached_cover(memo, "cylinder", np.round(rh, 9),
+                                                              lambda: cap.cylinder_cover_and_ratio(rh))
         elif gtype == mujoco.mjtGeom.mjGEOM_MESH:
             mid = int(model.geom_dataid[g])
             adr, num = int(model.mesh_vertadr[mid]), int(model.mesh_vertnum[mid])
             verts = np.array(model.mesh_vert[adr: adr + num], float)
-            shapes, ratios[name] = _cover_of(memo, "mesh", verts, lambda: _mesh_cover(verts))
+            shapes, ratios[name] = cover_cache.cached_cover(memo, "mesh", verts,
+                                                              lambda: cap.mesh_cover_and_ratio(verts))
         else:
             raise RobotModelError(
                 f"robot geom {name!r} is a {mujoco.mjtGeom(gtype).name}; robot collision geoms must be one of "
@@ -320,7 +287,7 @@ def world_capsules_mujoco(robot_like, model, qpos: np.ndarray) -> tuple[np.ndarr
 _PAIR_CHUNK = 16   # samples a chunk of the self-pair distances
 
 
-def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.ndarray:
+def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng, excluded=frozenset()) -> np.ndarray:
     ncap = len(body)
     ii, jj = np.triu_indices(ncap, 1)
     keep = body[ii] != body[jj]
@@ -329,7 +296,7 @@ def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.
     ri, rj = roots[body[ii]], roots[body[jj]]
     same_or_adjacent = (ri == rj) | (parent_root[ri] == rj) | (parent_root[rj] == ri)
     keep &= ~same_or_adjacent
-    excl = _excluded_bodies(model)
+    excl = _excluded_bodies(model) | set(excluded)
     keep &= np.array([(min(a, b), max(a, b)) not in excl for a, b in zip(body[ii], body[jj])], bool)
     ii, jj = ii[keep], jj[keep]
     budget.check_self_pairs(ncap, len(ii), SELF_PAIR_SAMPLES, at_once=_PAIR_CHUNK)
@@ -348,17 +315,43 @@ def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng) -> np.
     return np.stack([ii[~always], jj[~always]], axis=1).astype(np.int32)
 
 
-def _cached_self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, seed: int) -> np.ndarray:
+def _named_excludes(model, pairs) -> frozenset[tuple[int, int]]:
+    """Body-id pairs (low, high) of ``load_robot(exclude_pairs=...)``, each name checked."""
+    if isinstance(pairs, (str, bytes, dict)) or not hasattr(pairs, "__iter__"):
+        raise RobotModelError(f"exclude_pairs takes a list of (link, link) name pairs; got {pairs!r}")
+    names = [model.body(b).name for b in range(model.nbody)]
+    out = set()
+    for pair in pairs:
+        if isinstance(pair, (str, bytes)) or len(pair) != 2 or not all(isinstance(n, str) for n in pair):
+            raise RobotModelError(f"exclude_pairs takes (link, link) name pairs; got {pair!r}")
+        ids = []
+        for n in pair:
+            if n not in names:
+                import difflib
+
+                close = difflib.get_close_matches(n, names, 1)
+                raise RobotModelError(f"exclude_pairs: the model has no link (body) {n!r}"
+                                      + (f"; did you mean {close[0]!r}?" if close else ""))
+            ids.append(names.index(n))
+        if ids[0] == ids[1]:
+            raise RobotModelError(f"exclude_pairs: {pair!r} names one link twice")
+        out.add((min(ids), max(ids)))
+    return frozenset(out)
+
+
+def _cached_self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, seed: int,
+                       excluded=frozenset()) -> np.ndarray:
     """``_self_pairs`` through the cover cache: keyed by everything it reads (the kinematic tree and its joints,
     the capsules, the ranges sampled, the contact excludes and the seed)."""
     k = cover_cache.key("self_pairs", SELF_PAIR_SAMPLES, seed, model.nq, model.qpos0, model.body_parentid,
                         model.body_pos, model.body_quat, model.body_jntadr, model.body_jntnum, model.jnt_type,
                         model.jnt_pos, model.jnt_axis, model.jnt_qposadr, model.jnt_bodyid,
-                        model.exclude_signature[: model.nexclude], body, p0, p1, radius, qpos_adr, lower, upper)
+                        model.exclude_signature[: model.nexclude], sorted(excluded), body, p0, p1, radius, qpos_adr,
+                        lower, upper)
     hit = cover_cache.load("pairs", k)
     if hit is not None:
         return hit["pairs"].astype(np.int32)
-    pairs = _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, np.random.default_rng(seed))
+    pairs = _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, np.random.default_rng(seed), excluded)
     cover_cache.store("pairs", k, {"pairs": pairs})
     return pairs
 
@@ -444,6 +437,7 @@ def load_robot(
     seed: int = 0,
     unchecked_links: Sequence[str] = (),
     acceleration_limit: float | Sequence[float] | None = None,
+    exclude_pairs: Sequence[tuple[str, str]] = (),
 ) -> Robot:
     """Loads an arm + hand robot.
 
@@ -462,6 +456,10 @@ def load_robot(
         acceleration_limit: per-joint acceleration limits (or one value for all), for ``time_parameterize``; by
             default the model's ``camp_acceleration_limit`` custom numeric, else none (``Robot.acceleration_limit``
             is then None, and timing a trajectory asks for them).
+        exclude_pairs: pairs of link (body) names whose capsules are not checked against each other, as an MJCF
+            ``<exclude body1=... body2=...>``: for two links that cannot touch but whose conservative capsule
+            covers do. Neither the planner nor the exact check then tests the pair; ``Robot.excluded_pairs`` lists
+            them.
 
     Raises:
         RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom, an arm or hand without
@@ -537,7 +535,8 @@ def load_robot(
                          {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
     bare = _check_links(model, bodies, body_dofs, set(hand_bodies), unchecked_links)
     cb, cg, p0, p1, radius, ratios = _body_capsules(model, set(bodies.tolist()))
-    pairs = _cached_self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, seed)
+    excluded = _named_excludes(model, exclude_pairs)
+    pairs = _cached_self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, seed, excluded)
 
     sites, tips, palm = _sites(model, set(bodies.tolist()), set(hand_bodies), cb, p0, p1, radius)
 
@@ -566,6 +565,7 @@ def load_robot(
         palm_site=palm,
         unchecked_links=bare,
         assumed_limits=assumed,
+        excluded_pairs=tuple((model.body(a).name, model.body(b).name) for a, b in sorted(excluded)),
         source="default" if default else source,
         mjcf=mjcf,
     )

@@ -11,6 +11,8 @@ Example (TOML; JSON takes the same keys)::
     hand_joints = ["ffj0", ...]
     velocity_limit = 3.14          # optional: one value or one per joint [rad/s or m/s]
     unchecked_links = ["camera"]   # optional: links without collision geoms, accepted unchecked (load_robot)
+    acceleration_limit = 6.0       # optional: one value or one per joint [rad/s^2 or m/s^2], for retiming
+    exclude_pairs = [["link_a", "link_b"]]   # optional: link pairs never checked against each other (load_robot)
 
     [start]
     q = [0.0, ...]                 # all joints, in the robot's order, or:
@@ -119,7 +121,8 @@ def _robot(spec: dict | None, base: Path) -> Robot:
         return load_robot()
     if not isinstance(spec, dict):
         raise InputError(f"robot must be a table ([robot] with mjcf = \"path/to/model.xml\"), got {spec!r}")
-    unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit", "unchecked_links"}
+    unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit", "acceleration_limit",
+                           "unchecked_links", "exclude_pairs"}
     if unknown:
         raise InputError(f"[robot]: unknown keys {sorted(unknown)}")
     for key in ("arm_joints", "hand_joints", "unchecked_links"):
@@ -130,13 +133,21 @@ def _robot(spec: dict | None, base: Path) -> Robot:
     if limit is not None:
         limit = float(_numbers("[robot] velocity_limit", [limit])[0]) if np.ndim(limit) == 0 else \
             _numbers("[robot] velocity_limit", limit)
-    unchecked = spec.get("unchecked_links", ())
+    acc = spec.get("acceleration_limit")
+    if acc is not None:
+        acc = float(_numbers("[robot] acceleration_limit", [acc])[0]) if np.ndim(acc) == 0 else \
+            _numbers("[robot] acceleration_limit", acc)
+    pairs = spec.get("exclude_pairs", [])
+    if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p)
+                                            for p in pairs)):
+        raise InputError(f"[robot] exclude_pairs must be a list of [link, link] name pairs, got {pairs!r}")
+    extra = {"unchecked_links": spec.get("unchecked_links", ()), "acceleration_limit": acc,
+             "exclude_pairs": [tuple(p) for p in pairs]}
     if "mjcf" not in spec:   # the default robot, with its joints chosen or ordered as the file says
-        return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit, unchecked_links=unchecked)
+        return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit, **extra)
     if not isinstance(spec["mjcf"], str):
         raise InputError(f"[robot] mjcf must be a path, got {spec['mjcf']!r}")
-    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"), limit,
-                      unchecked_links=unchecked)
+    return load_robot(str(base / spec["mjcf"]), spec.get("arm_joints"), spec.get("hand_joints"), limit, **extra)
 
 
 def _joint_order(spec) -> tuple[str, ...] | None:
@@ -393,8 +404,12 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
     spec["arm_joints"] = list(robot.arm_joint_names)
     spec["hand_joints"] = list(robot.hand_joint_names)
     spec["velocity_limit"] = list(map(float, robot.velocity_limit))
+    if robot.acceleration_limit is not None:
+        spec["acceleration_limit"] = list(map(float, robot.acceleration_limit))
     if robot.unchecked_links:
         spec["unchecked_links"] = list(robot.unchecked_links)
+    if robot.excluded_pairs:
+        spec["exclude_pairs"] = [list(p) for p in robot.excluded_pairs]
     # The witness is written where it is not the start, which a file without [witness] gives.
     witness = None if scene.witness is None or np.array_equal(scene.witness, scene.q_start) else scene.witness
     for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", witness)):

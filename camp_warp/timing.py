@@ -134,7 +134,7 @@ def time_parameterize(trajectory, robot: Robot, velocity_limit=None, acceleratio
     Raises:
         InputError: a malformed trajectory, a limit that is not positive and finite, or no acceleration limit.
     """
-    from camp_warp.export import _positions
+    from camp_warp.export import trajectory_positions
     from camp_warp.types import PlanResult
 
     if isinstance(trajectory, PlanResult):
@@ -142,7 +142,7 @@ def time_parameterize(trajectory, robot: Robot, velocity_limit=None, acceleratio
             raise InputError(f"the plan failed ({trajectory.failure}): it has no trajectory to time")
         trajectory = trajectory.trajectory
     trajectory = getattr(trajectory, "positions", trajectory)
-    q = _positions(robot, trajectory)
+    q = trajectory_positions(robot, trajectory)
     vel = _limits("velocity_limit", velocity_limit, robot, robot.velocity_limit)
     acc = _limits("acceleration_limit", acceleration_limit, robot, robot.acceleration_limit)
     if acc is None:

@@ -54,6 +54,9 @@ class Robot:
     # (n,) [rad/s^2 or m/s^2] for time_parameterize: load_robot's acceleration_limit= or the model's
     # camp_acceleration_limit numeric; None where neither gives them (nothing is assumed).
     acceleration_limit: np.ndarray | None = None
+    # Link pairs load_robot(exclude_pairs=...) took out of the self pairs: neither the planner nor the exact check
+    # tests them.
+    excluded_pairs: tuple[tuple[str, str], ...] = ()
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
@@ -236,7 +239,7 @@ class PlanOptions:
     # scene's result stays its own, and a hopeless search costs the iterations, not the seconds (10,000 are 1.4 s on
     # a 2-core CPU, 1.6-2.2 s a worker on the H100's host, where 10 s are 45,000-62,000). Not in the paper; chosen by
     # measurement (benchmarks/NOTES.md, "the guides' budget"): on seeds 0-99 of every task the searches that need
-    # more than 10,000 iterations are 0-27 of 1,600, no scene loses all its guides, and planning the only scenes
+    # more than 10,000 iterations are 0-18 of 1,600, no scene loses all its guides, and planning the only scenes
     # that can change under both settings gave the same successes and mean N.T.L. +0.8 % on cabinet (0 elsewhere).
     # Ignored with guide_iterations.
     guide_budget: int | None = 10_000

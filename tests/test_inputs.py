@@ -177,3 +177,39 @@ def test_a_start_only_the_conservative_capsule_cover_collides_says_mujoco_finds_
     with pytest.raises(cw.CampError, match=r"start is in collision on the robot's capsule model \(environment -6\.8 mm"
                        r".*MuJoCo finds it free \(environment 6\.0 mm.*conservatively.*move the start at least 6\.8 mm"):
         cw.plan(sc, dataclasses.replace(SMALL, n_guides=1), device="cpu")
+
+
+def test_a_self_pair_only_the_capsule_covers_put_in_contact_names_exclude_pairs(tmp_path):
+    """Two box plates on links a and c (not adjacent) 6 mm apart end to end: MuJoCo finds them free, their capsule
+    covers overlap. The refusal names load_robot(exclude_pairs=...) with the two links; loaded so, the start is
+    accepted, the pair is listed, and neither the planner's nor the exact check's pairs hold it; a scene file keeps
+    it."""
+    from conftest import constructed_scene
+
+    from camp_warp.inputs import check_inputs
+
+    xml = """<mujoco><compiler angle="radian"/><worldbody><body name="a"><joint name="j1" axis="0 0 1" range="-3 3"/>
+    <geom name="pa" type="box" pos="0.1 0 0" size="0.05 0.04 0.008"/>
+    <body name="b" pos="0 0 0.2"><joint name="j2" axis="0 1 0" range="-1 1"/>
+    <geom type="capsule" fromto="0 0 0 0 0 0.05" size="0.01"/>
+    <body name="c" pos="0.206 0 -0.2"><joint name="j3" axis="0 1 0" range="-1 1"/>
+    <geom name="pc" type="box" size="0.05 0.04 0.008"/></body></body></body></worldbody></mujoco>"""
+    (tmp_path / "plates.xml").write_text(xml)
+    joints = dict(arm_joints=["j1"], hand_joints=["j2", "j3"], velocity_limit=1.0)
+    r = cw.load_robot(str(tmp_path / "plates.xml"), **joints)
+    q0 = np.zeros(3)
+    sc = constructed_scene(r, [], q0, np.array([0.5, 0.0, 0.0]))
+    with pytest.raises(cw.CampError, match=r"start is in collision on the robot's capsule model .*MuJoCo finds it "
+                       r"free .*exclude_pairs=\[\('a', 'c'\)\]"):
+        check_inputs([sc], SMALL)
+    with pytest.raises(cw.RobotModelError, match=r"no link \(body\) 'cc'; did you mean 'c'"):
+        cw.load_robot(str(tmp_path / "plates.xml"), exclude_pairs=[("a", "cc")], **joints)
+    ok = cw.load_robot(str(tmp_path / "plates.xml"), exclude_pairs=[("c", "a")], **joints)
+    assert ok.excluded_pairs == (("a", "c"),)
+    links = {frozenset((ok.body_names[ok.capsule_body[i]], ok.body_names[ok.capsule_body[j]]))
+             for i, j in ok.self_pairs}
+    assert frozenset(("a", "c")) not in links and len(ok.self_pairs) < len(r.self_pairs)
+    check_inputs([constructed_scene(ok, [], q0, np.array([0.5, 0.0, 0.0]))], SMALL)
+    path = tmp_path / "scene.json"
+    cw.save_scene(constructed_scene(ok, [], q0, np.array([0.5, 0.0, 0.0])), path, mjcf=str(tmp_path / "plates.xml"))
+    assert cw.load_scene(path).robot.excluded_pairs == (("a", "c"),)
