@@ -24,15 +24,10 @@ warnings.simplefilter("ignore")
 menagerie, seed = sys.argv[1], int(sys.argv[2])
 rng = np.random.default_rng(seed)
 
+from camp_warp.robot import strip_visual_geoms
+
 def stripped(path):
-    spec = mujoco.MjSpec.from_file(path)
-    for g in list(spec.geoms):
-        if g.contype == 0 and g.conaffinity == 0:
-            spec.delete(g)
-    used = {g.meshname for g in spec.geoms}
-    for m in list(spec.meshes):
-        if m.name not in used:
-            spec.delete(m)
+    spec = strip_visual_geoms(mujoco.MjSpec.from_file(path))
     for g in spec.geoms:            # perturbed by up to 1 %: nothing fitted to the shipped sizes applies
         g.size = np.asarray(g.size) * rng.uniform(0.99, 1.01)
     for m in spec.meshes:

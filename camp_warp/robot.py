@@ -59,6 +59,19 @@ def _portable_xml(spec: mujoco.MjSpec) -> str:
         spec.meshdir, spec.texturedir = saved
 
 
+def strip_visual_geoms(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """Deletes the purely visual geoms (contype = conaffinity = 0) of ``spec`` and the meshes no geom uses any more
+    (a Menagerie model's visual meshes, which a stripped copy does not ship); returns ``spec``."""
+    for g in list(spec.geoms):
+        if g.contype == 0 and g.conaffinity == 0:
+            spec.delete(g)
+    used = {g.meshname for g in spec.geoms}
+    for m in list(spec.meshes):
+        if m.name not in used:
+            spec.delete(m)
+    return spec
+
+
 def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
     """Compiles the input; returns the model, a description of the source, and MJCF text ('' if unknown)."""
     if isinstance(path_or_spec, mujoco.MjModel):

@@ -43,19 +43,11 @@ def menagerie_spec():
 def gen3_leap_spec():
     """Menagerie's Kinova Gen3 with the LEAP right hand on its pinch site, visual geoms (and their meshes, which
     are not shipped) stripped."""
-    def stripped(path):
-        spec = mujoco.MjSpec.from_file(str(path))
-        for g in list(spec.geoms):
-            if g.contype == 0 and g.conaffinity == 0:
-                spec.delete(g)
-        used = {g.meshname for g in spec.geoms}
-        for m in list(spec.meshes):
-            if m.name not in used:
-                spec.delete(m)
-        return spec
+    from camp_warp.robot import strip_visual_geoms
 
-    arm = stripped(MENAGERIE / "kinova_gen3" / "gen3.xml")
-    arm.attach(stripped(MENAGERIE / "leap_hand" / "right_hand.xml"), prefix="hand/", site=arm.site("pinch_site"))
+    arm = strip_visual_geoms(mujoco.MjSpec.from_file(str(MENAGERIE / "kinova_gen3" / "gen3.xml")))
+    hand = strip_visual_geoms(mujoco.MjSpec.from_file(str(MENAGERIE / "leap_hand" / "right_hand.xml")))
+    arm.attach(hand, prefix="hand/", site=arm.site("pinch_site"))
     return arm
 
 
