@@ -179,6 +179,12 @@ def test_a_killed_bench_wrapper_leaves_nothing_behind(tmp_path):
     assert not _gone_within(below | _descendants(min(below)), 5.0)
 
 
+def _interruptible() -> None:
+    """SIGINT as a terminal's shell starts a command with it: a run in the background of a script (`cmd &`)
+    inherits it ignored, and Python then keeps ignoring it."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _workers_below(pid: int) -> set[int]:
     out = set()
     for p in _descendants(pid):
@@ -194,7 +200,8 @@ def test_an_interrupt_stops_with_one_line_and_exit_code_130(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "camp_warp", "plan", "--task", "wall_traversal", "--device", "cpu",
                              "--set", "n_guides=4", "--set", "guide_processes=2", "--set", "guide_time_limit=300",
                              "--out", str(tmp_path / "t.npz")],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=_interruptible)
     deadline = time.time() + 120
     # The guides are under way once both workers run: counted by their command line, since other processes come
     # and go below the plan too (the resource tracker; GLFW's library probe when mujoco is imported).
