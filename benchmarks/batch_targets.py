@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import camp_warp as cw
+from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
 
 
@@ -53,7 +54,7 @@ def main(argv=None) -> None:
     robot = cw.load_robot()
     import warp as wp
 
-    dev = device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    dev = resolve_device(device)   # starts Warp without its no-driver notice
     record = {"card": wp.get_device(dev).name, "device": dev, "cpus": os.cpu_count(),
               "options": json.loads(json.dumps(dataclasses.asdict(options))), "scenes_per_batch": a.scenes,
               "batches": {}, "sequential": None, "latency": {}}

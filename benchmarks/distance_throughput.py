@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import camp_warp as cw
+from camp_warp.device import init_warp
 from camp_warp.cli import run_script
 from camp_warp.collision import forward_kinematics_device, world_distance_device, self_distance_device
 from camp_warp.io import put_obstacles, put_robot
@@ -72,6 +73,7 @@ def main():
     p.add_argument("--devices", nargs="*", default=None)
     a = p.parse_args()
     wp.init()
+    init_warp()   # Warp started without its no-driver notice
     devices = a.devices or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
     rows = [bench(d, a.scenes, a.candidates, a.waypoints, a.repeats if d != "cpu" else max(1, a.repeats // 5))
             for d in devices]

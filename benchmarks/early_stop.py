@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import camp_warp as cw
+from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
 
 
@@ -46,7 +47,7 @@ def main(argv=None) -> None:
                                               [s for s in sets.split(",") if s])
     import warp as wp
 
-    dev = a.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    dev = resolve_device(a.device)   # starts Warp without its no-driver notice
     robot = cw.load_robot()
     seeds = list(a.seeds) if a.seeds is not None else list(range(a.first_seed, a.first_seed + a.scenes))
     record = {"card": wp.get_device(dev).name, "cpus": os.cpu_count(), "seeds": seeds,

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import camp_warp as cw
+from camp_warp.device import resolve_device
 from camp_warp import workers
 from camp_warp.settings import replace_from_strings
 
@@ -54,7 +55,7 @@ def main(argv=None) -> None:
     import warp as wp
 
     options = replace_from_strings(cw.PlanOptions(), a.set)
-    dev = a.device or ("cuda:0" if wp.is_cuda_available() else "cpu")
+    dev = resolve_device(a.device)   # starts Warp without its no-driver notice
     robot = cw.load_robot()
     scenes = cw.make_scenes(a.task, range(a.first_seed, a.first_seed + a.scenes), robot=robot)
     n_workers = options.guide_processes or os.cpu_count()

@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import camp_warp as cw
+from camp_warp.device import init_warp
 from camp_warp.cli import run_script
 from camp_warp.validation import densify
 
@@ -64,6 +65,7 @@ def main():
     dt = time.perf_counter() - t
     rows.append({"backend": "mujoco, 1 CPU core", "configurations": cpu_conf, "seconds": dt, "per_s": cpu_conf / dt})
     log(f"plain MuJoCo: {cpu_conf} configurations in {dt:.2f} s")
+    init_warp()   # Warp started without its no-driver notice
     if wp.is_cuda_available():
         cw.validate_batch(items, device="cuda:0")   # warm-up: model upload and kernel compilation
         log(f"MuJoCo-Warp warm-up done ({nconf} configurations)")
