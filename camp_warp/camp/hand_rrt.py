@@ -171,10 +171,36 @@ def _gather(device: str, rows: wp.array, index: np.ndarray) -> np.ndarray:
     return out.numpy()
 
 
+def _bridges_free(run: _Search, start: np.ndarray, end: np.ndarray, g_of: np.ndarray, first: np.ndarray,
+                  spans: np.ndarray) -> np.ndarray:
+    """Whether each bridge (from ``start`` at layer ``first`` to ``end`` at ``first + span``, both [offset, hand],
+    of guide ``g_of``) is free: every interior node and the midpoint of every layer-to-layer step along it (ends
+    included), all bridges in one check."""
+    na, layers, scene_of = run.na, run.layers_np, run.scene_of_np
+    tests, owner, scen = [], [], []
+    for s_len in np.unique(spans):
+        picked = np.flatnonzero(spans == s_len)
+        a, b = start[picked], end[picked]
+        s = (np.arange(1, s_len) / s_len)[:, None]
+        mid = a[:, None] + s[None] * (b - a)[:, None]                       # (m, span - 1, width)
+        chain = np.concatenate([a[:, None], mid, b[:, None]], axis=1)
+        g = g_of[picked]
+        arm = layers[g[:, None], first[picked][:, None] + np.arange(s_len + 1)]       # (m, span + 1, n_arm)
+        q = np.concatenate([arm + chain[..., :na], chain[..., na:]], axis=2)
+        pts = np.concatenate([q[:, 1:-1], 0.5 * (q[:, 1:] + q[:, :-1])], axis=1)
+        tests.append(pts.reshape(-1, q.shape[2]))
+        owner.append(np.repeat(picked, pts.shape[1]))
+        scen.append(np.repeat(scene_of[g], pts.shape[1]))
+    free = run.checker.free(np.concatenate(tests), np.concatenate(scen))
+    ok = np.ones(len(start), bool)
+    ok[np.concatenate(owner)[~free]] = False
+    return ok
+
+
 def _connect(fw: _LayeredTree, bw: _LayeredTree, run: _Search, found, step_id: int) -> None:
     """Tries to join the trees: a forward node at layer l and a backward node at layer l + k (k <= CONNECT_SPAN)
-    whose hands differ by at most k steps, bridged by linear interpolation (of hand and arm offset); all bridges
-    of all guides are checked in one launch, and each guide keeps its first bridge that is free.
+    whose hands differ by at most k steps, bridged by linear interpolation (of hand and arm offset); each guide
+    keeps its first bridge that is free, the bridges of all guides checked together, a few per guide at a time.
 
     Per (layer, layer + k) pair of a guide, the bridges tried are the CONNECT_PAIRS closest pairs of the two
     layers' subsampled nodes (up to CONNECT_SUBSAMPLE, evenly spaced from a random start), nearest first and, among
@@ -222,35 +248,38 @@ def _connect(fw: _LayeredTree, bw: _LayeredTree, run: _Search, found, step_id: i
         return
     k = flat[which, rank]
     i, j = k // b_count[which], k % b_count[which]
-    start = _gather(dev, f_rows, f_block[which] * kk + i)
-    end = _gather(dev, b_rows, b_block[which] * kk + j)
     g_of, first, last = guides[pairs[which, 0]], pairs[which, 1], pairs[which, 2]
     spans = span[which]
-    layers, scene_of = run.layers_np, run.scene_of_np
-    # Every node of a bridge and the midpoint of every layer-to-layer step along it (ends included), assembled for
-    # all bridges of one span at once.
-    tests, owner, scen = [], [], []
-    for s_len in np.unique(spans):
-        picked = np.flatnonzero(spans == s_len)
-        a, b = start[picked], end[picked]
-        s = (np.arange(1, s_len) / s_len)[:, None]
-        mid = a[:, None] + s[None] * (b - a)[:, None]                       # (m, span - 1, width)
-        chain = np.concatenate([a[:, None], mid, b[:, None]], axis=1)
-        g = g_of[picked]
-        arm = layers[g[:, None], first[picked][:, None] + np.arange(s_len + 1)]       # (m, span + 1, n_arm)
-        q = np.concatenate([arm + chain[..., :na], chain[..., na:]], axis=2)
-        pts = np.concatenate([q[:, 1:-1], 0.5 * (q[:, 1:] + q[:, :-1])], axis=1)
-        tests.append(pts.reshape(-1, q.shape[2]))
-        owner.append(np.repeat(picked, pts.shape[1]))
-        scen.append(np.repeat(scene_of[g], pts.shape[1]))
-    free = run.checker.free(np.concatenate(tests), np.concatenate(scen))
-    ok_attempt = np.ones(len(which), bool)
-    ok_attempt[np.concatenate(owner)[~free]] = False
-    good = np.flatnonzero(ok_attempt)
-    winners, at = np.unique(g_of[good], return_index=True)      # each guide's first free bridge
-    if not len(winners):
+    # Each guide keeps its first free bridge in attempt order. Attempts are checked in rounds, a few per undecided
+    # guide at a time (4, then 16, 64, ...), so that a guide whose first bridge is free costs one check: the winner
+    # is the one that checking every attempt would pick.
+    owner_of = pairs[which, 0]                                   # attempts are grouped by guide, in order
+    begin = np.searchsorted(owner_of, np.arange(len(guides)))
+    end_at = np.searchsorted(owner_of, np.arange(len(guides)), side="right")
+    pos, chunk = begin.copy(), 4
+    winner_attempt = np.full(len(guides), -1)
+    start = np.empty((len(which), width))
+    end = np.empty((len(which), width))
+    while True:
+        open_ = np.flatnonzero((winner_attempt < 0) & (pos < end_at))
+        if not len(open_):
+            break
+        take = np.minimum(pos[open_] + chunk, end_at[open_])
+        lens = take - pos[open_]
+        now = np.repeat(pos[open_] - np.cumsum(lens) + lens, lens) + np.arange(lens.sum())
+        start[now] = _gather(dev, f_rows, f_block[which[now]] * kk + i[now])
+        end[now] = _gather(dev, b_rows, b_block[which[now]] * kk + j[now])
+        ok = _bridges_free(run, start[now], end[now], g_of[now], first[now], spans[now])
+        hit = now[ok]
+        # The first free attempt of each guide in this round (attempts of one guide are consecutive, in order).
+        owners, at = np.unique(owner_of[hit], return_index=True)
+        winner_attempt[owners] = hit[at]
+        pos[open_] = take
+        chunk *= 4
+    m = winner_attempt[winner_attempt >= 0]
+    if not len(m):
         return
-    m = good[at]
+    winners = g_of[m]
     a_of = pairs[which[m], 0]
     node_i = f_index.numpy()[a_of, first[m], i[m]]
     node_j = b_index.numpy()[a_of, last[m], j[m]]
