@@ -2,7 +2,8 @@
 
 ``plan``/``plan_batch(progress=...)``: None or False (the default) says nothing; True draws a tqdm bar on stderr; a
 callable is called as ``progress(stage, step, steps, n_scenes)`` when each stage starts (``step`` counts from 0
-to ``steps``), and once more with stage ``"done"`` and ``step == steps`` when the plan returns.
+to ``steps``), and once more with stage ``"done"`` and ``step == steps`` when the plan returns. A batch planned in
+chunks of scenes (``PlanOptions.chunk_scenes``) runs the stages once per chunk, and ``steps`` counts them all.
 """
 
 from __future__ import annotations
@@ -29,15 +30,22 @@ class Progress:
                  close: Callable[[], None] | None = None):
         self.report, self.n_scenes, self.stages, self._close = report, n_scenes, stages, close
         self.step = -1
+        self.part, self.parts = 0, 1     # a plan in parts (chunks of scenes) runs the stages once per part
 
-    def stage(self, name: str) -> None:
+    def split(self, parts: int) -> None:
+        """The plan runs its stages ``parts`` times (once per chunk of scenes): steps count over all parts."""
+        self.parts = max(1, parts)
+
+    def stage(self, name: str, part: int = 0) -> None:
         if name not in self.stages:      # a stage of no interest to a reader ("other")
             return
-        self.step = self.stages.index(name)
-        self.report(name, self.step, len(self.stages), self.n_scenes)
+        self.part = part
+        self.step = part * len(self.stages) + self.stages.index(name)
+        self.report(name, self.step, self.parts * len(self.stages), self.n_scenes)
 
     def done(self) -> None:
-        self.report("done", len(self.stages), len(self.stages), self.n_scenes)
+        steps = self.parts * len(self.stages)
+        self.report("done", steps, steps, self.n_scenes)
         if self._close is not None:
             self._close()
 
@@ -50,6 +58,7 @@ def _bar(n_scenes: int, stages: tuple[str, ...], what: str) -> Progress:
                bar_format="{desc}: {n_fmt}/{total_fmt} stages |{bar}| {elapsed} {postfix}")
 
     def report(stage, step, steps, n):
+        bar.total = steps
         bar.n = step
         bar.set_postfix_str(LABELS.get(stage, stage), refresh=True)
 
@@ -73,6 +82,11 @@ def make(progress, n_scenes: int, method: str) -> Progress | None:
 active: Progress | None = None
 
 
-def stage(name: str) -> None:
+def stage(name: str, part: int = 0) -> None:
     if active is not None:
-        active.stage(name)
+        active.stage(name, part)
+
+
+def split(parts: int) -> None:
+    if active is not None:
+        active.split(parts)

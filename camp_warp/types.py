@@ -286,6 +286,10 @@ class PlanOptions:
     #                                    2048 configurations) stop, and it is checked between stages; once it has
     #                                    passed, every scene of the call fails with a "time limit" failure
     seed: int = 0
+    # Scenes per chunk of a batch (None: chunks of at most CHUNK_SCENES = 32, as equal as can be; a batch of up to 32
+    # scenes is one chunk). While the device runs one chunk's later stages, the worker processes search the next
+    # chunk's arm guides. Speed only: a scene's result does not depend on its chunk (nor on its batch-mates).
+    chunk_scenes: int | None = None
 
     def __post_init__(self):
         count, positive = partial(checks.integer, low=1), partial(checks.real, strict=True)
@@ -294,7 +298,7 @@ class PlanOptions:
                              "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
             **dict.fromkeys(("n_waypoints", "n_layers"), partial(checks.integer, low=2)),
             **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
-            **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough", "guide_budget"),
+            **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough", "guide_budget", "chunk_scenes"),
                             partial(checks.integer, low=1, none_ok=True)),
             **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",
                              "duration"), positive),

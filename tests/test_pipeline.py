@@ -38,6 +38,26 @@ def test_plan_batch_equals_planning_alone():
         np.testing.assert_allclose(alone.trajectory, r.trajectory, atol=1e-6)
 
 
+def test_a_batch_in_chunks_plans_as_one_chunk():
+    """Chunks of one scene (the second chunk's guides searched in the worker processes while the first chunk's
+    later stages run) give each scene the result of the batch in one chunk; the stage times are the call's."""
+    scenes = [cached_scene("wall_traversal", s) for s in (11, 12)]
+    whole = cw.plan_batch(scenes, SMALL, device="cpu")
+    events = []
+    chunked = cw.plan_batch(scenes, dataclasses.replace(SMALL, chunk_scenes=1, guide_processes=2), device="cpu",
+                            progress=lambda *e: events.append(e))
+    for a, b in zip(whole, chunked):
+        assert a.success and b.success, (a.failure, b.failure)
+        assert a.counts == b.counts
+        np.testing.assert_allclose(a.trajectory, b.trajectory, atol=1e-6)
+    assert chunked[0].stage_times == chunked[1].stage_times and "guides_waited" in chunked[0].stage_times
+    assert 0 < chunked[0].planning_time < chunked[1].planning_time
+    steps = [e[1] for e in events]
+    assert steps == sorted(steps) and events[-1][:3] == ("done", 2 * len(cw.progress.CAMP_STAGES),
+                                                         2 * len(cw.progress.CAMP_STAGES))
+    assert [e[0] for e in events].count("validation") == 2
+
+
 def test_launches_per_stage_do_not_grow_with_the_batch():
     """Four scenes plan with as many kernel launches per stage (after the guides) as one: no loop over scenes.
     The four are copies of one scene, so their searches behave alike and any per-scene loop would show as a

@@ -11,6 +11,7 @@ Every stage after the guides handles all scenes' candidates together: one launch
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Sequence
@@ -60,19 +61,26 @@ class _Run:
     times: dict[str, float] = field(default_factory=dict)
     counts: list[dict] = field(default_factory=list)
     failures: list[str | None] = field(default_factory=list)
+    part: int = 0                    # the chunk of the call's scenes (chunk_bounds) that this run plans
+    simplify_before: float = 0.0     # path simplification on the call's clock in the chunks before this one
 
     def __post_init__(self):
         self.counts = [dict.fromkeys(COUNT_KEYS, 0) for _ in self.scenes]
         self.failures = [None] * len(self.scenes)
         self.deadline = self.t_start + self.options.time_limit
 
+    def simplify_on_clock(self) -> float:
+        """This chunk's path simplification that the call waited for: all of it where the guides ran in this
+        thread; of guides searched ahead, beside the chunk before, at most the time spent waiting for them."""
+        return min(self.times.get("guides_simplify", 0.0), self.times.get("guides_waited", np.inf))
+
     def solver_time(self) -> float:
-        """The paper's P.T. so far: wall time since the start, less the guides' path simplification."""
-        return time.perf_counter() - self.t_start - self.times.get("guides_simplify", 0.0)
+        """The paper's P.T. so far: wall time since the call's start, less the guides' path simplification."""
+        return time.perf_counter() - self.t_start - self.simplify_before - self.simplify_on_clock()
 
     def stage(self, name: str) -> None:
         LAUNCHES.stage = name
-        progress.stage(name)
+        progress.stage(name, self.part)
 
     def timed(self, key: str, t0: float) -> float:
         self.times[key] = time.perf_counter() - t0
@@ -107,8 +115,13 @@ class _Guides:
 
 def _arm_guides(run: _Run) -> list:
     """Stage 1: the arm guides (OMPL, in the worker processes): per scene its ``n_guides`` GuideResults."""
-    scenes, options = run.scenes, run.options
     run.stage("guides")
+    return _search_guides(run)
+
+
+def _search_guides(run: _Run) -> list:
+    """The arm guides of ``run``'s scenes, with the stage's time, the simplification's and the counts recorded."""
+    scenes, options = run.scenes, run.options
     t0 = time.perf_counter()
     LOG.info("arm guides: %d RRT-Connect searches for %d scene(s) ...", options.n_guides * len(scenes), len(scenes))
     # The call's time limit as wall-clock time, which the worker processes share.
@@ -126,6 +139,31 @@ def _arm_guides(run: _Run) -> list:
     for si, gs in enumerate(guides):
         run.counts[si]["n_guides_found"] = sum(g.path is not None for g in gs)
     return guides
+
+
+class _GuidesAhead:
+    """The arm guides of the next chunk, searched from a background thread (the worker processes do the work)
+    while this thread runs the device stages of the chunk before; ``result()`` waits for them."""
+
+    def __init__(self, run: _Run):
+        self.run, self._found, self._error = run, None, None
+        self._thread = threading.Thread(target=self._search, name="camp-warp guides ahead", daemon=True)
+        self._thread.start()
+
+    def _search(self) -> None:
+        try:
+            self._found = _search_guides(self.run)
+        except BaseException as e:   # noqa: BLE001  (raised again in the planning thread, by result())
+            self._error = e
+
+    def result(self) -> list:
+        self.run.stage("guides")
+        t0 = time.perf_counter()
+        self._thread.join()
+        self.run.times["guides_waited"] = time.perf_counter() - t0
+        if self._error is not None:
+            raise self._error
+        return self._found
 
 
 def _found(run: _Run, guides: list) -> _Guides:
@@ -357,18 +395,55 @@ def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.nd
     return results
 
 
+CHUNK_SCENES = 32   # the largest chunk of a batch when PlanOptions.chunk_scenes is None
+
+
+def chunk_bounds(n: int, chunk: int | None = None) -> list[tuple[int, int]]:
+    """(start, stop) of each chunk of ``n`` scenes: as few chunks as hold at most ``chunk`` (None: CHUNK_SCENES)
+    scenes each, as equal in size as can be."""
+    parts = max(1, -(-n // (chunk or CHUNK_SCENES)))
+    edges = [k * n // parts for k in range(parts + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
 def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> list[PlanResult]:
-    """CAMP (Algorithm 1) on one device."""
+    """CAMP (Algorithm 1) on one device, in chunks of scenes (``chunk_bounds``): while the device runs a chunk's
+    stages after the guides, the worker processes search the next chunk's guides. Every result carries the call's
+    stage times, summed over the chunks (``guides_waited``: how long the call waited for guides searched ahead)."""
     scenes = list(scenes)
     check_inputs(scenes, options)
-    run = _Run(scenes, options)
+    t_start = time.perf_counter()
     LAUNCHES.counts = {}
-    found = _arm_guides(run)
+    runs = [_Run(scenes[a:b], options, t_start, part=k)
+            for k, (a, b) in enumerate(chunk_bounds(len(scenes), options.chunk_scenes))]
+    progress.split(len(runs))
+    ra = put_robot(scenes[0].robot, device)
+    results: list[PlanResult] = []
+    ahead = None
+    for k, run in enumerate(runs):
+        found = _arm_guides(run) if ahead is None else ahead.result()
+        ahead = _GuidesAhead(runs[k + 1]) if k + 1 < len(runs) else None
+        results += _plan_chunk(run, found, ra, device)
+        if ahead is not None:
+            ahead.run.simplify_before = run.simplify_before + run.simplify_on_clock()
+    if len(runs) > 1:
+        times: dict[str, float] = {}
+        for run in runs:
+            for key, value in run.times.items():
+                times[key] = times.get(key, 0.0) + value
+        for r in results:
+            r.stage_times = dict(times)
+    return results
+
+
+def _plan_chunk(run: _Run, found: list, ra, device: str) -> list[PlanResult]:
+    """The stages after the arm guides, for the scenes of ``run``."""
     if (late := run.out_of_time("the arm guides")) is not None:
         return late
+    scenes, options = run.scenes, run.options
     guides = _found(run, found)
     robot = scenes[0].robot
-    ra, obs = put_robot(robot, device), put_obstacles([s.obstacles for s in scenes], device)
+    obs = put_obstacles([s.obstacles for s in scenes], device)
     checker = Checker(robot, obs, NODE_MARGIN, backend="batch")
     layers = _layers(run, guides, checker)
     searched = _hand_search(run, guides, layers, checker)
