@@ -75,7 +75,9 @@ def encode(q: np.ndarray, basis: Basis, weight_reg: float, smooth_reg: float) ->
     """
     h = linear_reference(q[:, 0], q[:, -1], basis.phase)
     d = second_difference(len(basis.phase))
-    dh = np.einsum("st,ctj->csj", d, h)   # contracted pairwise: one three-operand einsum loops over s, k, c, t, j
+    # D H by its three bands, summed in the order of the contraction over t (the same bits as np.einsum("st,ctj->
+    # csj", d, h), whose dense D costs 0.4 s for 800 candidates).
+    dh = (h[:, :-2] - 2.0 * h[:, 1:-1]) + h[:, 2:]
     w = np.zeros((q.shape[0], basis.width, q.shape[2]))
     for r in (0, 1):
         cols = np.flatnonzero(basis.joint_basis == r)
