@@ -263,21 +263,42 @@ class Checker:
         self.calls += 1
         return self._free_test(q.shape[1])(q, scene_index, True)
 
+    def _smallest(self, q: np.ndarray, scene_index, caps: np.ndarray, own: bool
+                  ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Exact smallest obstacle distance (B,) over the capsules ``caps`` (indices, at least one) and, with
+        ``own``, the smallest distance (B,) over the checked self pairs (inf without pairs) of whole-robot
+        configurations q; on the device, each reduced there to one number per configuration."""
+        if self.backend == "probe":
+            d, ds = self._measure(q, scene_index, np.inf, own)
+            return d[:, caps].min(axis=1), (None if not own else ds.min(axis=1) if ds.shape[1] else
+                                            np.full(len(q), np.inf))
+        r, dev = self.robot, self.ra.device
+        qd, item = self._put(q, scene_index)
+        kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
+        d, _, _ = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, False)
+        env = _row_min(d, caps)
+        self.launches += 4
+        if not own:
+            return env, None
+        if not len(self.pairs):
+            return env, np.full(len(q), np.inf, np.float32)
+        ds, _ = self_distance_device(self.ra, kin, r.npair, False)
+        self.launches += 2
+        return env, _row_min(ds, self.pairs)
+
     def distances(self, q: np.ndarray, scene_index: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Exact smallest obstacle distance (B,) of the checked capsules and smallest self-pair distance (B,) (inf
         without pairs) of configurations q."""
         q = np.atleast_2d(q)
         self.calls += 1
-        d, ds = self._measure(self._full(q), scene_index, np.inf)
-        own = ds.min(axis=1) if ds.shape[1] else np.full(len(q), np.inf)
-        return d[:, self.caps].min(axis=1), own
+        return self._smallest(self._full(q), scene_index, self.caps, True)
 
     def clearance(self, q: np.ndarray, scene_index: np.ndarray | None = None,
                   capsules: np.ndarray | None = None) -> np.ndarray:
         """(B,) exact smallest obstacle distance of the ``capsules`` (a bool mask; default: the checked ones)."""
         q = np.atleast_2d(q)
-        d, _ = self._measure(self._full(q), scene_index, np.inf, own=False)
-        return d[:, self.caps if capsules is None else np.flatnonzero(capsules)].min(axis=1)
+        return self._smallest(self._full(q), scene_index,
+                              self.caps if capsules is None else np.flatnonzero(capsules), False)[0]
 
     def motion_free(self, a: np.ndarray, b: np.ndarray, scene: int = 0) -> bool:
         """Whether the straight motion from a (free) to b is free, densified by ``step``: every eighth point first,
@@ -349,6 +370,15 @@ class Checker:
         scene indices): (B,) int verdicts, left there."""
         test = self._free_test(q.shape[1])
         return test.on_device(q, item)
+
+
+def _row_min(values: wp.array, cols: np.ndarray) -> np.ndarray:
+    """(B,) smallest of ``values[:, cols]`` (a (B, m) float32 device array), reduced on its device."""
+    dev = values.device
+    out = wp.empty(values.shape[0], dtype=float, device=dev)
+    launch(ks.row_min_kernel, dim=values.shape[0],
+           inputs=[values, wp.array(np.asarray(cols, np.int32), dtype=int, device=dev)], outputs=[out], device=dev)
+    return out.numpy()
 
 
 # The hand search's nearest-node queries, on the checker's device (pure geometry of hand configurations).

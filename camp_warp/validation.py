@@ -388,6 +388,14 @@ def _backend(name: str, device: str) -> str:
 CHUNK_MIN = 1024   # configurations: the smallest share of the exact check that goes to a worker process
 
 
+def checks_in_workers(options: ValidationOptions, device: str) -> bool:
+    """Whether ``validate_batch`` runs its checks in the worker processes (plain MuJoCo with the pool running),
+    leaving the device and this process's thread free."""
+    from camp_warp import workers
+
+    return _backend(options.backend, device) == "mujoco" and max(workers.pool_sizes(), default=0) > 1
+
+
 def _measure_all(jobs: list[tuple[_ValidationModel, np.ndarray]], device: str, margin: float, backend: str,
                  deadline: float | None) -> list[tuple]:
     """``_per_configuration`` of every (model, qpos) job. Plain MuJoCo runs over the worker processes when their

@@ -310,3 +310,18 @@ def uniform_kernel(
     a, j = wp.tid()
     state = wp.rand_init(seed[a], j)
     out[a, j] = wp.randf(state)
+
+
+@wp.kernel
+def row_min_kernel(
+    values: wp.array2d(dtype=float),            # (B, m)
+    cols: wp.array(dtype=int),                  # (k,) k >= 1 columns of values
+    out: wp.array(dtype=float),                 # (B,) out: the smallest of values[b, cols]
+):
+    """Per row, the smallest value among the given columns (a distance read back as one number per configuration
+    instead of a row per capsule)."""
+    b = wp.tid()
+    best = values[b, cols[0]]
+    for k in range(1, cols.shape[0]):
+        best = wp.min(best, values[b, cols[k]])
+    out[b] = best

@@ -603,3 +603,16 @@ def test_ik_point_jacobian_matches_mujoco(which, robot):
             mujoco.mj_jac(m, data, jacp, None, data.xpos[body] + data.xmat[body].reshape(3, 3) @ local, int(body))
             np.testing.assert_allclose(ours[i], jacp[:, dofs], atol=2e-5)
     assert len(bodies) > 3
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_row_min_matches_numpy(device):
+    """The device reduction behind Checker.distances and clearance: the smallest of chosen columns per row, equal to
+    NumPy's on random float32 rows (columns in any order, repeated, or one alone)."""
+    from camp_warp.checkers import _row_min
+
+    rng = np.random.default_rng(7)
+    values = rng.normal(0.0, 1.0, (513, 37)).astype(np.float32)
+    dev_values = wp.array(values, dtype=float, device=device)
+    for cols in (np.arange(37), rng.permutation(37)[:5], np.array([3]), np.array([9, 2, 9, 30])):
+        np.testing.assert_array_equal(_row_min(dev_values, cols), values[:, cols].min(axis=1))

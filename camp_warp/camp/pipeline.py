@@ -31,7 +31,7 @@ from camp_warp.inputs import check_inputs, scene_key
 from camp_warp.io import put_obstacles, put_robot
 from camp_warp.optimize import StageWeights, TrajectoryOptimizer
 from camp_warp.types import PlanOptions, PlanResult, Scene, ValidationOptions
-from camp_warp.validation import CutShort, validate_batch
+from camp_warp.validation import CutShort, checks_in_workers, validate_batch
 from camp_warp.vmp import encode, make_basis, resample
 from camp_warp.workers import simplification_wall
 
@@ -141,29 +141,39 @@ def _search_guides(run: _Run) -> list:
     return guides
 
 
-class _GuidesAhead:
-    """The arm guides of the next chunk, searched from a background thread (the worker processes do the work)
-    while this thread runs the device stages of the chunk before; ``result()`` waits for them."""
+class _Beside:
+    """``work()`` in a background thread while this thread goes on (the worker processes do the work: the next
+    chunk's guide searches, a chunk's exact check); ``result()`` waits for it and raises what it raised."""
 
-    def __init__(self, run: _Run):
-        self.run, self._found, self._error = run, None, None
-        self._thread = threading.Thread(target=self._search, name="camp-warp guides ahead", daemon=True)
+    def __init__(self, work, name: str):
+        self._work, self._out, self._error = work, None, None
+        self._thread = threading.Thread(target=self._run, name=f"camp-warp {name}", daemon=True)
         self._thread.start()
 
-    def _search(self) -> None:
+    def _run(self) -> None:
         try:
-            self._found = _search_guides(self.run)
+            self._out = self._work()
         except BaseException as e:   # noqa: BLE001  (raised again in the planning thread, by result())
             self._error = e
 
-    def result(self) -> list:
-        self.run.stage("guides")
-        t0 = time.perf_counter()
+    def result(self):
         self._thread.join()
-        self.run.times["guides_waited"] = time.perf_counter() - t0
         if self._error is not None:
             raise self._error
-        return self._found
+        return self._out
+
+
+def _guides_ahead(run: _Run) -> _Beside:
+    """The arm guides of ``run`` (the next chunk), searched beside the device stages of the chunk before."""
+    return _Beside(lambda: _search_guides(run), "guides ahead")
+
+
+def _waited_guides(run: _Run, ahead: _Beside) -> list:
+    run.stage("guides")
+    t0 = time.perf_counter()
+    found = ahead.result()
+    run.times["guides_waited"] = time.perf_counter() - t0
+    return found
 
 
 def _found(run: _Run, guides: list) -> _Guides:
@@ -350,12 +360,14 @@ def _failure(run: _Run, si: int, mine: list[int], reports) -> str:
 
 
 def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.ndarray, device: str,
-              planning_time: float) -> list[PlanResult]:
+              planning_time: float, launches: dict | None = None) -> list[PlanResult]:
     """Stage 8: the exact check, best candidate first: in round k, every scene without a valid trajectory yet has
     its k-th best survivor by quality checked, all scenes' in one batch; a scene's result is its first valid one
-    (the valid survivor of best quality, as if all were checked), or a failure that says which stage failed."""
+    (the valid survivor of best quality, as if all were checked), or a failure that says which stage failed.
+
+    ``launches``: the call's kernel launches so far, given where the check runs beside the planning thread (which
+    then names the stages); None: read after the check, in the planning thread."""
     scenes, options = run.scenes, run.options
-    run.stage("validation")
     t0 = time.perf_counter()
     vopts = ValidationOptions(clearance=options.clearance, duration=options.duration)
     items = [(scenes[cand_scene[k]], pinned(scenes[cand_scene[k]], q_fine[i])) for i, k in enumerate(keep)]
@@ -377,8 +389,9 @@ def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.nd
     run.timed("validation", t0)
     if (late := run.out_of_time("the exact check")) is not None:   # a check that ended late is no success either
         return late
-    launches = dict(LAUNCHES.counts)
-    run.stage("other")
+    if launches is None:
+        launches = dict(LAUNCHES.counts)
+        run.stage("other")
     results = []
     for si, mine in enumerate(ranked):
         valid = [i for i in mine if reports[i] is not None and reports[i].success]
@@ -418,14 +431,15 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
             for k, (a, b) in enumerate(chunk_bounds(len(scenes), options.chunk_scenes))]
     progress.split(len(runs))
     ra = put_robot(scenes[0].robot, device)
-    results: list[PlanResult] = []
+    parts: list = []     # per chunk its results, or its exact check running beside the next chunk
     ahead = None
     for k, run in enumerate(runs):
-        found = _arm_guides(run) if ahead is None else ahead.result()
-        ahead = _GuidesAhead(runs[k + 1]) if k + 1 < len(runs) else None
-        results += _plan_chunk(run, found, ra, device)
+        found = _arm_guides(run) if ahead is None else _waited_guides(run, ahead)
+        ahead = _guides_ahead(runs[k + 1]) if k + 1 < len(runs) else None
+        parts.append(_plan_chunk(run, found, ra, device, beside=ahead is not None))
         if ahead is not None:
-            ahead.run.simplify_before = run.simplify_before + run.simplify_on_clock()
+            runs[k + 1].simplify_before = run.simplify_before + run.simplify_on_clock()
+    results = [r for part in parts for r in (part.result() if isinstance(part, _Beside) else part)]
     if len(runs) > 1:
         times: dict[str, float] = {}
         for run in runs:
@@ -436,8 +450,10 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
     return results
 
 
-def _plan_chunk(run: _Run, found: list, ra, device: str) -> list[PlanResult]:
-    """The stages after the arm guides, for the scenes of ``run``."""
+def _plan_chunk(run: _Run, found: list, ra, device: str, beside: bool = False) -> list[PlanResult] | _Beside:
+    """The stages after the arm guides, for the scenes of ``run``. ``beside``: a chunk follows, so that the exact
+    check, where the worker processes run it (plain MuJoCo), goes on in a background thread while this thread
+    plans the next chunk; returned as a ``_Beside`` then."""
     if (late := run.out_of_time("the arm guides")) is not None:
         return late
     scenes, options = run.scenes, run.options
@@ -465,4 +481,10 @@ def _plan_chunk(run: _Run, found: list, ra, device: str) -> list[PlanResult]:
         return late
     # The paper's P.T.: the solver's wall time, every stage up to the exact check (path simplification, validation
     # and I/O excluded).
-    return _validate(run, keep, cand_scene, q_fine, device, run.solver_time())
+    planning_time = run.solver_time()
+    run.stage("validation")
+    if beside and checks_in_workers(ValidationOptions(), device):
+        launches = dict(LAUNCHES.counts)
+        return _Beside(lambda: _validate(run, keep, cand_scene, q_fine, device, planning_time, launches),
+                       "exact check")
+    return _validate(run, keep, cand_scene, q_fine, device, planning_time)
