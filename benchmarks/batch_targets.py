@@ -7,6 +7,7 @@ measurement, so a run stopped by its time limit keeps what it measured.
 
 python benchmarks/batch_targets.py --scenes 100 --device cuda:0 --out benchmarks/results/gpu_h100/batch_targets
 python benchmarks/batch_targets.py --scenes 100 --set guide_enough=4 --tasks multi_sphere_avoidance
+python benchmarks/batch_targets.py --latency 0 --sequential 0 --no-mixed --tasks --sizes 1 10 100 300   # growth
 """
 
 from __future__ import annotations
@@ -39,10 +40,12 @@ def _batch(scenes, options, device) -> dict:
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", type=int, default=100, help="scenes per batch")
-    p.add_argument("--tasks", nargs="+", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
+    p.add_argument("--tasks", nargs="*", default=list(cw.TASKS), choices=cw.TASKS, metavar="TASK")
     p.add_argument("--no-mixed", action="store_true", help="no mixed batch (all tasks in turn)")
     p.add_argument("--sequential", type=int, default=20, help="plan() calls one at a time, for the speed-up")
     p.add_argument("--latency", type=int, default=5, help="single plans per task, for the median latency")
+    p.add_argument("--sizes", nargs="*", type=int, default=[], metavar="N",
+                   help="mixed batches of these sizes too, for the growth of cost with the batch (last)")
     p.add_argument("--first-seed", type=int, default=5000)
     p.add_argument("--time-limit", type=float, default=600.0, help="PlanOptions.time_limit of every call [s]")
     p.add_argument("--device", default=None)
@@ -57,7 +60,7 @@ def main(argv=None) -> None:
     dev = resolve_device(device)   # starts Warp without its no-driver notice
     record = {"card": wp.get_device(dev).name, "device": dev, "cpus": os.cpu_count(),
               "options": json.loads(json.dumps(dataclasses.asdict(options))), "scenes_per_batch": a.scenes,
-              "batches": {}, "sequential": None, "latency": {}}
+              "batches": {}, "sequential": None, "latency": {}, "growth": {}}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -74,7 +77,7 @@ def main(argv=None) -> None:
         return s
 
     t0 = time.perf_counter()
-    cw.warm_up(device, options, n_scenes=a.scenes)
+    cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]))
     cw.plan_batch([cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)], options,
                   device=device)                              # compiles what a first plan compiles
     record["warm_up_s"] = time.perf_counter() - t0
@@ -110,6 +113,13 @@ def main(argv=None) -> None:
         record["batches"][task] = _batch(fresh(task, a.scenes), options, device)
         print(task, {k: v for k, v in record["batches"][task].items() if k != "stages"}, flush=True)
         save()
+    for n in a.sizes:
+        growth = cw.make_scenes([cw.TASKS[i % len(cw.TASKS)] for i in range(n)], range(seed[0], seed[0] + n),
+                                robot=robot)
+        seed[0] += n
+        record["growth"][str(n)] = _batch(growth, options, device)
+        print("growth", n, {k: v for k, v in record["growth"][str(n)].items() if k != "stages"}, flush=True)
+        save()
     lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
              f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
              f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g}).", "",
@@ -132,6 +142,16 @@ def main(argv=None) -> None:
     if record["latency"]:
         lines += ["", "| task | median single plan [s] | valid |", "| --- | --- | --- |"]
         lines += [f"| {t} | {v['median']:.3f} | {v['valid']}/{len(v['walls'])} |" for t, v in record["latency"].items()]
+    if record["growth"]:
+        lines += ["", "Mixed batches of growing size (scenes of the six tasks in turn):", "",
+                  "| scenes | valid | wall [s] | valid plans/s | guides | hand search | relaxation | optimiser | "
+                  "validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for n, b in record["growth"].items():
+            st = b["stages"]
+            opt = st.get("encode", 0) + st.get("coarse", 0) + st.get("fine", 0)
+            lines.append(f"| {n} | {b['valid']}/{b['scenes']} | {b['wall']:.2f} | {b['valid_per_s']:.2f} | "
+                         f"{st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} | "
+                         f"{st.get('arm_relaxation', 0):.2f} | {opt:.2f} | {st.get('validation', 0):.2f} |")
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

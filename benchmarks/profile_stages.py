@@ -31,6 +31,8 @@ def main(argv=None) -> None:
     p.add_argument("--time-limit", type=float, default=1200.0, help="PlanOptions.time_limit [s]")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
     p.add_argument("--log", action="store_true", help="the planner's log on stderr, with time stamps")
+    p.add_argument("--kernels", action="store_true",
+                   help="on CUDA: the device's own time per kernel and per copy (Warp's timing API), summed by name")
     p.add_argument("--out", default=None)
     a = p.parse_args(argv)
     options = replace_from_strings(cw.PlanOptions(time_limit=a.time_limit), a.set)
@@ -42,12 +44,18 @@ def main(argv=None) -> None:
     warm = [cw.make_scene(a.task, seed=a.first_seed + 10_000 + i, robot=robot) for i in range(2)]
     cw.plan_batch(warm, options, device=a.device)            # compiles what the first plan compiles
     scenes = cw.make_scenes(a.task, range(a.first_seed, a.first_seed + a.scenes), robot=robot)
+    import warp as wp
+
+    timing = a.kernels and wp.get_device(a.device).is_cuda
+    if timing:
+        wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     prof = cProfile.Profile()
     t0 = time.perf_counter()
     prof.enable()
     results = cw.plan_batch(scenes, options, device=a.device)
     prof.disable()
     wall = time.perf_counter() - t0
+    activity = wp.timing_end() if timing else []
     failures = sorted({r.failure for r in results if not r.success})
     lines = [f"{a.task}: {a.scenes} scenes, {sum(r.success for r in results)} valid, wall {wall:.2f} s "
              f"({sum(r.success for r in results) / wall:.2f} valid plans/s)",
@@ -70,6 +78,16 @@ def main(argv=None) -> None:
             counts.append(len(configs))
         lines.append(f"exact check: {np.mean(counts):.0f} configurations per trajectory (min {min(counts)}, max "
                      f"{max(counts)}); plain MuJoCo {sum(counts) / t_cpu:.0f} configurations/s on one core")
+    if activity:
+        total: dict[str, list] = {}
+        for r in activity:
+            entry = total.setdefault(r.name, [0, 0.0])
+            entry[0] += 1
+            entry[1] += r.elapsed
+        busy = sum(v[1] for v in total.values())
+        lines.append(f"device activity: {len(activity)} items, {busy:.0f} ms busy of {1000 * wall:.0f} ms wall")
+        lines += [f"  {ms:9.1f} ms {n:7d} x  {name}" for name, (n, ms) in
+                  sorted(total.items(), key=lambda kv: -kv[1][1])[:30]]
     for key in ("tottime", "cumulative"):
         s = io.StringIO()
         pstats.Stats(prof, stream=s).sort_stats(key).print_stats(a.top)

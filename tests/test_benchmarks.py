@@ -680,3 +680,22 @@ def test_run_gpu_cells_start_only_what_fits_the_window(tmp_path):
     trials = records(tmp_path / "table1.json")
     assert sorted((t["task"], t["method"], t["seed"]) for t in trials) == [
         ("display_button_press", "a_then_h", 0), ("narrow_passage_traversal", "a_then_h", 0)]
+
+
+def test_batch_targets_records_growth_and_plots_it(tmp_path):
+    """batch_targets.py --sizes: mixed batches of growing size (in chunks of one scene here), recorded with their
+    stage times, and plot_growth.py draws them."""
+    out = tmp_path / "targets"
+    run = script("batch_targets", "--scenes", "1", "--latency", "0", "--sequential", "0", "--no-mixed", "--tasks",
+                 "--sizes", "1", "2", "--first-seed", "20", "--set", "chunk_scenes=1", "--out", str(out), *TINY[:-1])
+    assert run.returncode == 0, run.stderr[-3000:]
+    record = json.loads(out.with_suffix(".json").read_text())
+    assert list(record["growth"]) == ["1", "2"] and record["options"]["chunk_scenes"] == 1
+    for n, b in record["growth"].items():
+        assert b["scenes"] == int(n) and 0 <= b["valid"] <= b["scenes"] and b["wall"] > 0
+        assert {"guides", "hand_search", "validation"} <= set(b["stages"])
+    assert "| 2 | " in out.with_suffix(".md").read_text()
+    plot = script("plot_growth", str(out.with_suffix(".json")), "--out", str(tmp_path / "growth.png"))
+    assert plot.returncode == 0, plot.stderr[-3000:]
+    with Image.open(tmp_path / "growth.png") as im:
+        assert im.size[0] > 500 and im.size[1] > 200

@@ -18,7 +18,7 @@ from typing import Sequence
 
 import numpy as np
 
-from camp_warp import progress
+from camp_warp import progress, workers
 from camp_warp.camp.arm_relaxation import relax_and_assemble
 from camp_warp.camp.guides import plan_guides
 from camp_warp.camp.hand_rrt import MAX_NODES_PER_LAYER, layered_hand_search
@@ -435,9 +435,14 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
     ahead = None
     for k, run in enumerate(runs):
         found = _arm_guides(run) if ahead is None else _waited_guides(run, ahead)
-        ahead = _guides_ahead(runs[k + 1]) if k + 1 < len(runs) else None
+        # The next chunk's guides beside this chunk where worker processes search them (in this process they
+        # would share its Warp CPU device with the stages below).
+        ahead = None
+        if k + 1 < len(runs) and workers.worker_count(len(runs[k + 1].scenes) * options.n_guides,
+                                                      options.guide_processes) > 1:
+            ahead = _guides_ahead(runs[k + 1])
         parts.append(_plan_chunk(run, found, ra, device, beside=ahead is not None))
-        if ahead is not None:
+        if k + 1 < len(runs):
             runs[k + 1].simplify_before = run.simplify_before + run.simplify_on_clock()
     results = [r for part in parts for r in (part.result() if isinstance(part, _Beside) else part)]
     if len(runs) > 1:
