@@ -88,10 +88,10 @@ def plan_needs(robot: Robot, options: PlanOptions, n_scenes: int, method: str, s
             Need("layering", layers * F64 * (na + n),
                  f"{n_scenes} scenes x n_guides={options.n_guides} x n_layers={options.n_layers} layers of "
                  f"{na + n} values"),
-            # A layer step's samples: the push's rows, three free tests' kinematics, and the drawn, bounded and
-            # midpoint rows with the two configurations checked.
+            # A layer step's samples: the two pushes kept (interior and end layers), three free tests' kinematics,
+            # and the drawn, bounded and midpoint rows with the two configurations checked.
             Need("hand search", searches * (2 * options.n_layers * NODES_PER_LAYER * F64 * (n + 1)
-                                            + options.hand_samples * (per_sample + 3 * per_config + 6 * F64 * n)),
+                                            + options.hand_samples * (2 * per_sample + 3 * per_config + 6 * F64 * n)),
                  f"{n_scenes} scenes x n_guides={options.n_guides} guides, each with two trees of n_layers="
                  f"{options.n_layers} x {NODES_PER_LAYER} nodes and hand_samples={options.hand_samples} samples "
                  f"a sweep ({_size(per_sample)} a sample)"),

@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
-from camp_warp.collision import DistanceProbe, forward_kinematics_device, self_distance_device, world_distance_device
+from camp_warp.collision import (DistanceProbe, forward_kinematics_device, forward_kinematics_recorded,
+                                self_distance_device, world_distance_device)
 from camp_warp.device import LAUNCHES, Replay, launch
 from camp_warp.io import ObstacleArrays, put_robot
 from camp_warp.kernels import search as ks
@@ -123,6 +124,65 @@ class _FreeTest:
         return (self._ok_np[:nb] if self._host else self._ok.numpy()[:nb]) != 0
 
 
+PUSHES_KEPT = 2   # recorded pushes a checker keeps: a hand search sweep's two (interior and end layers)
+
+
+class _Push:
+    """``Checker.repel_device`` of one batch of rows (its configurations, scene indices and movable joints), with
+    its own arrays and its launches recorded once: ``iterations`` x (kinematics (2), obstacle and self distances,
+    the rows below their margins, the move, its application), each iteration replaying the same launches. A push
+    ``kept`` for later calls replays them on CUDA as one graph, on the CPU through ``Replay``: the same kernels on
+    the same inputs as launching them one by one, so the same result."""
+
+    def __init__(self, checker: "Checker", qd: wp.array, item: wp.array, joints: np.ndarray, iterations: int,
+                 margin: float, max_step: float, kept: bool = False):
+        r, ra, dev = checker.robot, checker.ra, checker.ra.device
+        nb = qd.shape[0]
+        mask = np.zeros(r.n, np.int32)
+        mask[joints] = 1
+        self_margin = 0.002
+        self.inputs = (qd, item)                       # kept alive: the recorded launches hold their addresses
+        self.movable = wp.array(mask, dtype=int, device=dev)
+        self.move = wp.empty((nb, r.n), dtype=float, device=dev)
+        self.rows = wp.empty((nb, r.ncapsule + r.npair), dtype=int, device=dev)
+        self.nrows = wp.empty(nb, dtype=int, device=dev)
+        # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
+        kin, cmds = forward_kinematics_recorded(ra, qd, r.ncapsule)
+        d, _, g, world = world_distance_device(ra, checker.obs, item, kin, r.ncapsule, True, record=True,
+                                               grad_below=margin, exact_below=margin, exact_creases=False)
+        ds, gs, own = self_distance_device(ra, kin, r.npair, True, record=True, grad_below=self_margin)
+        rows = launch(ks.penetrating_rows_kernel, dim=nb, inputs=[d, margin, ds, r.npair, self_margin],
+                      outputs=[self.rows, self.nrows], device=dev, record=True)
+        move = launch(ks.penalty_move_kernel, dim=(nb, r.n),
+                      inputs=[d, g, margin, ds, gs, self_margin, self.rows, self.nrows, self.movable],
+                      outputs=[self.move], device=dev, record=True)
+        apply = launch(ks.apply_move_kernel, dim=nb, inputs=[qd, self.move, max_step, checker._lower,
+                                                             checker._upper], device=dev, record=True)
+        self.arrays = (kin, d, g, ds, gs)
+        self.cmds = [c for c in (*cmds, world, own, rows, move, apply) if c is not None]
+        self.iterations = iterations
+        self.launches = iterations * len(self.cmds)
+        self.graph = None
+        self.replays = [c.launch for c in self.cmds]
+        if kept and wp.get_device(dev).is_cuda:
+            with wp.ScopedCapture(device=dev, force_module_load=False) as capture:
+                for _ in range(iterations):
+                    for c in self.cmds:
+                        c.launch()
+            self.graph = capture.graph
+        elif kept:
+            self.replays = [Replay(c) for c in self.cmds]
+
+    def __call__(self) -> None:
+        if self.graph is not None:
+            wp.capture_launch(self.graph)
+        else:
+            for _ in range(self.iterations):
+                for replay in self.replays:
+                    replay()
+        LAUNCHES.add(self.launches)
+
+
 class Checker:
     """Collision checks on the capsule model, for every search: configurations of one or many scenes (``free``,
     ``distances``, ``clearance``), straight motions (``motion_free``) and the push out of collision (``repel``).
@@ -175,6 +235,7 @@ class Checker:
         self.calls = 0
         self._probes: dict[float, DistanceProbe] = {}
         self._free_tests: dict[int, _FreeTest] = {}
+        self._pushes: dict[tuple, _Push] = {}
         if backend == "batch":
             dev = obs.device
             self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
@@ -339,31 +400,20 @@ class Checker:
         return np.clip(qd.numpy().astype(float), self.robot.lower, self.robot.upper)
 
     def repel_device(self, qd: wp.array, item: wp.array, joints: np.ndarray, iterations: int = 4,
-                     margin: float = 0.008, max_step: float = 0.08) -> None:
+                     margin: float = 0.008, max_step: float = 0.08, reuse: bool = False) -> None:
         """``repel`` of float32 configurations (B, n) on the checker's device, in place (``item``: (B,) scene
-        indices): no host transfer."""
-        r, dev = self.robot, self.ra.device
-        nb = qd.shape[0]
-        mask = np.zeros(r.n, np.int32)
-        mask[joints] = 1
-        movable = wp.array(mask, dtype=int, device=dev)
-        move = wp.empty((nb, r.n), dtype=float, device=dev)
-        rows = wp.empty((nb, r.ncapsule + r.npair), dtype=int, device=dev)
-        nrows = wp.empty(nb, dtype=int, device=dev)
-        self_margin = 0.002
-        for _ in range(iterations):
-            # The penalty reads only the distances below its margins, and their gradients: the rest are not computed.
-            kin = forward_kinematics_device(self.ra, qd, r.ncapsule)
-            d, _, g = world_distance_device(self.ra, self.obs, item, kin, r.ncapsule, True, grad_below=margin,
-                                            exact_below=margin, exact_creases=False)   # a push out
-            ds, gs = self_distance_device(self.ra, kin, r.npair, True, grad_below=self_margin)
-            launch(ks.penetrating_rows_kernel, dim=nb, inputs=[d, margin, ds, r.npair, self_margin],
-                   outputs=[rows, nrows], device=dev)
-            launch(ks.penalty_move_kernel, dim=(nb, r.n),
-                   inputs=[d, g, margin, ds, gs, self_margin, rows, nrows, movable], outputs=[move], device=dev)
-            launch(ks.apply_move_kernel, dim=nb, inputs=[qd, move, max_step, self._lower, self._upper],
-                   device=dev)
-            self.launches += 7
+        indices): no host transfer. ``reuse``: the same rows (the same arrays) are pushed again later, as the hand
+        search's layers do: the push is recorded once (``_Push``) and replayed."""
+        key = (qd.ptr, item.ptr, qd.shape[0], tuple(int(j) for j in joints), iterations, margin, max_step)
+        push = self._pushes.pop(key, None) if reuse else None
+        if push is None:
+            while reuse and len(self._pushes) >= PUSHES_KEPT:      # the least recently used goes first
+                self._pushes.pop(next(iter(self._pushes)))
+            push = _Push(self, qd, item, joints, iterations, margin, max_step, kept=reuse)
+        if reuse:
+            self._pushes[key] = push                  # the most recent last
+        push()
+        self.launches += push.launches
 
     def free_device(self, q: wp.array, item: wp.array) -> wp.array:
         """``free`` of whole-robot float64 configurations (B, n) already on the checker's device (``item``: (B,)

@@ -37,6 +37,12 @@ def forward_kinematics_device(ra: RobotArrays, q: wp.array, ncapsule: int) -> Ki
     return _forward_kinematics(ra, q, ncapsule, False)[0]
 
 
+def forward_kinematics_recorded(ra: RobotArrays, q: wp.array, ncapsule: int) -> tuple[Kinematics, list]:
+    """The arrays of ``forward_kinematics_device`` and its two launches, recorded (``wp.Launch``), not run: a
+    caller that repeats the kinematics of the same rows replays them."""
+    return _forward_kinematics(ra, q, ncapsule, True)
+
+
 def _forward_kinematics(ra: RobotArrays, q: wp.array, ncapsule: int, record: bool) -> tuple[Kinematics, list]:
     """The arrays of ``forward_kinematics_device`` and its two launches (recorded, not run, with ``record``)."""
     nb = q.shape[0]

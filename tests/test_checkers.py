@@ -217,3 +217,29 @@ def test_fused_free_test_matches_the_measured_distances_with_every_obstacle_type
             if k % 2:
                 rows = rng.choice(np.flatnonzero(ref & (scene == scene[rows[0]])), 12)
             assert check.all_free(q[rows], scene[rows]) == bool(ref[rows].all())
+
+
+@pytest.mark.parametrize("device", devices())
+def test_a_kept_push_replays_to_the_same_bits_as_a_fresh_one(device):
+    """``repel_device(reuse=True)`` records the push of a batch of rows once (a CUDA graph, or CPU replays) and
+    replays it on whatever those rows hold at the next call: each replay equals a push launched afresh, bit for
+    bit, for every set of movable joints."""
+    import warp as wp
+
+    scenes = [cached_scene("ball_in_box_pregrasp", 3), cached_scene("narrow_passage_traversal", 4)]
+    robot = scenes[0].robot
+    checker = Checker(robot, put_obstacles([s.obstacles for s in scenes], device), NODE_MARGIN)
+    rng = np.random.default_rng(11)
+    item = wp.array(np.repeat(np.arange(2, dtype=np.int32), 40), dtype=int, device=device)
+    kept = wp.empty((80, robot.n), dtype=float, device=device)
+    for trial, joints in enumerate([np.arange(robot.n), np.arange(robot.n_arm, robot.n)] * 2):
+        # Near each scene's witness (where the hand meets the obstacles), so that many samples penetrate.
+        q = np.concatenate([s.witness + rng.normal(0.0, 0.15, (40, robot.n)) for s in scenes])
+        q = np.clip(q, robot.lower, robot.upper).astype(np.float32)
+        fresh = wp.array(q, dtype=float, device=device)
+        checker.repel_device(fresh, item, joints)
+        kept.assign(q)
+        checker.repel_device(kept, item, joints, reuse=True)
+        assert np.any(fresh.numpy() != q), trial                # the push moved something
+        np.testing.assert_array_equal(kept.numpy(), fresh.numpy())
+    assert len(checker._pushes) == 2                            # one per set of movable joints, replayed

@@ -143,7 +143,7 @@ def _sweep(tree: _LayeredTree, other: _LayeredTree, run: _Search, step_id: int, 
                        run.layers, run.scene_of, run.lo, run.hi, run.step, run.bound, interior,
                        int(nxt in (0, n_layers - 1)), OFFSET_SHARE],
                outputs=[r["drawn"], r["target"], r["raw"], r["pidx"], r["q32"], r["item"]], device=dev)
-        c.repel_device(r["q32"], r["item"][:nb], np.arange(0 if interior else na, run.robot.n))
+        c.repel_device(r["q32"], r["item"][:nb], np.arange(0 if interior else na, run.robot.n), reuse=True)
         launch(kh.bounded_kernel, dim=nb,
                inputs=[tree.nodes, guides, layer, nxt, run.layers, run.lower, run.upper, run.step, run.bound,
                        interior, r["raw"], r["pidx"], r["q32"]], outputs=[r["bx"], r["check"]], device=dev)
