@@ -125,6 +125,7 @@ class _FreeTest:
 
 
 PUSHES_KEPT = 2   # recorded pushes a checker keeps: a hand search sweep's two (interior and end layers)
+REPEL_ROWS_MIN = 1024   # the smallest row capacity of ``Checker.repel``'s kept buffers
 
 
 class _Push:
@@ -236,6 +237,7 @@ class Checker:
         self._probes: dict[float, DistanceProbe] = {}
         self._free_tests: dict[int, _FreeTest] = {}
         self._pushes: dict[tuple, _Push] = {}
+        self._repel_rows: dict[int, tuple[wp.array, wp.array]] = {}
         if backend == "batch":
             dev = obs.device
             self._lower = wp.array(robot.lower.astype(np.float32), dtype=float, device=dev)
@@ -393,11 +395,25 @@ class Checker:
         batch; the configurations come back once, in float32 precision (within the exact limits)."""
         if len(q) == 0:
             return q
-        qd, item = self._put(q, scene_index)
-        self.repel_device(qd, item, joints, iterations, margin, max_step)
+        nb, dev = len(q), self.ra.device
+        if not wp.get_device(dev).is_cuda:      # one thread on the CPU: no rows beyond the batch
+            qd, item = self._put(q, scene_index)
+            self.repel_device(qd, item, joints, iterations, margin, max_step)
+            return np.clip(qd.numpy().astype(float), self.robot.lower, self.robot.upper)
+        # On CUDA the rows go into kept buffers of a power-of-two capacity, pushed whole by a kept push (rows are
+        # pushed independently: the ones past B, left from earlier calls, change nothing), so that calls of
+        # similar size replay one graph.
+        cap = max(REPEL_ROWS_MIN, 1 << (nb - 1).bit_length())
+        if cap not in self._repel_rows:
+            self._repel_rows = {cap: (wp.zeros((cap, self.robot.n), dtype=float, device=dev),
+                                      wp.zeros(cap, dtype=int, device=dev))}      # one capacity kept at a time
+        qd, item = self._repel_rows[cap]
+        qd[:nb].assign(np.ascontiguousarray(q, np.float32))
+        item[:nb].assign(np.zeros(nb, np.int32) if scene_index is None else np.ascontiguousarray(scene_index, np.int32))
+        self.repel_device(qd, item, joints, iterations, margin, max_step, reuse=True)
         # Held at a limit, a joint sits at its float32 copy, which can lie a few 1e-9 rad outside (where ``free``,
         # which compares with the exact limits, would reject the sample).
-        return np.clip(qd.numpy().astype(float), self.robot.lower, self.robot.upper)
+        return np.clip(qd[:nb].numpy().astype(float), self.robot.lower, self.robot.upper)
 
     def repel_device(self, qd: wp.array, item: wp.array, joints: np.ndarray, iterations: int = 4,
                      margin: float = 0.008, max_step: float = 0.08, reuse: bool = False) -> None:

@@ -243,3 +243,25 @@ def test_a_kept_push_replays_to_the_same_bits_as_a_fresh_one(device):
         assert np.any(fresh.numpy() != q), trial                # the push moved something
         np.testing.assert_array_equal(kept.numpy(), fresh.numpy())
     assert len(checker._pushes) == 2                            # one per set of movable joints, replayed
+
+
+@pytest.mark.parametrize("device", devices())
+def test_repel_of_host_rows_equals_a_fresh_push_of_those_rows(device):
+    """``Checker.repel`` (the arm relaxation's): on CUDA its rows go into kept buffers of a power-of-two capacity
+    pushed whole, rows left from an earlier, larger call included; each call's rows come back as a fresh push of
+    exactly them gives them, bit for bit."""
+    import warp as wp
+
+    scenes = [cached_scene("ball_in_box_pregrasp", 3), cached_scene("narrow_passage_traversal", 4)]
+    robot = scenes[0].robot
+    checker = Checker(robot, put_obstacles([s.obstacles for s in scenes], device), NODE_MARGIN)
+    rng = np.random.default_rng(5)
+    joints = np.arange(robot.n)
+    for rows in (700, 300, 1500):
+        scene_index = rng.integers(0, 2, rows).astype(np.int32)
+        q = np.stack([scenes[k].witness for k in scene_index]) + rng.normal(0.0, 0.15, (rows, robot.n))
+        q = np.clip(q, robot.lower, robot.upper)
+        fresh = wp.array(q.astype(np.float32), dtype=float, device=device)
+        checker.repel_device(fresh, wp.array(scene_index, dtype=int, device=device), joints)
+        expected = np.clip(fresh.numpy().astype(float), robot.lower, robot.upper)
+        np.testing.assert_array_equal(checker.repel(q, scene_index, joints), expected)

@@ -227,6 +227,20 @@ def _stage_samples(stage, k, span, base, ref, kept, paths, refs, rngs, robot, op
     nxt = np.zeros((rows, n))
     has_next = np.zeros(rows, bool)
     at_end = np.zeros(rows, bool)
+    nh = n - na
+    base_k = np.empty((rows, n))
+    inner = np.zeros(rows, bool)        # node k lies strictly between the start and the goal: it is sampled
+    scale = np.empty((rows, m, 1))
+    near = np.zeros((rows, m), bool)
+    noise = np.empty((rows, m, nh))
+    wiggle = np.empty((rows, m, na))
+    anchor = np.zeros((rows, nh))       # the hand after the run, where the run ends before the goal
+    share = np.ones((rows, 1, 1))       # the stages left to it
+    to_anchor = np.zeros(rows, bool)
+    a_k = np.empty((rows, na))
+    a_prev = np.empty((rows, na))
+    # Per run, in the order of the runs: its draws from its guide's stream, in their fixed order, and the rows it
+    # needs; the arithmetic on them follows for all runs at once (element by element the same operations).
     for i, r in enumerate(stage):
         g, w0, _ = span[r]
         rng, b = rngs[g], base[r]
@@ -236,27 +250,38 @@ def _stage_samples(stage, k, span, base, ref, kept, paths, refs, rngs, robot, op
             nodes_prev = kept[r][k - 1][0]
             pidx[i] = rng.integers(0, len(nodes_prev), m)
             prev[i] = nodes_prev[pidx[i]]
-        xi = np.repeat(b[k][None], m, axis=0)
+        base_k[i] = b[k]
         index = 2 * w0 + k
         at_end[i] = index in (0, last)
         if 0 < index < last:
-            scale = rng.uniform(0.0, 1.0, (m, 1))
-            near = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
-            # ... stepping towards the anchor after the run by an equal share of the stages left, so that the last
-            # node can reach it within a step.
+            inner[i] = True
+            scale[i] = rng.uniform(0.0, 1.0, (m, 1))
+            near[i] = rng.random(m) < 0.5            # half the samples stay close to the parent's hand
             after_run = 2 * w0 + len(b)
-            toward = prev[i, :, na:]
             if after_run <= last:
-                toward = toward + (paths[g][after_run][na:] - toward) / (len(b) - k)
-            xi[:, na:] = np.where(near[:, None], toward, xi[:, na:])
-            xi[:, na:] += scale * rng.normal(0, 0.5 * step, (m, n - na))
-            # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
+                anchor[i], share[i], to_anchor[i] = paths[g][after_run][na:], len(b) - k, True
+            noise[i] = rng.normal(0, 0.5 * step, (m, nh))
             a = ref[r]
-            a_prev = a[k - 1] if k else (refs[g][2 * w0 - 1] if w0 > 0 else a[0])
-            offset = np.where(near[:, None], prev[i, :, :na] - a_prev, b[k, :na] - a[k])
-            xi[:, :na] = a[k] + np.clip(offset + scale * rng.uniform(-bound, bound, (m, na)), -bound, bound)
-        x[i] = np.clip(xi, robot.lower, robot.upper)
+            a_k[i] = a[k]
+            a_prev[i] = a[k - 1] if k else (refs[g][2 * w0 - 1] if w0 > 0 else a[0])
+            wiggle[i] = rng.uniform(-bound, bound, (m, na))
         after = 2 * w0 + k + 1
         if k == len(b) - 1 and after <= last:
             nxt[i], has_next[i] = paths[g][after], True
+    x[:] = base_k[:, None]
+    if inner.any():
+        j = np.flatnonzero(inner)
+        # ... stepping towards the anchor after the run by an equal share of the stages left, so that the last
+        # node can reach it within a step.
+        toward = prev[j, :, na:]
+        t = np.flatnonzero(to_anchor[j])
+        toward[t] = toward[t] + (anchor[j[t]][:, None] - toward[t]) / share[j[t]]
+        hand = np.where(near[j][..., None], toward, x[j, :, na:])
+        hand += scale[j] * noise[j]
+        # Arm: the reference plus an offset, near the parent's offset for the samples near the parent.
+        offset = np.where(near[j][..., None], prev[j, :, :na] - a_prev[j][:, None],
+                          (base_k[j, :na] - a_k[j])[:, None])
+        x[j, :, na:] = hand
+        x[j, :, :na] = a_k[j][:, None] + np.clip(offset + scale[j] * wiggle[j], -bound, bound)
+    x[:] = np.clip(x, robot.lower, robot.upper)
     return x, pidx, prev, nxt, has_next, at_end
