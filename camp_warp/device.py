@@ -131,6 +131,7 @@ class Replay:
     def __init__(self, cmd):
         self.cmd = cmd
         self._forward = self._args = None
+        self._bounds: dict = {}
         if not cmd.device.is_cpu or cmd.block_dim > 1 or cmd.adjoint:
             return
         try:
@@ -146,7 +147,18 @@ class Replay:
             self._forward = self._args = None
 
     def set_dim(self, dim) -> None:
-        self.cmd.set_dim(dim)
+        """The launch's bounds for ``dim``; on the CPU path those of each dim seen are kept and put back (Warp's
+        ``set_dim`` rebuilds and re-validates them, about 13 us, and the searches alternate one-state and
+        one-edge checks)."""
+        if self._forward is None:
+            self.cmd.set_dim(dim)
+            return
+        bounds = self._bounds.get(dim)
+        if bounds is None:
+            self.cmd.set_dim(dim)
+            self._bounds[dim] = self.cmd.bounds
+        else:
+            self.cmd.bounds = self.cmd.params[0] = bounds
 
     def __call__(self) -> None:
         if self._forward is None:

@@ -7,6 +7,8 @@ are checked by one batched call per edge (``rrt_connect``'s motion validator), a
 
 from __future__ import annotations
 
+import functools
+
 import os
 import time
 from dataclasses import dataclass
@@ -164,6 +166,16 @@ def guide_margins(options: PlanOptions) -> np.ndarray:
     return options.guide_margin * (np.linspace(1.0, 0.0, n) if n > 1 else np.ones(1))
 
 
+@functools.lru_cache(maxsize=512)
+def _edge_fractions(n: int) -> np.ndarray:
+    """(n,) fractions along an edge checked at n points: every fourth point first (an early end), then the
+    rest (read-only: shared by every edge of n points)."""
+    s = np.linspace(0.0, 1.0, n)
+    s = np.concatenate([s[::4], s[np.arange(n) % 4 != 0]])
+    s.flags.writeable = False
+    return s
+
+
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None,
                slots: tuple[int, int, int] | None = None) -> GuideResult:
@@ -202,9 +214,7 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
 
     def motion(a, b):
         n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
-        s = np.linspace(0.0, 1.0, n)
-        s = np.concatenate([s[::4], s[np.arange(n) % 4 != 0]])   # every fourth point first: an early end
-        return checker.all_free(a + s[:, None] * (b - a))
+        return checker.all_free(a + _edge_fractions(n)[:, None] * (b - a))
 
     search = RRTConnectSetup(lo, hi, seed, lambda x: checker.free(x[None])[0], motion, options.guide_range,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
