@@ -45,11 +45,37 @@ class IKResult:
     info: dict = field(default_factory=dict)
 
 
+PROBES_KEPT = 8   # obstacle-free kinematics probes kept per robot, by batch size (the guides' straight retreats)
+
+
+def _probe(robot: Robot, nb: int, scene: Scene | None, device: str | None) -> KinematicsProbe:
+    """The kinematics probe of a solve: without obstacles, one kept per robot, device and batch size (a retreat
+    solves one short IK per step); with a scene, a new one."""
+    if scene is not None:
+        return KinematicsProbe(robot, nb, scene, device, exact_creases=False)
+    kept = robot._cache.setdefault("ik_probes", {})
+    key = (device, nb)
+    probe = kept.pop(key, None)
+    if probe is None:
+        while len(kept) >= PROBES_KEPT:
+            kept.pop(next(iter(kept)))
+        probe = KinematicsProbe(robot, nb, None, device, exact_creases=False)
+    kept[key] = probe
+    return probe
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays, by its own products and differences (the same bits, without its axis
+    handling)."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _point_jacobian(kin, robot: Robot, body: int, p: np.ndarray) -> np.ndarray:
     """dp/dq (B, 3, n) for world points p (B, 3) fixed in ``body``."""
     qtype = robot.model.jnt_type[robot.joint_ids]
     lever = p[:, None, :] - kin["janchor"]
-    v = np.where((qtype == 3)[None, :, None], np.cross(kin["jaxis"], lever), kin["jaxis"])
+    v = np.where((qtype == 3)[None, :, None], _cross(kin["jaxis"], lever), kin["jaxis"])
     v = v * robot.body_dofs[body][None, :, None]
     return np.transpose(v, (0, 2, 1))
 
@@ -82,7 +108,7 @@ def solve_ik(
     body_id = {n: i for i, n in enumerate(robot.body_names)}
     # The collision penalty pushes capsules out along the obstacle's normal, which never vanishes inside it
     # (``world_distance_device``'s exact_creases=False); the benchmark scenes were generated with this push.
-    probe = KinematicsProbe(robot, nb, scene, device, exact_creases=False)
+    probe = _probe(robot, nb, scene, device)
     for it in range(iterations + 1):
         kin, world, own = probe(q)
         rows, jacs = [], []
@@ -108,7 +134,7 @@ def solve_ik(
             rows.append(t.weight * (v - d))
             # d(R u)/dq_k = axis_k x (R u) for hinges above the body, zero for slides.
             qtype = robot.model.jnt_type[robot.joint_ids]
-            dv = np.cross(kin["jaxis"], v[:, None, :]) * ((qtype == 3) * robot.body_dofs[b])[None, :, None]
+            dv = _cross(kin["jaxis"], v[:, None, :]) * ((qtype == 3) * robot.body_dofs[b])[None, :, None]
             jacs.append(t.weight * np.transpose(dv, (0, 2, 1)))
         clearance = np.full(nb, np.inf)
         penalties = []
