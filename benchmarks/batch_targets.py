@@ -37,6 +37,20 @@ def _batch(scenes, options, device) -> dict:
             "failures": sorted({r.failure.split(":")[0] for r in results if not r.success})}
 
 
+def _table(label: str, batches: dict) -> list[str]:
+    """Markdown rows of batches: valid plans/s, N.T.L. and the stage times (summed over a batch's chunks)."""
+    lines = [f"| {label} | valid | wall [s] | valid plans/s | N.T.L. | guides | hand search | relaxation | shortcut "
+             "| optimiser | validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, b in batches.items():
+        st = b["stages"]
+        opt = st.get("encode", 0) + st.get("coarse", 0) + st.get("fine", 0)
+        lines.append(f"| {name} | {b['valid']}/{b['scenes']} | {b['wall']:.2f} | {b['valid_per_s']:.2f} | "
+                     f"{b['ntl_mean'] or float('nan'):.3f} | {st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} "
+                     f"| {st.get('arm_relaxation', 0):.2f} | {st.get('shortcut', 0):.2f} | {opt:.2f} | "
+                     f"{st.get('validation', 0):.2f} |")
+    return lines
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", type=int, default=100, help="scenes per batch")
@@ -122,16 +136,7 @@ def main(argv=None) -> None:
         save()
     lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
              f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
-             f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g}).", "",
-             "| batch | valid | wall [s] | valid plans/s | N.T.L. | guides | hand search | relaxation | shortcut "
-             "| optimiser | validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-    for name, b in record["batches"].items():
-        st = b["stages"]
-        opt = st.get("encode", 0) + st.get("coarse", 0) + st.get("fine", 0)
-        lines.append(f"| {name} | {b['valid']}/{b['scenes']} | {b['wall']:.2f} | {b['valid_per_s']:.2f} | "
-                     f"{b['ntl_mean'] or float('nan'):.3f} | {st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} "
-                     f"| {st.get('arm_relaxation', 0):.2f} | {st.get('shortcut', 0):.2f} | {opt:.2f} | "
-                     f"{st.get('validation', 0):.2f} |")
+             f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g}).", "", *_table("batch", record["batches"])]
     if record["sequential"] and "mixed" in record["batches"]:
         sq, mixed = record["sequential"], record["batches"]["mixed"]
         sq["batch_seconds_per_plan"] = mixed["wall"] / mixed["scenes"]
@@ -144,14 +149,7 @@ def main(argv=None) -> None:
         lines += [f"| {t} | {v['median']:.3f} | {v['valid']}/{len(v['walls'])} |" for t, v in record["latency"].items()]
     if record["growth"]:
         lines += ["", "Mixed batches of growing size (scenes of the six tasks in turn):", "",
-                  "| scenes | valid | wall [s] | valid plans/s | guides | hand search | relaxation | optimiser | "
-                  "validation |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
-        for n, b in record["growth"].items():
-            st = b["stages"]
-            opt = st.get("encode", 0) + st.get("coarse", 0) + st.get("fine", 0)
-            lines.append(f"| {n} | {b['valid']}/{b['scenes']} | {b['wall']:.2f} | {b['valid_per_s']:.2f} | "
-                         f"{st.get('guides', 0):.2f} | {st.get('hand_search', 0):.2f} | "
-                         f"{st.get('arm_relaxation', 0):.2f} | {opt:.2f} | {st.get('validation', 0):.2f} |")
+                  *_table("scenes", record["growth"])]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

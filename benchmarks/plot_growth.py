@@ -38,7 +38,8 @@ def main(argv=None) -> None:
         keys = key if isinstance(key, tuple) else (key,)
         right.plot(sizes, [sum(r["stages"].get(k, 0.0) for k in keys) for r in rows], "o-", label=label)
     right.plot(sizes, [r["wall"] for r in rows], "k--", label="wall")
-    right.set(xscale="log", yscale="log", xlabel="scenes in the batch", ylabel="seconds", title="time per stage")
+    right.set(xscale="log", yscale="log", xlabel="scenes in the batch", ylabel="seconds",
+              title="time per stage (summed over the batch's chunks)")
     right.legend(fontsize=8)
     fig.suptitle(f"mixed batches of the six tasks, {record['card']}, {record['cpus']} CPU cores", fontsize=10)
     fig.tight_layout()
