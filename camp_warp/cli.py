@@ -322,6 +322,30 @@ def _retime(args) -> int:
     return 0
 
 
+def _robot(args) -> int:
+    import warnings
+
+    import camp_warp as cw
+    from camp_warp import checks
+    from camp_warp.assemble import assemble
+
+    out = checks.path("--out", args.out)
+    spec = assemble(args.arm, args.hand, args.mount, args.pos, args.quat, args.prefix)
+    out.write_text(spec.to_xml())
+    with warnings.catch_warnings(record=True):   # the assumed limits are reported below, once
+        warnings.simplefilter("always")
+        robot = cw.load_robot(str(out))
+    print(f"wrote {out}: arm {list(robot.joint_names[: robot.n_arm])}, hand {list(robot.joint_names[robot.n_arm:])}")
+    print(f"covers: {robot.ncapsule} capsules, {robot.npair} self pairs checked"
+          + (f", {len(robot.excluded_pairs)} excluded" if robot.excluded_pairs else ""))
+    for line in robot.assumed_limits:
+        print(f"assumed: {line}")
+    if robot.assumed_limits:
+        print("(state them in the model, or pass velocity_limit= to load_robot)")
+    print(f"load it with camp_warp.load_robot({str(out)!r}): the file records the arm and hand joints")
+    return 0
+
+
 def _render(args) -> int:
     from camp_warp.device import resolve_device
     from camp_warp.render import plot_traces, render_animation, render_frames
@@ -454,6 +478,24 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--gif", action="store_true", help="also an animated GIF")
     ren.add_argument("--plot-only", action="store_true", help="only the matplotlib trace plot (no OpenGL)")
 
+    rob = sub.add_parser("robot", help="mount a hand on an arm (MJCF or URDF) and write one robot model",
+                         description="Reads ARM and HAND (MJCF or URDF; package:// mesh paths resolved through "
+                                     "ROS_PACKAGE_PATH or the folders above the file), deletes the visual geoms, "
+                                     "puts the hand's base at --pos/--quat in the frame of --mount, and writes one "
+                                     "MJCF that records which joints are the arm's and which the hand's, so that "
+                                     "load_robot(OUT) needs no joint lists. Reports the joints, the limits it had to "
+                                     "assume, the capsule covers and the self pairs.")
+    rob.add_argument("arm", help="the arm's MJCF or URDF")
+    rob.add_argument("hand", help="the hand's MJCF or URDF")
+    rob.add_argument("--mount", default=None, help="the arm's site or body the hand goes on (default: its last body)")
+    rob.add_argument("--pos", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("X", "Y", "Z"),
+                     help="the hand's base in the mount's frame [m] (default 0 0 0)")
+    rob.add_argument("--quat", type=float, nargs=4, default=[1.0, 0.0, 0.0, 0.0], metavar=("W", "X", "Y", "Z"),
+                     help="the hand's orientation in the mount's frame (default 1 0 0 0)")
+    rob.add_argument("--prefix", default="hand/", help="put before the hand's names (default hand/)")
+    rob.add_argument("--out", default="robot.xml", help="the MJCF to write (default robot.xml)")
+    rob.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
     bench = sub.add_parser("bench", help="run a benchmark script: camp-warp bench NAME [its arguments]",
                            description="Runs benchmarks/NAME.py with the arguments that follow NAME; the table "
                                        "scripts take --trials, --tasks, --methods and --device (see "
@@ -473,7 +515,7 @@ def main(argv=None) -> int:
         LOG.addHandler(_StderrLines())
         LOG.setLevel(logging.INFO)
     run = {"demo": _demo, "plan": _plan, "validate": _validate, "retime": _retime, "render": _render,
-           "bench": _bench}[args.command]
+           "robot": _robot, "bench": _bench}[args.command]
     from camp_warp.errors import CampError
 
     try:

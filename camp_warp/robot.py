@@ -11,6 +11,7 @@ import numpy as np
 from camp_warp import budget
 from camp_warp import capsules as cap
 from camp_warp import checks, cover_cache
+from camp_warp.assemble import read_model, recorded_joints, strip_visual_geoms  # noqa: F401 (re-exported)
 from camp_warp.errors import AssumedLimitWarning, JointNameError, RobotModelError
 from camp_warp.geometry import quat_to_mat, segment_segment
 from camp_warp.types import Robot
@@ -59,19 +60,6 @@ def _portable_xml(spec: mujoco.MjSpec) -> str:
         spec.meshdir, spec.texturedir = saved
 
 
-def strip_visual_geoms(spec: mujoco.MjSpec) -> mujoco.MjSpec:
-    """Deletes the purely visual geoms (contype = conaffinity = 0) of ``spec`` and the meshes no geom uses any more
-    (a Menagerie model's visual meshes, which a stripped copy does not ship); returns ``spec``."""
-    for g in list(spec.geoms):
-        if g.contype == 0 and g.conaffinity == 0:
-            spec.delete(g)
-    used = {g.meshname for g in spec.geoms}
-    for m in list(spec.meshes):
-        if m.name not in used:
-            spec.delete(m)
-    return spec
-
-
 def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
     """Compiles the input; returns the model, a description of the source, and MJCF text ('' if unknown)."""
     if isinstance(path_or_spec, mujoco.MjModel):
@@ -95,11 +83,11 @@ def _compile(path_or_spec) -> tuple[mujoco.MjModel, str, str]:
         if not path.is_file():
             raise RobotModelError(f"robot model file not found: {str(path)!r}")
         try:
-            spec = mujoco.MjSpec.from_file(str(path))
+            spec = read_model(path)   # MJCF or URDF
             _name_geoms(spec)
             return spec.compile(), str(path), _portable_xml(spec)
         except ValueError as e:   # MuJoCo's parser and compiler
-            raise RobotModelError(f"MuJoCo rejected the MJCF {str(path)!r}: {e}") from e
+            raise RobotModelError(f"MuJoCo rejected the model {str(path)!r}: {e}") from e
     raise RobotModelError(
         f"cannot load a robot from {type(path_or_spec).__name__}; pass a path to an MJCF file, an mujoco.MjSpec "
         "or an mujoco.MjModel"
@@ -455,10 +443,11 @@ def load_robot(
     """Loads an arm + hand robot.
 
     Args:
-        path_or_spec: an MJCF path, MJCF text, an ``mujoco.MjSpec`` or an ``mujoco.MjModel``; ``None`` for the
-            default UR5e-class arm with a 16-joint five-finger hand (22 joints).
-        arm_joints: names of the arm joints, in q order. Required for models other than the default (one of the
-            two groups may be left out; it then takes the remaining hinge and slide joints).
+        path_or_spec: an MJCF or URDF path (``assemble.read_model``), MJCF text, an ``mujoco.MjSpec`` or an
+            ``mujoco.MjModel``; ``None`` for the default UR5e-class arm with a 16-joint five-finger hand (22 joints).
+        arm_joints: names of the arm joints, in q order. Required for models other than the default and those
+            ``assemble`` wrote, which record them (one of the two groups may be left out; it then takes the
+            remaining hinge and slide joints).
         hand_joints: names of the hand joints, in q order.
         velocity_limit: per-joint velocity limits (or one value for all); by default the model's
             ``camp_velocity_limit`` custom numeric, else pi rad/s.
@@ -493,6 +482,8 @@ def load_robot(
         arm_joints = ARM_JOINTS if arm_joints is None else arm_joints
         hand_joints = hand_joint_names() if hand_joints is None else hand_joints
     model, source, mjcf = _compile(path_or_spec)
+    if arm_joints is None and hand_joints is None:   # the split a model written by camp_warp.assemble records
+        arm_joints, hand_joints = recorded_joints(model) or (None, None)
     arm, hand = _resolve_groups(model, arm_joints, hand_joints)
     names = arm + hand
     all_names = _joint_names(model)
