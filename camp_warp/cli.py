@@ -338,6 +338,13 @@ def _robot(args) -> int:
     print(f"wrote {out}: arm {list(robot.joint_names[: robot.n_arm])}, hand {list(robot.joint_names[robot.n_arm:])}")
     print(f"covers: {robot.ncapsule} capsules, {robot.npair} self pairs checked"
           + (f", {len(robot.excluded_pairs)} excluded" if robot.excluded_pairs else ""))
+    from camp_warp.tightness import cover_tightness
+
+    rows = sorted(cover_tightness(robot), key=lambda r: r.bound - r.overshoot)
+    print(f"tightness (MuJoCo's distance from the covers' surface to their geoms): {sum(r.within for r in rows)} of "
+          f"{len(rows)} geoms within max(3 mm, 10 % of their smallest extent)"
+          + "".join(f"; {r.geom} +{1000 * r.overshoot:.1f} mm (bound {1000 * r.bound:.1f})" for r in rows[:3]
+                    if not r.within))
     for line in robot.assumed_limits:
         print(f"assumed: {line}")
     if robot.assumed_limits:

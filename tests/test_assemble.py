@@ -142,6 +142,7 @@ def test_the_robot_command_writes_a_model_and_reports_it(toy, tmp_path):
     assert run.returncode == 0, run.stderr[-2000:]
     assert "arm ['shoulder', 'elbow', 'wrist_roll'], hand ['hand/f1_base'" in run.stdout
     assert "self pairs checked" in run.stdout and "assumed" not in run.stdout
+    assert "geoms within max(3 mm, 10 % of their smallest extent)" in run.stdout
     assert cw.load_robot(str(out)).n_hand == 4
 
 
