@@ -102,9 +102,12 @@ def _exact_view(scene: Scene, q: np.ndarray, label: str, env: float, own: float)
         fix.append(f"if links {links[0]!r} and {links[1]!r} cannot touch, load the robot with "
                    f"load_robot(..., exclude_pairs=[({links[0]!r}, {links[1]!r})]) (or exclude_pairs in the scene "
                    f"file's [robot], or an MJCF <exclude body1=... body2=...>), or move the {label}")
+    shrink = np.ceil(-min(env, own) * 1e4 + 5) / 1e4 + scene.robot.padding   # 0.5 mm beyond the contact, in 0.1 mm
     return (f". MuJoCo finds it free ({said}): the planner's capsules cover box, cylinder and mesh geoms conservatively "
             "(Robot.geom_volume_ratio says by how much), so the planner cannot start there; " + "; ".join(fix)
-            + ", or give the robot capsule or sphere collision geoms, which the capsule model holds exactly")
+            + f", or shrink the covers with load_robot(..., padding={-shrink:.4g}) (the exact check still judges "
+            "the true geoms), or give the robot capsule or sphere collision geoms, which the capsule model holds "
+            "exactly")
 
 
 def closest_contacts(scene: Scene, q: np.ndarray) -> tuple[float, float, str, str]:

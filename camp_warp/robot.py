@@ -439,6 +439,7 @@ def load_robot(
     unchecked_links: Sequence[str] = (),
     acceleration_limit: float | Sequence[float] | None = None,
     exclude_pairs: Sequence[tuple[str, str]] = (),
+    padding: float = 0.0,
 ) -> Robot:
     """Loads an arm + hand robot.
 
@@ -462,6 +463,9 @@ def load_robot(
             ``<exclude body1=... body2=...>``: for two links that cannot touch but whose conservative capsule
             covers do. Neither the planner nor the exact check then tests the pair; ``Robot.excluded_pairs`` lists
             them.
+        padding: [m] added to every capsule's radius: positive for room the planner keeps around the robot, negative
+            to shrink conservative covers (a start that only they put in contact can then plan; the exact check
+            still judges the true geoms, so a plan never passes a collision). ``Robot.padding`` keeps it.
 
     Raises:
         RobotModelError: a missing file, an MJCF MuJoCo rejects, an unsupported robot geom, an arm or hand without
@@ -539,6 +543,11 @@ def load_robot(
                          {int(model.body_parentid[model.jnt_bodyid[j]]) for j in joint_ids[len(arm):]})
     bare = _check_links(model, bodies, body_dofs, set(hand_bodies), unchecked_links)
     cb, cg, p0, p1, radius, ratios = _body_capsules(model, set(bodies.tolist()))
+    padding = checks.real("padding", padding, low=-np.inf)
+    if len(radius) and radius.min() + padding <= 0:
+        raise RobotModelError(f"padding={padding:g} m leaves capsule {int(np.argmin(radius))} (radius "
+                              f"{radius.min():.4g} m) without a radius: it must stay above -{radius.min():.4g} m")
+    radius = radius + padding
     excluded = _named_excludes(model, exclude_pairs)
     pairs = _cached_self_pairs(model, cb, p0, p1, radius, qpos_adr, rng_lo, rng_hi, seed, excluded)
 
@@ -570,6 +579,7 @@ def load_robot(
         unchecked_links=bare,
         assumed_limits=assumed,
         excluded_pairs=tuple((model.body(a).name, model.body(b).name) for a, b in sorted(excluded)),
+        padding=padding,
         source="default" if default else source,
         mjcf=mjcf,
     )

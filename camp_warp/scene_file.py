@@ -13,6 +13,7 @@ Example (TOML; JSON takes the same keys)::
     unchecked_links = ["camera"]   # optional: links without collision geoms, accepted unchecked (load_robot)
     acceleration_limit = 6.0       # optional: one value or one per joint [rad/s^2 or m/s^2], for retiming
     exclude_pairs = [["link_a", "link_b"]]   # optional: link pairs never checked against each other (load_robot)
+    padding = -0.001                         # optional: [m] added to every capsule's radius (load_robot)
 
     [start]
     q = [0.0, ...]                 # all joints, in the robot's order, or:
@@ -122,7 +123,7 @@ def _robot(spec: dict | None, base: Path) -> Robot:
     if not isinstance(spec, dict):
         raise InputError(f"robot must be a table ([robot] with mjcf = \"path/to/model.xml\"), got {spec!r}")
     unknown = set(spec) - {"mjcf", "arm_joints", "hand_joints", "velocity_limit", "acceleration_limit",
-                           "unchecked_links", "exclude_pairs"}
+                           "unchecked_links", "exclude_pairs", "padding"}
     if unknown:
         raise InputError(f"[robot]: unknown keys {sorted(unknown)}")
     for key in ("arm_joints", "hand_joints", "unchecked_links"):
@@ -141,8 +142,11 @@ def _robot(spec: dict | None, base: Path) -> Robot:
     if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p)
                                             for p in pairs)):
         raise InputError(f"[robot] exclude_pairs must be a list of [link, link] name pairs, got {pairs!r}")
+    padding = spec.get("padding", 0.0)
+    if isinstance(padding, bool) or not isinstance(padding, (int, float)):
+        raise InputError(f"[robot] padding must be a number of metres, got {padding!r}")
     extra = {"unchecked_links": spec.get("unchecked_links", ()), "acceleration_limit": acc,
-             "exclude_pairs": [tuple(p) for p in pairs]}
+             "exclude_pairs": [tuple(p) for p in pairs], "padding": float(padding)}
     if "mjcf" not in spec:   # the default robot, with its joints chosen or ordered as the file says
         return load_robot(None, spec.get("arm_joints"), spec.get("hand_joints"), limit, **extra)
     if not isinstance(spec["mjcf"], str):
@@ -410,6 +414,8 @@ def save_scene(scene: Scene, path, mjcf: str | None = None) -> None:
         spec["unchecked_links"] = list(robot.unchecked_links)
     if robot.excluded_pairs:
         spec["exclude_pairs"] = [list(p) for p in robot.excluded_pairs]
+    if robot.padding:
+        spec["padding"] = float(robot.padding)
     # The witness is written where it is not the start, which a file without [witness] gives.
     witness = None if scene.witness is None or np.array_equal(scene.witness, scene.q_start) else scene.witness
     for label, q in (("start", scene.q_start), ("goal", scene.q_goal), ("witness", witness)):

@@ -57,6 +57,7 @@ class Robot:
     # Link pairs load_robot(exclude_pairs=...) took out of the self pairs: neither the planner nor the exact check
     # tests them.
     excluded_pairs: tuple[tuple[str, str], ...] = ()
+    padding: float = 0.0          # [m] load_robot(padding=...): added to every capsule's radius
     source: str = "default"
     mjcf: str = field(default="", repr=False)   # the robot's MJCF, for writing scenes
     _cache: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)

@@ -175,8 +175,21 @@ def test_a_start_only_the_conservative_capsule_cover_collides_says_mujoco_finds_
     ball = Obstacle("sphere", np.array([0.308, 0.01, 0.0]), np.array([1.0, 0, 0, 0]), np.array([0.002, 0, 0]), "bead")
     sc = constructed_scene(r, [ball], np.zeros(2), np.array([1.0, 0.0]))
     with pytest.raises(cw.CampError, match=r"start is in collision on the robot's capsule model \(environment -6\.8 mm"
-                       r".*MuJoCo finds it free \(environment 6\.0 mm.*conservatively.*move the start at least 6\.8 mm"):
+                       r".*MuJoCo finds it free \(environment 6\.0 mm.*conservatively.*move the start at least 6\.8 mm"
+                       r".*load_robot\(\.\.\., padding=-0\.007\d\)") as refused:
         cw.plan(sc, dataclasses.replace(SMALL, n_guides=1), device="cpu")
+    # Loaded with the padding the message names, every capsule is that much thinner, and the start is accepted.
+    import re
+
+    from camp_warp.inputs import check_inputs
+
+    padding = float(re.search(r"padding=(-[0-9.]+)", str(refused.value)).group(1))
+    thin = cw.load_robot(xml, arm_joints=["j1"], hand_joints=["j2"], velocity_limit=1.0, padding=padding)
+    np.testing.assert_allclose(thin.capsule_radius, r.capsule_radius + padding)
+    assert thin.padding == padding
+    check_inputs([constructed_scene(thin, [ball], np.zeros(2), np.array([-0.05, 0.0]))], SMALL)   # (degrees: ±3)
+    with pytest.raises(cw.RobotModelError, match=r"padding=-0.03 m leaves capsule .* without a radius"):
+        cw.load_robot(xml, arm_joints=["j1"], hand_joints=["j2"], velocity_limit=1.0, padding=-0.03)
 
 
 def test_a_self_pair_only_the_capsule_covers_put_in_contact_names_exclude_pairs(tmp_path):
@@ -213,3 +226,6 @@ def test_a_self_pair_only_the_capsule_covers_put_in_contact_names_exclude_pairs(
     path = tmp_path / "scene.json"
     cw.save_scene(constructed_scene(ok, [], q0, np.array([0.5, 0.0, 0.0])), path, mjcf=str(tmp_path / "plates.xml"))
     assert cw.load_scene(path).robot.excluded_pairs == (("a", "c"),)
+    padded = cw.load_robot(str(tmp_path / "plates.xml"), exclude_pairs=[("c", "a")], padding=-0.001, **joints)
+    cw.save_scene(constructed_scene(padded, [], q0, np.array([0.5, 0.0, 0.0])), path, mjcf=str(tmp_path / "plates.xml"))
+    assert cw.load_scene(path).robot.padding == -0.001
