@@ -353,6 +353,22 @@ def _robot(args) -> int:
     return 0
 
 
+def _view(args) -> int:
+    import time
+
+    from camp_warp.viewer import PlanViewer
+
+    scene, q = _scene_and_trajectory(args)
+    viewer = PlanViewer(scene, getattr(q, "positions", q), host=args.host, port=args.port)
+    print(f"viewing {len(viewer.q)} waypoints in {scene} at http://{args.host}:{args.port} (Ctrl-C ends it)",
+          flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    finally:
+        viewer.stop()
+
+
 def _render(args) -> int:
     from camp_warp.device import resolve_device
     from camp_warp.render import plot_traces, render_animation, render_frames
@@ -485,6 +501,15 @@ def _parser() -> argparse.ArgumentParser:
     ren.add_argument("--gif", action="store_true", help="also an animated GIF")
     ren.add_argument("--plot-only", action="store_true", help="only the matplotlib trace plot (no OpenGL)")
 
+    view = sub.add_parser("view", help="the plan in a web page: the scene, the robot on a slider, ghosts, traces",
+                          description="Serves a page (viser) with the scene's obstacles, the robot at the waypoint a "
+                                      "slider picks (a play box runs through them), the start and goal as ghosts and "
+                                      "the fingertips' traces; open the address it prints. Needs the [viewer] extra.")
+    view.add_argument("trajectory", help="a .npz, .csv, .json or .npy trajectory")
+    common(view)
+    view.add_argument("--host", default="127.0.0.1", help="the address to serve on (default 127.0.0.1)")
+    view.add_argument("--port", type=int, default=8080, help="the port (default 8080)")
+
     rob = sub.add_parser("robot", help="mount a hand on an arm (MJCF or URDF) and write one robot model",
                          description="Reads ARM and HAND (MJCF or URDF; package:// mesh paths resolved through "
                                      "ROS_PACKAGE_PATH or the folders above the file), deletes the visual geoms, "
@@ -522,7 +547,7 @@ def main(argv=None) -> int:
         LOG.addHandler(_StderrLines())
         LOG.setLevel(logging.INFO)
     run = {"demo": _demo, "plan": _plan, "validate": _validate, "retime": _retime, "render": _render,
-           "robot": _robot, "bench": _bench}[args.command]
+           "robot": _robot, "view": _view, "bench": _bench}[args.command]
     from camp_warp.errors import CampError
 
     try:
