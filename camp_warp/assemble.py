@@ -101,6 +101,9 @@ def read_model(path: str | Path) -> mujoco.MjSpec:
     base = path.parent.resolve()
     text = re.sub(r"package://([^/\"']+)/([^\"']+)",
                   lambda m: str(_package_file(m.group(0), m.group(1), m.group(2), base)), text)
+    # Plain relative mesh paths are relative to the URDF's folder (MuJoCo would read them from the working one).
+    text = re.sub(r"(filename\s*=\s*[\"'])(?![/\\]|[A-Za-z]:|file://)([^\"']+)",
+                  lambda m: m.group(1) + str((base / m.group(2)).resolve()), text)
     root = ET.fromstring(text)
     if root.find("mujoco") is None:
         text = re.sub(r"(<robot\b[^>]*>)", lambda m: m.group(1) + _URDF_COMPILER, text, count=1)
@@ -175,8 +178,9 @@ def _mount_frame(arm: mujoco.MjSpec, mount: str | None):
     the arm's one last body (the end of its chain)."""
     if mount is not None:
         for site in arm.sites:
-            if site.name == mount:
-                return site.parent, np.array(site.pos, float), np.array(site.quat, float)
+            if site.name == mount:   # its pose as compiled (an euler, axisangle, xyaxes or zaxis orientation too)
+                compiled = arm.compile().site(mount)
+                return site.parent, np.array(compiled.pos, float), np.array(compiled.quat, float)
         for body in arm.bodies:
             if body.name == mount:
                 return body, np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])
@@ -221,7 +225,9 @@ def assemble(arm, hand, mount: str | None = None, pos: Sequence[float] = (0.0, 0
     mujoco.mju_mulQuat(frame_quat, site_quat, quat / np.linalg.norm(quat))
     frame_pos = np.zeros(3)
     mujoco.mju_rotVecQuat(frame_pos, pos, site_quat)
-    site = body.add_site(name=MOUNT_SITE, pos=site_pos + frame_pos, quat=frame_quat)
+    taken = {s.name for s in arm_spec.sites}
+    name = next(n for n in (MOUNT_SITE, *(f"{MOUNT_SITE}_{k}" for k in range(1, len(taken) + 2))) if n not in taken)
+    site = body.add_site(name=name, pos=site_pos + frame_pos, quat=frame_quat)
     for numeric in list(hand_spec.numerics):          # merged below, by joint name
         if numeric.name == VELOCITY_NUMERIC:
             hand_spec.delete(numeric)

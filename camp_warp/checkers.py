@@ -83,8 +83,11 @@ class _FreeTest:
 
     def _cmd(self, stop_at_first: int):
         if stop_at_first not in self._cmds:
-            self._cmds[stop_at_first] = Replay(self._launch(self.capacity, self._q, self._item, stop_at_first,
-                                                            self._scratch, self._ok, record=True))
+            cmd = Replay(self._launch(self.capacity, self._q, self._item, stop_at_first, self._scratch, self._ok,
+                                      record=True))
+            if self._rows is not None:    # over the rows the other recording runs over, not the whole capacity
+                cmd.set_dim((self._rows,))
+            self._cmds[stop_at_first] = cmd
         return self._cmds[stop_at_first]
 
     def on_device(self, q: wp.array, item: wp.array) -> wp.array:
@@ -441,6 +444,8 @@ class Checker:
 def _row_min(values: wp.array, cols: np.ndarray) -> np.ndarray:
     """(B,) smallest of ``values[:, cols]`` (a (B, m) float32 device array), reduced on its device."""
     dev = values.device
+    if not len(cols):                     # nothing measured: nothing is near
+        return np.full(values.shape[0], np.inf, np.float32)
     out = wp.empty(values.shape[0], dtype=float, device=dev)
     launch(ks.row_min_kernel, dim=values.shape[0],
            inputs=[values, wp.array(np.asarray(cols, np.int32), dtype=int, device=dev)], outputs=[out], device=dev)

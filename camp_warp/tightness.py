@@ -62,7 +62,8 @@ def _segment_distance(x: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarr
 
 def cover_tightness(robot: Robot, samples: int = 2000, seed: int = 0) -> list[CoverTightness]:
     """Per geom the robot covers with capsules (spheres and capsules are held exactly, so their overshoot is 0 up
-    to rounding): the farthest of ``samples`` points of its cover's outer surface from the geom, by MuJoCo."""
+    to rounding): the farthest of ``samples`` points of its cover's outer surface from the geom, by MuJoCo. The
+    cover is the fitted one: ``load_robot(padding=...)`` is not counted."""
     if not robot.mjcf:
         raise RobotModelError("the robot keeps no MJCF (it was loaded from an MjModel): load it from a file, text or "
                               "MjSpec to measure its covers")
@@ -78,11 +79,11 @@ def cover_tightness(robot: Robot, samples: int = 2000, seed: int = 0) -> list[Co
     for g in np.unique(robot.capsule_geom):
         name = robot.model.geom(int(g)).name
         mine = np.flatnonzero(robot.capsule_geom == g)
-        body = model.body(robot.model.body(int(robot.capsule_body[mine[0]])).name).id
+        body = int(robot.capsule_body[mine[0]])          # a geom added to the world shifts no body's id
         rot, pos = data.xmat[body].reshape(3, 3), data.xpos[body]
         p0 = robot.capsule_p0[mine] @ rot.T + pos
         p1 = robot.capsule_p1[mine] @ rot.T + pos
-        radius = robot.capsule_radius[mine]
+        radius = robot.capsule_radius[mine] - robot.padding    # the fitted cover, without load_robot's padding
         area = 2 * np.pi * radius * np.linalg.norm(p1 - p0, axis=1) + 4 * np.pi * radius ** 2
         counts = np.maximum(1, np.round(samples * area / area.sum())).astype(int)
         points = []

@@ -74,6 +74,7 @@ class PlanViewer:
         self.scene, self.q, self.fps = scene, q, float(fps)
         self.model = spec_with_obstacles(robot.mjcf, scene.obstacles).compile()
         self.data = mujoco.MjData(self.model)
+        self._lock = threading.Lock()        # one MjData: the slider's callback, the player and the caller pose it
         self._qpos = qpos_from_q(robot, q)
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
@@ -102,12 +103,6 @@ class PlanViewer:
                 v, f = self._meshes[g]
                 self._handles[g] = self.server.scene.add_mesh_simple(
                     f"/robot/{g}", v, f, color=ROBOT_COLOR, position=self.data.geom_xpos[g], wxyz=self._wxyz(g))
-        self.slider = self.server.gui.add_slider("waypoint", min=0, max=max(len(q) - 1, 1), step=1, initial_value=0)
-        self.slider.on_update(lambda _: self.show(int(self.slider.value)))
-        self.playing = self.server.gui.add_checkbox("play", initial_value=False)
-        self._alive = True
-        self._player = threading.Thread(target=self._play, name="camp-warp viewer", daemon=True)
-        self._player.start()
         # The camera frames the palm's whole motion, from the side and above.
         path = np.array([self.palm(k) for k in range(len(q))])
         centre = 0.5 * (path.min(axis=0) + path.max(axis=0))
@@ -117,7 +112,12 @@ class PlanViewer:
         self.server.initial_camera.position = self.camera["position"]
         self.server.initial_camera.up = (0.0, 0.0, 1.0)
         self.server.initial_camera.fov = self.camera["fov"]
-        self._pose(0)
+        self.slider = self.server.gui.add_slider("waypoint", min=0, max=max(len(q) - 1, 1), step=1, initial_value=0)
+        self.slider.on_update(lambda _: self.show(int(self.slider.value)))
+        self.playing = self.server.gui.add_checkbox("play", initial_value=False)
+        self._alive = True
+        self._player = threading.Thread(target=self._play, name="camp-warp viewer", daemon=True)
+        self._player.start()
 
     def _pose(self, k: int) -> None:
         self.data.qpos[:] = self.model.qpos0
@@ -148,20 +148,21 @@ class PlanViewer:
     def show(self, k: int) -> None:
         """The robot at waypoint ``k``."""
         k = int(np.clip(k, 0, len(self.q) - 1))
-        self._pose(k)
+        with self._lock:
+            self._pose(k)
+            poses = {g: (self.data.geom_xpos[g].copy(), self._wxyz(g)) for g in self._handles}
         with self.server.atomic():
-            for g, handle in self._handles.items():
-                handle.position = self.data.geom_xpos[g]
-                handle.wxyz = self._wxyz(g)
+            for g, (position, wxyz) in poses.items():
+                self._handles[g].position, self._handles[g].wxyz = position, wxyz
 
     def palm(self, k: int) -> np.ndarray:
         """The palm site's world position at waypoint ``k``."""
         robot = self.scene.robot
-        self._pose(int(k))
         body, local = robot.sites[robot.palm_site]
-        name = robot.model.body(int(body)).name
-        b = self.model.body(name).id
-        return self.data.xpos[b] + self.data.xmat[b].reshape(3, 3) @ local
+        b = self.model.body(robot.model.body(int(body)).name).id
+        with self._lock:
+            self._pose(int(k))
+            return self.data.xpos[b] + self.data.xmat[b].reshape(3, 3) @ local
 
     def _play(self) -> None:
         while self._alive:
@@ -171,4 +172,5 @@ class PlanViewer:
 
     def stop(self) -> None:
         self._alive = False
+        self._player.join(timeout=5.0)
         self.server.stop()

@@ -154,3 +154,21 @@ def test_menagerie_gen3_and_leap_assemble_and_say_what_they_assume(tmp_path):
     with pytest.warns(cw.AssumedLimitWarning, match="joint 'joint_1': range -2pi..2pi"):
         robot = cw.load_robot(str(tmp_path / "robot.xml"))
     assert (robot.n_arm, robot.n_hand) == (7, 16) and robot.joint_names[7].startswith("hand/")
+
+
+def test_a_mount_site_oriented_by_euler_and_a_plain_relative_mesh_path(toy, tmp_path, monkeypatch):
+    """A mount site whose orientation is given as euler angles puts the hand in that orientation, and a URDF whose
+    mesh path is relative to its own folder loads from any working folder."""
+    urdf, _, hand = toy
+    plain = urdf.parent / "plain.urdf"
+    plain.write_text(ARM_URDF.replace("package://toy_arm_description/meshes/fore.stl", "../meshes/fore.stl"))
+    monkeypatch.chdir(tmp_path)
+    spec = read_model(plain)
+    spec.body("flange").add_site(name="tool", pos=[0.0, 0.0, 0.02], euler=[90.0, 0.0, 0.0])
+    model = assemble(spec, hand, mount="tool").compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    site, palm = model.site("tool").id, model.body("hand/palm").id
+    np.testing.assert_allclose(data.xpos[palm], data.site_xpos[site], atol=1e-12)
+    np.testing.assert_allclose(data.xmat[palm], data.site_xmat[site], atol=1e-12)
+    assert not np.allclose(data.site_xmat[site], data.xmat[model.body("flange").id])   # the euler turn is there

@@ -58,6 +58,21 @@ def test_a_batch_in_chunks_plans_as_one_chunk():
     assert [e[0] for e in events].count("validation") == 2
 
 
+def test_no_chunk_starts_after_the_time_limit():
+    """A limit that passes during the first chunk's guides (wall traversal seed 61 has no arm path: its searches
+    run until they are stopped): that chunk stops there, and the later chunks start nothing (their guides are not
+    searched ahead either); every scene names the limit."""
+    scenes = [cached_scene("wall_traversal", s) for s in (61, 11, 12)]
+    options = dataclasses.replace(SMALL, chunk_scenes=1, guide_processes=2, guide_iterations=None,
+                                  guide_budget=None, guide_time_limit=30.0, time_limit=1.0)
+    t0 = time.perf_counter()
+    results = cw.plan_batch(scenes, options, device="cpu")
+    wall = time.perf_counter() - t0
+    assert all(not r.success and r.failure.startswith("time limit") for r in results), [r.failure for r in results]
+    assert wall <= 1.0 * 1.1 + 2.5, wall
+    assert results[1].stage_times == results[0].stage_times and "hand_search" not in results[0].stage_times
+
+
 def test_launches_per_stage_do_not_grow_with_the_batch():
     """Four scenes plan with as many kernel launches per stage (after the guides) as one: no loop over scenes.
     The four are copies of one scene, so their searches behave alike and any per-scene loop would show as a

@@ -64,3 +64,14 @@ def test_menagerie_covers_are_measured_per_geom(menagerie_robot):
     rows = cover_tightness(menagerie_robot, samples=200)
     assert len(rows) == len(set(menagerie_robot.capsule_geom.tolist()))
     assert all(r.overshoot >= 0 and r.bound >= 0.003 for r in rows)
+
+
+def test_padding_is_not_counted_as_overshoot():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plain = cw.load_robot(BOX_ROBOT, arm_joints=["a"], hand_joints=["h"])
+        padded = cw.load_robot(BOX_ROBOT, arm_joints=["a"], hand_joints=["h"], padding=0.002)
+    a, b = cover_tightness(plain, samples=500), cover_tightness(padded, samples=500)
+    assert [r.geom for r in a] == [r.geom for r in b]
+    for x, y in zip(a, b):
+        assert y.overshoot == pytest.approx(x.overshoot, abs=1e-12), x.geom

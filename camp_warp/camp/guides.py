@@ -251,7 +251,7 @@ def _line_worker(ends):
     return retreat_lines(ends)
 
 
-def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | None = None
+def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | None = None, cancelled=None
                 ) -> list[list[GuideResult]]:
     """``options.n_guides`` RRT-Connect searches per scene, each with its own seed and margin, in worker processes.
 
@@ -267,6 +267,8 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
     size = -(-len(ends) // max(nproc, 1))
     lines = [line for chunk in workers.run(nproc, _line_worker, [ends[k: k + size] for k in range(0, len(ends), size)])
              for line in chunk]
+    if cancelled is not None and cancelled.is_set():   # the call that asked for them has ended: no searches start
+        return [[GuideResult(None, 0.0, 0.0, 0, os.getpid(), time.time()) for _ in range(n)] for _ in scenes]
     # With guide_enough, a search's slot in the pool's shared flags says that it found a path.
     early = options.guide_enough is not None and nproc > 1
     jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),

@@ -62,7 +62,7 @@ class _Run:
     counts: list[dict] = field(default_factory=list)
     failures: list[str | None] = field(default_factory=list)
     part: int = 0                    # the chunk of the call's scenes (chunk_bounds) that this run plans
-    simplify_before: float = 0.0     # path simplification on the call's clock in the chunks before this one
+    simplify_before: float = 0.0     # off P.T.'s clock in the chunks before this one: simplification, checks
 
     def __post_init__(self):
         self.counts = [dict.fromkeys(COUNT_KEYS, 0) for _ in self.scenes]
@@ -119,13 +119,14 @@ def _arm_guides(run: _Run) -> list:
     return _search_guides(run)
 
 
-def _search_guides(run: _Run) -> list:
-    """The arm guides of ``run``'s scenes, with the stage's time, the simplification's and the counts recorded."""
+def _search_guides(run: _Run, cancelled=None) -> list:
+    """The arm guides of ``run``'s scenes, with the stage's time, the simplification's and the counts recorded
+    (``cancelled``: see ``plan_guides``)."""
     scenes, options = run.scenes, run.options
     t0 = time.perf_counter()
     LOG.info("arm guides: %d RRT-Connect searches for %d scene(s) ...", options.n_guides * len(scenes), len(scenes))
     # The call's time limit as wall-clock time, which the worker processes share.
-    guides = plan_guides(scenes, options, time.time() + (run.deadline - time.perf_counter()))
+    guides = plan_guides(scenes, options, time.time() + (run.deadline - time.perf_counter()), cancelled)
     run.timed("guides", t0)
     run.times["guides_simplify"] = simplification_wall([g for gs in guides for g in gs])   # not in P.T.
     flat = [g for gs in guides for g in gs]
@@ -147,14 +148,19 @@ class _Beside:
 
     def __init__(self, work, name: str):
         self._work, self._out, self._error = work, None, None
+        self._cancelled = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"camp-warp {name}", daemon=True)
         self._thread.start()
 
     def _run(self) -> None:
         try:
-            self._out = self._work()
+            self._out = self._work(self._cancelled)
         except BaseException as e:   # noqa: BLE001  (raised again in the planning thread, by result())
             self._error = e
+
+    def cancel(self) -> None:
+        """Sets the event ``work`` was given, which it reads to begin no more than it has."""
+        self._cancelled.set()
 
     def result(self):
         self._thread.join()
@@ -165,7 +171,7 @@ class _Beside:
 
 def _guides_ahead(run: _Run) -> _Beside:
     """The arm guides of ``run`` (the next chunk), searched beside the device stages of the chunk before."""
-    return _Beside(lambda: _search_guides(run), "guides ahead")
+    return _Beside(lambda cancelled: _search_guides(run, cancelled), "guides ahead")
 
 
 def _waited_guides(run: _Run, ahead: _Beside) -> list:
@@ -431,27 +437,44 @@ def plan_camp(scenes: Sequence[Scene], options: PlanOptions, device: str) -> lis
             for k, (a, b) in enumerate(chunk_bounds(len(scenes), options.chunk_scenes))]
     progress.split(len(runs))
     ra = put_robot(scenes[0].robot, device)
+    # One pool for the whole call, sized for its largest chunk: the guides searched ahead and a chunk's exact check
+    # share it from two threads, so no chunk may ask for a pool of another size.
+    nproc = workers.worker_count(max(len(r.scenes) for r in runs) * options.n_guides, options.guide_processes)
+    if len(runs) > 1 and nproc > 1 and nproc not in workers.pool_sizes():
+        workers.start(nproc)
     parts: list = []     # per chunk its results, or its exact check running beside the next chunk
     ahead = None
-    for k, run in enumerate(runs):
-        found = _arm_guides(run) if ahead is None else _waited_guides(run, ahead)
-        # The next chunk's guides beside this chunk where worker processes search them (in this process they
-        # would share its Warp CPU device with the stages below).
-        ahead = None
-        if k + 1 < len(runs) and workers.worker_count(len(runs[k + 1].scenes) * options.n_guides,
-                                                      options.guide_processes) > 1:
-            ahead = _guides_ahead(runs[k + 1])
-        parts.append(_plan_chunk(run, found, ra, device, beside=ahead is not None))
-        if k + 1 < len(runs):
-            runs[k + 1].simplify_before = run.simplify_before + run.simplify_on_clock()
+    try:
+        for k, run in enumerate(runs):
+            if ahead is None and time.perf_counter() > run.deadline:   # no chunk starts past the time limit
+                parts.append(run.out_of_time("the arm guides"))
+                continue
+            found = _arm_guides(run) if ahead is None else _waited_guides(run, ahead)
+            # The next chunk's guides beside this chunk where worker processes search them (in this process they
+            # would share its Warp CPU device with the stages below), unless the time limit has passed.
+            ahead = None
+            if k + 1 < len(runs) and nproc > 1 and time.perf_counter() <= run.deadline:
+                ahead = _guides_ahead(runs[k + 1])
+            parts.append(_plan_chunk(run, found, ra, device, beside=ahead is not None))
+            if k + 1 < len(runs):
+                # Off P.T.'s clock: path simplification, and an exact check run here rather than beside.
+                checked_here = 0.0 if isinstance(parts[-1], _Beside) else run.times.get("validation", 0.0)
+                runs[k + 1].simplify_before = run.simplify_before + run.simplify_on_clock() + checked_here
+    except BaseException:
+        # Raised here (an error, an interrupt): what runs beside is not waited for (a search may have seconds left),
+        # but the guides searched ahead start no searches after their retreats.
+        if ahead is not None:
+            ahead.cancel()
+        raise
     results = [r for part in parts for r in (part.result() if isinstance(part, _Beside) else part)]
     if len(runs) > 1:
         times: dict[str, float] = {}
         for run in runs:
             for key, value in run.times.items():
                 times[key] = times.get(key, 0.0) + value
+        launches = dict(LAUNCHES.counts)
         for r in results:
-            r.stage_times = dict(times)
+            r.stage_times, r.launches = dict(times), dict(launches)
     return results
 
 
@@ -490,6 +513,6 @@ def _plan_chunk(run: _Run, found: list, ra, device: str, beside: bool = False) -
     run.stage("validation")
     if beside and checks_in_workers(ValidationOptions(), device):
         launches = dict(LAUNCHES.counts)
-        return _Beside(lambda: _validate(run, keep, cand_scene, q_fine, device, planning_time, launches),
+        return _Beside(lambda _: _validate(run, keep, cand_scene, q_fine, device, planning_time, launches),
                        "exact check")
     return _validate(run, keep, cand_scene, q_fine, device, planning_time)
