@@ -20,8 +20,8 @@ from camp_warp.tightness import cover_tightness
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--menagerie", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "robots" /
-                                                "menagerie"))
+    p.add_argument("--menagerie", default=str(Path(__file__).resolve().parents[1] / "tests" / "data" / "menagerie"),
+                   help="where kinova_gen3/ and leap_hand/ are (default: the copy the tests ship)")
     p.add_argument("--samples", type=int, default=4000, help="surface samples per cover")
     p.add_argument("--out", default="cover_tightness")
     a = p.parse_args(argv)

@@ -50,8 +50,8 @@ print(json.dumps({"seconds": took, "peak_rss_gb": resource.getrusage(resource.RU
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--menagerie", default=str(Path(__file__).resolve().parents[1].parent / "shared" / "robots" /
-                                                "menagerie"))
+    p.add_argument("--menagerie", default=str(Path(__file__).resolve().parents[1] / "tests" / "data" / "menagerie"),
+                   help="where kinova_gen3/ and leap_hand/ are (default: the copy the tests ship)")
     p.add_argument("--seed", type=int, default=0, help="seed of the size perturbation")
     p.add_argument("--out", default="robot_load")
     a = p.parse_args(argv)

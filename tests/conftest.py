@@ -15,9 +15,11 @@ import warp as wp  # noqa: E402
 
 import camp_warp as cw  # noqa: E402
 
-# The Menagerie models live in ../shared beside the checkout; CAMP_WARP_MENAGERIE points elsewhere.
+# The UR5e and Allegro models live in ../shared beside the checkout (CAMP_WARP_MENAGERIE points elsewhere); the
+# Kinova Gen3 and LEAP hand ship with the tests, with their licences (tests/data/menagerie).
 MENAGERIE = Path(os.environ.get("CAMP_WARP_MENAGERIE",
                                 Path(__file__).resolve().parents[2] / "shared" / "robots" / "menagerie"))
+GEN3_LEAP = Path(__file__).resolve().parent / "data" / "menagerie"
 
 
 def devices():
@@ -45,8 +47,8 @@ def gen3_leap_spec():
     are not shipped) stripped."""
     from camp_warp.robot import strip_visual_geoms
 
-    arm = strip_visual_geoms(mujoco.MjSpec.from_file(str(MENAGERIE / "kinova_gen3" / "gen3.xml")))
-    hand = strip_visual_geoms(mujoco.MjSpec.from_file(str(MENAGERIE / "leap_hand" / "right_hand.xml")))
+    arm = strip_visual_geoms(mujoco.MjSpec.from_file(str(GEN3_LEAP / "kinova_gen3" / "gen3.xml")))
+    hand = strip_visual_geoms(mujoco.MjSpec.from_file(str(GEN3_LEAP / "leap_hand" / "right_hand.xml")))
     arm.attach(hand, prefix="hand/", site=arm.site("pinch_site"))
     return arm
 

@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
-from conftest import MENAGERIE
+from conftest import GEN3_LEAP
 
 import camp_warp as cw
 from camp_warp.assemble import assemble, read_model
@@ -146,9 +146,8 @@ def test_the_robot_command_writes_a_model_and_reports_it(toy, tmp_path):
     assert cw.load_robot(str(out)).n_hand == 4
 
 
-@pytest.mark.skipif(not MENAGERIE.is_dir(), reason="../shared/robots/menagerie is absent")
 def test_menagerie_gen3_and_leap_assemble_and_say_what_they_assume(tmp_path):
-    spec = assemble(MENAGERIE / "kinova_gen3" / "gen3.xml", MENAGERIE / "leap_hand" / "right_hand.xml",
+    spec = assemble(GEN3_LEAP / "kinova_gen3" / "gen3.xml", GEN3_LEAP / "leap_hand" / "right_hand.xml",
                     mount="bracelet_link", pos=(0.0, 0.0, -0.06))
     (tmp_path / "robot.xml").write_text(spec.to_xml())
     with pytest.warns(cw.AssumedLimitWarning, match="joint 'joint_1': range -2pi..2pi"):

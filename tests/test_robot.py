@@ -386,10 +386,8 @@ def test_every_mesh_and_box_of_a_real_arm_and_hand_lies_inside_its_cover():
 
     import trimesh
 
-    from conftest import MENAGERIE, gen3_leap_spec
+    from conftest import gen3_leap_spec
 
-    if not MENAGERIE.is_dir():
-        pytest.skip("../shared/robots/menagerie is absent")
     spec = gen3_leap_spec()
     names = [j.name for j in spec.joints]
     with warnings.catch_warnings():
