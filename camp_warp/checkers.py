@@ -42,6 +42,9 @@ class _FreeTest:
         self._checked = wp.array(checker.caps.astype(np.int32), dtype=int, device=dev)
         chosen = r.self_pairs[checker.pairs] if len(checker.pairs) else np.zeros((1, 2), np.int32)
         self._pairs = wp.array(np.ascontiguousarray(chosen, np.int32), dtype=wp.vec2i, device=dev)
+        # Only the bodies that carry a checked capsule or pair, and their ancestors (earlier in MuJoCo's order).
+        used = np.concatenate([np.asarray(checker.caps, int).ravel(), r.self_pairs[checker.pairs].ravel()])
+        self._nbody = int(r.capsule_body[used].max()) + 1 if len(used) else 1
         self._any = wp.zeros(1, dtype=int, device=dev)
         self._cmds = {}
         self._allocate(64)
@@ -77,7 +80,7 @@ class _FreeTest:
                       inputs=[ra.body_parent, ra.body_pos, ra.body_quat, ra.body_jntadr, ra.body_jntnum, ra.jnt_type,
                               ra.jnt_qidx, ra.jnt_pos, ra.jnt_axis, ra.jnt_qpos0, ra.capsule_body, ra.capsule_p0,
                               ra.capsule_p1, ra.capsule_radius, self._lower, self._upper, self._checked, self._pairs,
-                              len(c.pairs), c.margin, item, obs.start, obs.type, obs.pos, obs.quat, obs.size,
+                              len(c.pairs), self._nbody, c.margin, item, obs.start, obs.type, obs.pos, obs.quat, obs.size,
                               obs.plane_start, obs.planes, obs.radius, q, self._held, stop_at_first, *scratch],
                       outputs=[ok, self._any], device=ra.device, record=record)
 

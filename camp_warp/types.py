@@ -244,6 +244,11 @@ class PlanOptions:
     # that can change under both settings gave the same successes and mean N.T.L. +0.8 % on cabinet (0 elsewhere).
     # Ignored with guide_iterations.
     guide_budget: int | None = 10_000
+    # A search first checks the straight edge between its two ends (the far ends of the straight retreats) at its
+    # margin; where that edge is free it is the guide, and OMPL does not run. Not in the paper. Where the edge is
+    # free, RRT-Connect's path simplifies to that same edge in almost every search (benchmarks/NOTES.md, "straight
+    # guides"), so the guides are the same at a fraction of the checks.
+    guide_direct: bool = True
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
@@ -308,7 +313,7 @@ class PlanOptions:
                              "collision_margin", "collision_weight", "quality_weight_coarse", "quality_weight_fine",
                              "arm_anchor_coarse", "arm_anchor_fine", "hand_anchor", "limit_weight", "clearance"),
                             checks.real),
-            **dict.fromkeys(("hand_shortcut", "arm_relaxation"), checks.flag),
+            **dict.fromkeys(("hand_shortcut", "arm_relaxation", "guide_direct"), checks.flag),
             "representation": partial(checks.choice, choices=("vmp", "joint")),
             "optimization": partial(checks.choice, choices=("coarse_to_fine", "fine_only"))})
         if self.fine_candidates > self.max_candidates:

@@ -29,11 +29,13 @@ def fk_row(
     xquat_out: wp.array2d(dtype=wp.quat),
     janchor_out: wp.array2d(dtype=wp.vec3),
     jaxis_out: wp.array2d(dtype=wp.vec3),
+    nbody: int,
 ):
-    """Row i of ``fk_bodies_kernel``: the body poses of configuration i, and its joints' world anchors and axes."""
+    """Row i of ``fk_bodies_kernel``: the poses of configuration i's first ``nbody`` bodies (a body's parent comes
+    before it, so they need no others), and their joints' world anchors and axes."""
     xpos_out[i, 0] = wp.vec3(0.0)
     xquat_out[i, 0] = wp.quat_identity()
-    for b in range(1, body_parent.shape[0]):
+    for b in range(1, nbody):
         p = body_parent[b]
         prot = xquat_out[i, p]
         pos = xpos_out[i, p] + wp.quat_rotate(prot, body_pos[b])
@@ -78,7 +80,7 @@ def fk_bodies_kernel(
 ):
     """Body poses (B, nbody) and each q entry's world joint anchor and axis (B, n)."""
     fk_row(wp.tid(), body_parent, body_pos, body_quat, body_jntadr, body_jntnum, jnt_type, jnt_qidx, jnt_pos,
-           jnt_axis, jnt_qpos0, q_in, xpos_out, xquat_out, janchor_out, jaxis_out)
+           jnt_axis, jnt_qpos0, q_in, xpos_out, xquat_out, janchor_out, jaxis_out, body_parent.shape[0])
 
 
 @wp.kernel

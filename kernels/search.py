@@ -36,6 +36,7 @@ def free_kernel(
     checked: wp.array(dtype=int),          # capsules checked against the obstacles
     pairs: wp.array(dtype=wp.vec2i),       # self pairs checked
     npair: int,
+    nbody: int,                            # the bodies the checked capsules and pairs hang from are among the first nbody
     margin: float,
     # Scenes:
     item_scene: wp.array(dtype=int),
@@ -87,7 +88,7 @@ def free_kernel(
             q32[i, j] = float(held[j - k])
     if good != 0:
         fk_row(i, body_parent, body_pos, body_quat, body_jntadr, body_jntnum, jnt_type, jnt_qidx, jnt_pos, jnt_axis,
-               jnt_qpos0, q32, xpos, xquat, janchor, jaxis)
+               jnt_qpos0, q32, xpos, xquat, janchor, jaxis, nbody)
         s = item_scene[i]
         for m in range(checked.shape[0]):
             c = checked[m]

@@ -18,8 +18,9 @@ def test_guides_are_valid_and_reproducible():
     assert any(g.path is not None for g in a)
     check = arm_checker(sc, sc.q_start[6:])
     for g, h in zip(a, b):
-        # Its planner iterations, counted, repeat too, within the iteration limit (one check more: the last).
-        assert g.iterations == h.iterations and 0 < g.iterations <= SMALL.guide_iterations + 1
+        # Its planner iterations, counted, repeat too, within the iteration limit (one check more: the last); none
+        # where the straight edge between its ends was free (guide_direct).
+        assert g.iterations == h.iterations and 0 <= g.iterations <= SMALL.guide_iterations + 1
         if g.path is None:
             continue
         np.testing.assert_array_equal(g.path, h.path)
@@ -32,6 +33,22 @@ def test_guides_are_valid_and_reproducible():
         length = np.linalg.norm(np.diff(g.path, axis=0), axis=1).sum()
         # Layers are equally spaced along the path: chords never exceed the spacing (shorter only at corners).
         assert layers.shape == (20, 6) and np.all(chords <= length / 19 + 1e-9) and chords.sum() > 0.9 * length
+
+
+def test_a_free_straight_edge_is_the_guide_that_ompl_simplifies_to():
+    # Ball-in-box: the retreats' far ends see each other. RRT-Connect finds a path of many states there, and OMPL's
+    # simplification cuts it down to that straight edge: guide_direct gives the same guides without searching.
+    sc = cached_scene("ball_in_box_pregrasp", 1)
+    options = dataclasses.replace(SMALL, n_guides=6, guide_processes=1)
+    direct = plan_guides([sc], options)[0]
+    searched = plan_guides([sc], dataclasses.replace(options, guide_direct=False))[0]
+    assert all(g.iterations == 0 for g in direct) and all(g.iterations > 0 for g in searched)
+    for g, h in zip(direct, searched):
+        np.testing.assert_array_equal(g.path, h.path)
+    # Where the straight edge is blocked, the search runs.
+    sc = cached_scene("wall_traversal", 0)
+    blocked = plan_guides([sc], options)[0]
+    assert any(g.iterations > 0 and g.path is not None for g in blocked)
 
 
 def test_finger_axis_is_the_straight_fingers_direction(robot):

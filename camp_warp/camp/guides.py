@@ -178,12 +178,13 @@ def _edge_fractions(n: int) -> np.ndarray:
 
 def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                lines: tuple[np.ndarray, np.ndarray] | None = None, deadline: float | None = None,
-               slots: tuple[int, int, int] | None = None) -> GuideResult:
+               slots: tuple[int, int, int] | None = None, ends_clearance: float | None = None) -> GuideResult:
     """One search; it ends at its own limit (``guide_iterations``, else ``guide_time_limit`` or ``guide_budget``,
     whichever comes first) or at ``deadline``
     (``time.time()``: the plan call's ``PlanOptions.time_limit``), whichever comes first; with ``slots`` (this
     search's slot, and the first and the end of its scene's slots in the pool's shared flags) also once
-    ``guide_enough`` of its scene's searches have found a path (and it does not start after that)."""
+    ``guide_enough`` of its scene's searches have found a path (and it does not start after that).
+    ``ends_clearance``: ``ends_clearance(scene)``, where the caller has it."""
 
     flags = workers.shared()[0] if slots is not None else None
     if flags is not None:
@@ -198,9 +199,9 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     robot = scene.robot
     na = robot.n_arm
     # Capped where the start or the goal itself sits closer than the margin to an obstacle.
-    probe = arm_checker(scene, scene.q_start[na:], margin=-1.0)
-    ends = probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]]))
-    checker = arm_checker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends.min())))
+    if ends_clearance is None:
+        ends_clearance = ends_clearance_of(scene)
+    checker = arm_checker(scene, scene.q_start[na:], margin=float(min(margin, 0.8 * ends_clearance)))
     lo = np.maximum(robot.lower[:na], -np.pi)
     hi = np.minimum(robot.upper[:na], np.pi)
     # Tight ends are left straight along the fingers first; the search connects the far ends of those retreats.
@@ -215,6 +216,11 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
     def motion(a, b):
         n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
         return checker.all_free(a + _edge_fractions(n)[:, None] * (b - a))
+
+    if options.guide_direct and motion(lead[-1], tail[-1]):
+        if flags is not None:
+            flags[mine] = 1
+        return GuideResult(np.concatenate([lead, tail[::-1]]), 0.0, 0.0, seed, os.getpid(), time.time(), 0)
 
     search = RRTConnectSetup(lo, hi, seed, lambda x: checker.free(x[None])[0], motion, options.guide_range,
                              lead[-1], tail[-1],   # OMPL's resolution is a fraction of the box diagonal
@@ -243,12 +249,22 @@ def _solve_one(scene: Scene, options: PlanOptions, seed: int, margin: float,
                        search.iterations)
 
 
+def ends_clearance_of(scene: Scene):
+    """The smaller arm-and-palm clearance of the start's and the goal's arm, the hand held at the start's: what
+    caps every search's margin."""
+    na = scene.robot.n_arm
+    probe = arm_checker(scene, scene.q_start[na:], margin=-1.0)
+    return probe.clearance(np.stack([scene.q_start[:na], scene.q_goal[:na]])).min()
+
+
 def _worker(args):
     return _solve_one(*args)
 
 
 def _line_worker(ends):
-    return retreat_lines(ends)
+    """The straight retreats of (scene, end, is_start) triples, and ``ends_clearance_of`` the scene of each start."""
+    return (retreat_lines([(s, q) for s, q, _ in ends]),
+            [ends_clearance_of(s) if start else None for s, _, start in ends])
 
 
 def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | None = None, cancelled=None
@@ -260,20 +276,21 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
     process shares) ends every search that is still running.
     """
     margins = guide_margins(options)
-    ends = [(s, q) for s in scenes for q in (s.q_start, s.q_goal)]
+    ends = [(s, q, k == 0) for s in scenes for k, q in enumerate((s.q_start, s.q_goal))]
     n = options.n_guides
     nproc = workers.worker_count(len(scenes) * n, options.guide_processes)
     # The straight retreats of all ends, in one batch per worker.
     size = -(-len(ends) // max(nproc, 1))
-    lines = [line for chunk in workers.run(nproc, _line_worker, [ends[k: k + size] for k in range(0, len(ends), size)])
-             for line in chunk]
+    done = workers.run(nproc, _line_worker, [ends[k: k + size] for k in range(0, len(ends), size)])
+    lines = [line for chunk, _ in done for line in chunk]
+    clear = [c for _, chunk in done for c in chunk][::2]   # per scene (its start's entry)
     if cancelled is not None and cancelled.is_set():   # the call that asked for them has ended: no searches start
         return [[GuideResult(None, 0.0, 0.0, 0, os.getpid(), time.time()) for _ in range(n)] for _ in scenes]
     # With guide_enough, a search's slot in the pool's shared flags says that it found a path.
     early = options.guide_enough is not None and nproc > 1
     jobs = [(s, options, int(np.random.SeedSequence([options.seed, scene_key(s), g]).generate_state(1)[0]),
              float(margins[g]), (lines[2 * i], lines[2 * i + 1]), deadline,
-             (i * n + g, i * n, (i + 1) * n) if early else None)
+             (i * n + g, i * n, (i + 1) * n) if early else None, clear[i])
             for i, s in enumerate(scenes) for g in range(n)]
     if options.guide_enough is not None and nproc <= 1:   # one process: a scene's searches after enough are skipped
         results, found = [], [0] * len(scenes)
