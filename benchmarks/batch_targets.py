@@ -8,6 +8,7 @@ measurement, so a run stopped by its time limit keeps what it measured.
 python benchmarks/batch_targets.py --scenes 100 --device cuda:0 --out benchmarks/results/gpu_h100/batch_targets
 python benchmarks/batch_targets.py --scenes 100 --set guide_enough=4 --tasks multi_sphere_avoidance
 python benchmarks/batch_targets.py --latency 0 --sequential 0 --no-mixed --tasks --sizes 1 10 100 300   # growth
+python benchmarks/batch_targets.py --lanes 4   # every batch from 4 lanes (plan_batch(..., lanes=4)); plan() alone
 """
 
 from __future__ import annotations
@@ -25,9 +26,9 @@ from camp_warp.device import resolve_device
 from camp_warp.settings import replace_from_strings
 
 
-def _batch(scenes, options, device) -> dict:
+def _batch(scenes, options, device, lanes=None) -> dict:
     t0 = time.perf_counter()
-    results = cw.plan_batch(scenes, options, device=device)
+    results = cw.plan_batch(scenes, options, device=device, lanes=lanes)
     wall = time.perf_counter() - t0
     valid = sum(r.success for r in results)
     lengths = [cw.normalized_trajectory_length(r.trajectory) for r in results if r.success]
@@ -64,6 +65,9 @@ def main(argv=None) -> None:
     p.add_argument("--time-limit", type=float, default=600.0, help="PlanOptions.time_limit of every call [s]")
     p.add_argument("--device", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
+    p.add_argument("--lanes", type=int, default=None,
+                   help="plan_batch's lanes: kept processes that plan a batch's shards at once (stage times: the "
+                        "first shard's)")
     p.add_argument("--out", default="batch_targets")
     a = p.parse_args(argv)
     options = replace_from_strings(cw.PlanOptions(time_limit=a.time_limit), a.set)
@@ -74,7 +78,7 @@ def main(argv=None) -> None:
     dev = resolve_device(device)   # starts Warp without its no-driver notice
     record = {"card": wp.get_device(dev).name, "device": dev, "cpus": os.cpu_count(),
               "options": json.loads(json.dumps(dataclasses.asdict(options))), "scenes_per_batch": a.scenes,
-              "batches": {}, "sequential": None, "latency": {}, "growth": {}}
+              "lanes": a.lanes, "batches": {}, "sequential": None, "latency": {}, "growth": {}}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -92,8 +96,11 @@ def main(argv=None) -> None:
 
     t0 = time.perf_counter()
     cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]))
-    cw.plan_batch([cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)], options,
-                  device=device)                              # compiles what a first plan compiles
+    first = [cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)]
+    cw.plan_batch(first, options, device=device)                  # compiles what a first plan compiles
+    if a.lanes:
+        cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]), lanes=a.lanes)
+        cw.plan_batch(first, options, device=device, lanes=a.lanes)   # and in every lane
     record["warm_up_s"] = time.perf_counter() - t0
     # Cheapest first, so that a slow batch (a task whose guide searches run to their limits) cuts nothing else.
     for task in a.tasks if a.latency else ():
@@ -120,23 +127,24 @@ def main(argv=None) -> None:
         mixed = cw.make_scenes([cw.TASKS[i % len(cw.TASKS)] for i in range(a.scenes)],
                                range(seed[0], seed[0] + a.scenes), robot=robot)
         seed[0] += a.scenes
-        record["batches"]["mixed"] = _batch(mixed, options, device)
+        record["batches"]["mixed"] = _batch(mixed, options, device, a.lanes)
         print("mixed", {k: v for k, v in record["batches"]["mixed"].items() if k != "stages"}, flush=True)
         save()
     for task in a.tasks:
-        record["batches"][task] = _batch(fresh(task, a.scenes), options, device)
+        record["batches"][task] = _batch(fresh(task, a.scenes), options, device, a.lanes)
         print(task, {k: v for k, v in record["batches"][task].items() if k != "stages"}, flush=True)
         save()
     for n in a.sizes:
         growth = cw.make_scenes([cw.TASKS[i % len(cw.TASKS)] for i in range(n)], range(seed[0], seed[0] + n),
                                 robot=robot)
         seed[0] += n
-        record["growth"][str(n)] = _batch(growth, options, device)
+        record["growth"][str(n)] = _batch(growth, options, device, a.lanes)
         print("growth", n, {k: v for k, v in record["growth"][str(n)].items() if k != "stages"}, flush=True)
         save()
     lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
              f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
-             f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g}).", "", *_table("batch", record["batches"])]
+             f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g})"
+             + (f"; plan_batch from {a.lanes} lanes (stage times: the first lane's shard)." if a.lanes else "."), "", *_table("batch", record["batches"])]
     if record["sequential"] and "mixed" in record["batches"]:
         sq, mixed = record["sequential"], record["batches"]["mixed"]
         sq["batch_seconds_per_plan"] = mixed["wall"] / mixed["scenes"]

@@ -22,7 +22,7 @@ __all__ = ["METHODS", "normalized_trajectory_length", "plan", "plan_batch", "war
 
 
 def warm_up(device: str | None = None, options: PlanOptions | None = None, n_scenes: int = 1,
-            baselines: bool = False) -> float:
+            baselines: bool = False, lanes: int | None = None) -> float:
     """Does the one-time setup of the first plan ahead of it; returns the seconds it took.
 
     Compiles (or loads from Warp's kernel cache) every imported Warp module on ``device`` and on the CPU, the
@@ -30,21 +30,34 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     ``options`` uses, each with OMPL and its kernels loaded (the arm guides and the baselines' RRT-Connect searches
     share them; ``baselines`` is kept for callers that name it). Without it the first plan pays for these (on a
     fresh machine, seconds to minutes); benchmarks call it before their first timed batch. MuJoCo-Warp's validation
-    kernels compile at the first validation.
+    kernels compile at the first validation. With ``lanes`` (see ``plan_batch``), it starts that many lane processes
+    on ``device`` and warms each up for its share of ``n_scenes``.
     """
     import warp as wp
 
     options = checks.settings("options", options, PlanOptions)
     n = checks.integer("n_scenes", n_scenes, low=1)
     checks.flag("baselines", baselines)
+    count = lane_count(lanes)
     t0 = time.perf_counter()
+    if count > 1:
+        from camp_warp.lanes import warm_lanes
+
+        warm_lanes(resolve_device(device), count, options, n)
+        return time.perf_counter() - t0
     wp.force_load(device=sorted({resolve_device(device), "cpu"}))
     workers.start(workers.worker_count(n * options.n_guides, options.guide_processes), slots=n * options.n_guides)
     return time.perf_counter() - t0
 
 
+def lane_count(lanes) -> int:
+    """The number of lanes ``lanes`` asks for (None: 1, planning in this process)."""
+    return 1 if lanes is None else checks.integer("lanes", lanes, low=1)
+
+
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
-               device: str | None = None, baseline=None, devices=None, progress=None) -> list[PlanResult]:
+               device: str | None = None, baseline=None, devices=None, progress=None,
+               lanes: int | None = None) -> list[PlanResult]:
     """Plans every scene; all stages after the arm guides run the scenes' candidates together.
 
     Args:
@@ -61,6 +74,10 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         progress: None or False (quiet, the default); True: a tqdm bar on stderr with the stage and the number of
             scenes; or a function called as ``progress(stage, step, steps, n_scenes)`` when each stage starts and
             with ``"done"`` at the end (``camp_warp.progress``). Several devices report their start and end only.
+        lanes: plan the batch from this many kept processes on ``device`` at once (``camp_warp.lanes``), each a
+            contiguous shard of the scenes with its share of the host's cores; None or 1: in this process. Speed
+            only: each scene's result is the one it gets alone, where ``options.time_limit`` does not bind. Lanes
+            report their start and end only.
 
     Returns:
         One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
@@ -74,12 +91,22 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
     if method == "camp":
         check_basis(options)
-    report = make_progress(progress, len(scenes), method if devices is None else "sharded")
+    count = lane_count(lanes)
+    report = make_progress(progress, len(scenes), method if devices is None and count == 1 else "sharded")
     if devices is not None:
         if device is not None:
             raise PlanInputError("give device or devices, not both")
+        if count > 1:
+            raise PlanInputError("lanes plan on one device: give device and lanes, or devices")
         return _reported(report, lambda: plan_sharded(scenes, options, method, devices, baseline))
     device = resolve_device(device)
+    if count > 1 and len(scenes) > 1:
+        from camp_warp.inputs import check_inputs
+        from camp_warp.lanes import plan_in_lanes
+
+        check_inputs(scenes, options)
+        return _reported(report, lambda: plan_in_lanes(scenes, options, method, device, min(count, len(scenes)),
+                                                       baseline))
     budget.check_plan(scenes, options, method, device)
     return _reported(report, lambda: plan_on_device(scenes, options, method, device, baseline))
 
