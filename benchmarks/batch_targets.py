@@ -23,6 +23,7 @@ from pathlib import Path
 
 import camp_warp as cw
 from camp_warp.device import resolve_device
+from camp_warp.lanes import auto_lanes
 from camp_warp.settings import replace_from_strings
 
 
@@ -66,8 +67,8 @@ def main(argv=None) -> None:
     p.add_argument("--device", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a PlanOptions field")
     p.add_argument("--lanes", type=int, default=None,
-                   help="plan_batch's lanes: kept processes that plan a batch's shards at once (stage times: the "
-                        "first shard's)")
+                   help="plan_batch's lanes: kept processes that plan a batch's shards at once (default: "
+                        "plan_batch's, lanes.auto_lanes; 1: in this process; stage times: the first shard's)")
     p.add_argument("--out", default="batch_targets")
     a = p.parse_args(argv)
     options = replace_from_strings(cw.PlanOptions(time_limit=a.time_limit), a.set)
@@ -78,7 +79,7 @@ def main(argv=None) -> None:
     dev = resolve_device(device)   # starts Warp without its no-driver notice
     record = {"card": wp.get_device(dev).name, "device": dev, "cpus": os.cpu_count(),
               "options": json.loads(json.dumps(dataclasses.asdict(options))), "scenes_per_batch": a.scenes,
-              "lanes": a.lanes, "batches": {}, "sequential": None, "latency": {}, "growth": {}}
+              "lanes": a.lanes if a.lanes else auto_lanes(dev, a.scenes), "batches": {}, "sequential": None, "latency": {}, "growth": {}}
     out = Path(a.out)
     out.parent.mkdir(parents=True, exist_ok=True)
 
@@ -95,12 +96,11 @@ def main(argv=None) -> None:
         return s
 
     t0 = time.perf_counter()
-    cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]))
+    cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]), lanes=a.lanes)   # and the lanes, if any
     first = [cw.make_scene(t, seed=10**6 + k, robot=robot) for k, t in enumerate(cw.TASKS)]
     cw.plan_batch(first, options, device=device)                  # compiles what a first plan compiles
-    if a.lanes:
-        cw.warm_up(device, options, n_scenes=max([a.scenes, *a.sizes]), lanes=a.lanes)
-        cw.plan_batch(first, options, device=device, lanes=a.lanes)   # and in every lane
+    if record["lanes"] > 1:
+        cw.plan_batch(first, options, device=device, lanes=record["lanes"])   # and in every lane
     record["warm_up_s"] = time.perf_counter() - t0
     # Cheapest first, so that a slow batch (a task whose guide searches run to their limits) cuts nothing else.
     for task in a.tasks if a.latency else ():
@@ -144,7 +144,8 @@ def main(argv=None) -> None:
     lines = [f"# plan_batch targets on {record['card']} ({record['cpus']} CPU cores)", "",
              f"{a.scenes} distinct scenes per batch, wall time with the exact check; options differing from the "
              f"defaults: {', '.join(a.set) or 'none'} (time_limit={a.time_limit:g})"
-             + (f"; plan_batch from {a.lanes} lanes (stage times: the first lane's shard)." if a.lanes else "."), "", *_table("batch", record["batches"])]
+             + (f"; plan_batch from {record['lanes']} lanes (stage times: the first lane's shard)."
+                if record["lanes"] > 1 else "; plan_batch in one process."), "", *_table("batch", record["batches"])]
     if record["sequential"] and "mixed" in record["batches"]:
         sq, mixed = record["sequential"], record["batches"]["mixed"]
         sq["batch_seconds_per_plan"] = mixed["wall"] / mixed["scenes"]

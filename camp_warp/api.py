@@ -13,7 +13,7 @@ from camp_warp.baselines import BaselineOptions
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError
 from camp_warp.inputs import PlanInputError, scene_list
-from camp_warp.methods import METHODS, plan_on_device
+from camp_warp.methods import METHODS, plan_on_device, warm_here
 from camp_warp.multi_device import plan_sharded
 from camp_warp.progress import make as make_progress
 from camp_warp.types import PlanOptions, PlanResult, Scene, check_basis
@@ -30,29 +30,28 @@ def warm_up(device: str | None = None, options: PlanOptions | None = None, n_sce
     ``options`` uses, each with OMPL and its kernels loaded (the arm guides and the baselines' RRT-Connect searches
     share them; ``baselines`` is kept for callers that name it). Without it the first plan pays for these (on a
     fresh machine, seconds to minutes); benchmarks call it before their first timed batch. MuJoCo-Warp's validation
-    kernels compile at the first validation. With ``lanes`` (see ``plan_batch``), it starts that many lane processes
-    on ``device`` and warms each up for its share of ``n_scenes``.
+    kernels compile at the first validation. Where a batch of ``n_scenes`` plans from lanes (``lanes``, or its
+    default, as in ``plan_batch``), it also starts them on ``device`` and warms each up for its share.
     """
-    import warp as wp
-
     options = checks.settings("options", options, PlanOptions)
     n = checks.integer("n_scenes", n_scenes, low=1)
     checks.flag("baselines", baselines)
-    count = lane_count(lanes)
+    device = resolve_device(device)
+    count = lane_count(lanes, device, n)
     t0 = time.perf_counter()
     if count > 1:
         from camp_warp.lanes import warm_lanes
 
-        warm_lanes(resolve_device(device), count, options, n)
-        return time.perf_counter() - t0
-    wp.force_load(device=sorted({resolve_device(device), "cpu"}))
-    workers.start(workers.worker_count(n * options.n_guides, options.guide_processes), slots=n * options.n_guides)
+        warm_lanes(device, count, options, n)
+    warm_here(device, options, n)
     return time.perf_counter() - t0
 
 
-def lane_count(lanes) -> int:
-    """The number of lanes ``lanes`` asks for (None: 1, planning in this process)."""
-    return 1 if lanes is None else checks.integer("lanes", lanes, low=1)
+def lane_count(lanes, device: str, n_scenes: int) -> int:
+    """The number of lanes ``lanes`` asks for (None: ``lanes.auto_lanes``)."""
+    from camp_warp.lanes import auto_lanes
+
+    return auto_lanes(device, n_scenes) if lanes is None else checks.integer("lanes", lanes, low=1)
 
 
 def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, method: str = "camp",
@@ -75,9 +74,10 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
             scenes; or a function called as ``progress(stage, step, steps, n_scenes)`` when each stage starts and
             with ``"done"`` at the end (``camp_warp.progress``). Several devices report their start and end only.
         lanes: plan the batch from this many kept processes on ``device`` at once (``camp_warp.lanes``), each a
-            contiguous shard of the scenes with its share of the host's cores; None or 1: in this process. Speed
-            only: each scene's result is the one it gets alone, where ``options.time_limit`` does not bind. Lanes
-            report their start and end only.
+            contiguous shard of the scenes with its share of the host's cores; 1: in this process; None: 4 on a
+            CUDA device for a batch of 32 scenes or more (fewer for fewer), 1 on the CPU (``lanes.auto_lanes``).
+            Speed only: each scene's result is the one it gets alone, where ``options.time_limit`` does not bind.
+            Lanes report their start and end only.
 
     Returns:
         One ``PlanResult`` per scene, in input order; a trajectory is returned only when the exact validator
@@ -91,22 +91,22 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
         raise PlanInputError(f"unknown method {method!r}; available: {METHODS}")
     if method == "camp":
         check_basis(options)
-    count = lane_count(lanes)
-    report = make_progress(progress, len(scenes), method if devices is None and count == 1 else "sharded")
     if devices is not None:
         if device is not None:
             raise PlanInputError("give device or devices, not both")
-        if count > 1:
+        if lanes is not None:
             raise PlanInputError("lanes plan on one device: give device and lanes, or devices")
+        report = make_progress(progress, len(scenes), "sharded")
         return _reported(report, lambda: plan_sharded(scenes, options, method, devices, baseline))
     device = resolve_device(device)
-    if count > 1 and len(scenes) > 1:
+    count = min(lane_count(lanes, device, len(scenes)), len(scenes))
+    report = make_progress(progress, len(scenes), method if count == 1 else "sharded")
+    if count > 1:
         from camp_warp.inputs import check_inputs
         from camp_warp.lanes import plan_in_lanes
 
         check_inputs(scenes, options)
-        return _reported(report, lambda: plan_in_lanes(scenes, options, method, device, min(count, len(scenes)),
-                                                       baseline))
+        return _reported(report, lambda: plan_in_lanes(scenes, options, method, device, count, baseline))
     budget.check_plan(scenes, options, method, device)
     return _reported(report, lambda: plan_on_device(scenes, options, method, device, baseline))
 

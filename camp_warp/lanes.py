@@ -21,7 +21,8 @@ from dataclasses import replace
 
 from camp_warp import budget, workers
 from camp_warp.errors import CampError
-from camp_warp.multi_device import SHARD_HINT, _worker, collect, shards, warp_settings
+from camp_warp.methods import warm_here
+from camp_warp.multi_device import SHARD_HINT, collect, plan_shard, shards, warp_settings
 from camp_warp.types import PlanOptions, PlanResult, Scene
 
 
@@ -42,16 +43,14 @@ def _serve(conn, parent: int, settings: dict) -> None:
         if job[0] == "stop":
             return
         if job[0] == "warm":
-            from camp_warp.api import warm_up
-
             _, device, options, n_scenes = job
             try:
-                conn.send(("done", (warm_up(device, options, n_scenes), None)))
+                conn.send(("done", (warm_here(device, options, n_scenes), None)))
             except Exception as e:
                 conn.send(("done", (None, f"{type(e).__name__}: {e}")))
             continue
         _, device, scenes, options, method, baseline = job
-        conn.send(("done", _worker(device, scenes, options, method, baseline, {})))
+        conn.send(("done", plan_shard(device, scenes, options, method, baseline, {})))
 
 
 class _Lane:
@@ -84,6 +83,18 @@ class _Lane:
 
 
 _LANES: dict[str, list[_Lane]] = {}
+
+CUDA_LANES = 4        # lanes a CUDA device plans a batch from by default (benchmarks/NOTES.md, "lanes")
+SCENES_PER_LANE = 8   # ... where the batch gives each at least this many scenes
+
+
+def auto_lanes(device: str, n_scenes: int) -> int:
+    """The default number of lanes: on CUDA, ``CUDA_LANES`` where the batch has ``SCENES_PER_LANE`` scenes for
+    each and the host 4 cores for each (fewer where not); on the CPU 1 (there the planning thread is not the
+    bottleneck: the device is that same CPU)."""
+    if not device.startswith("cuda"):
+        return 1
+    return max(1, min(CUDA_LANES, (os.cpu_count() or 1) // 4, n_scenes // SCENES_PER_LANE))
 
 
 def lanes(device: str, count: int) -> list[_Lane]:

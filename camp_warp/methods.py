@@ -28,3 +28,15 @@ def plan_on_device(scenes: Sequence[Scene], options: PlanOptions, method: str, d
         if r.success:
             r.duration = options.duration
     return results
+
+
+def warm_here(device: str, options: PlanOptions, n_scenes: int) -> None:
+    """``api.warm_up`` in this process: every imported Warp module loaded on ``device`` and the CPU, and the worker
+    pool for ``n_scenes`` scenes started."""
+    import warp as wp
+
+    from camp_warp import workers
+
+    wp.force_load(device=sorted({device, "cpu"}))
+    workers.start(workers.worker_count(n_scenes * options.n_guides, options.guide_processes),
+                  slots=n_scenes * options.n_guides)

@@ -78,7 +78,8 @@ def warp_settings() -> dict:
     return out
 
 
-def _worker(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, settings: dict):
+def plan_shard(device: str, scenes: list[Scene], options: PlanOptions, method: str, baseline, settings: dict):
+    """A worker process's shard: ``(results, None)``, or ``(None, the error as text)``."""
     import warp as wp
 
     for key, value in settings.items():
@@ -95,7 +96,7 @@ def _child(conn, parent: int, *job) -> None:
     workers.ignore_interrupts()
     workers.watch_parent(parent)
     conn.send(("started", None))
-    conn.send(("done", _worker(*job)))
+    conn.send(("done", plan_shard(*job)))
     conn.close()
 
 

@@ -78,3 +78,11 @@ def test_lanes_share_the_hosts_cores_among_their_guide_searches():
     auto = lanes.lane_options(dataclasses.replace(SMALL, guide_processes=None), 4)
     assert auto.guide_processes == max(2, cores // 4)
     assert lanes.lane_options(SMALL, 4) == SMALL   # a set value is kept
+
+
+def test_cuda_batches_plan_from_lanes_by_default_and_the_cpu_in_one_process():
+    cores = os.cpu_count() or 1
+    assert lanes.auto_lanes("cpu", 1000) == 1
+    assert lanes.auto_lanes("cuda:0", 1) == 1
+    assert lanes.auto_lanes("cuda:0", 1000) == max(1, min(lanes.CUDA_LANES, cores // 4))
+    assert lanes.auto_lanes("cuda:0", 2 * lanes.SCENES_PER_LANE) == max(1, min(2, cores // 4))
