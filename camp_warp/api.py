@@ -74,8 +74,8 @@ def plan_batch(scenes: Sequence[Scene], options: PlanOptions | None = None, meth
             scenes; or a function called as ``progress(stage, step, steps, n_scenes)`` when each stage starts and
             with ``"done"`` at the end (``camp_warp.progress``). Several devices report their start and end only.
         lanes: plan the batch from this many kept processes on ``device`` at once (``camp_warp.lanes``), each a
-            contiguous shard of the scenes with its share of the host's cores; 1: in this process; None: 4 on a
-            CUDA device for a batch of 32 scenes or more (fewer for fewer), 1 on the CPU (``lanes.auto_lanes``).
+            contiguous shard of the scenes with its share of the host's cores; 1: in this process; None: 2 on a
+            CUDA device for a batch of 16 scenes or more, 1 on the CPU (``lanes.auto_lanes``).
             Speed only: each scene's result is the one it gets alone, where ``options.time_limit`` does not bind.
             Lanes report their start and end only.
 

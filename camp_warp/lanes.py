@@ -84,7 +84,7 @@ class _Lane:
 
 _LANES: dict[str, list[_Lane]] = {}
 
-CUDA_LANES = 4        # lanes a CUDA device plans a batch from by default (benchmarks/NOTES.md, "lanes")
+CUDA_LANES = 2        # lanes a CUDA device plans a batch from by default (benchmarks/NOTES.md, "lanes")
 SCENES_PER_LANE = 8   # ... where the batch gives each at least this many scenes
 
 
