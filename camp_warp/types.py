@@ -249,6 +249,12 @@ class PlanOptions:
     # free, RRT-Connect's path simplifies to that same edge in almost every search (benchmarks/NOTES.md, "straight
     # guides"), so the guides are the same at a fraction of the checks.
     guide_direct: bool = True
+    # Scouts: a scene's guide_scouts searches of the smallest margins (the widest free space) run first, and its
+    # other searches only where one of them found a path, so that a scene without an arm path costs guide_scouts
+    # searches, not n_guides (0: every search runs). Not in the paper. With the 10,000-iteration budget, no scene of
+    # seeds 0-99 of any task has both scouts fail and another search succeed (one cabinet scene has that with one
+    # scout; benchmarks/NOTES.md, "scouts"), so the guides are the same.
+    guide_scouts: int = 2
     # Layered Hand-RRT.
     n_layers: int = 20                 # L
     hand_step: float = 0.3             # [rad] largest hand-joint change between adjacent layers
@@ -304,6 +310,7 @@ class PlanOptions:
                              "arm_basis", "hand_basis", "max_candidates", "fine_candidates"), count),
             **dict.fromkeys(("n_waypoints", "n_layers"), partial(checks.integer, low=2)),
             **dict.fromkeys(("coarse_iterations", "fine_iterations", "seed"), checks.integer),
+            "guide_scouts": partial(checks.integer, low=0),
             **dict.fromkeys(("guide_iterations", "guide_processes", "guide_enough", "guide_budget", "chunk_scenes"),
                             partial(checks.integer, low=1, none_ok=True)),
             **dict.fromkeys(("guide_time_limit", "guide_range", "guide_resolution", "hand_step", "learning_rate",

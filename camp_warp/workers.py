@@ -29,7 +29,7 @@ import sys
 import threading
 import time
 import types
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
@@ -246,6 +246,37 @@ def run(nproc: int, fn, jobs: list, slots: int = 0) -> list:
         p.starts[0:slots] = [0.0] * slots
     try:
         return list(p.executor.map(fn, jobs))
+    except BrokenProcessPool as e:
+        shutdown()
+        raise CampError(WORKER_DIED_HINT) from e
+
+
+def run_then(nproc: int, fn, jobs: list, then, slots: int = 0) -> tuple[list, list[list]]:
+    """``fn`` over ``jobs``, and over the jobs that ``then(k, result)`` gives for job k's result, queued as soon as
+    that result is in (so that they run beside the first jobs still going). Returns the first jobs' results and,
+    per first job, its follow-ups' results, in order; in this process where ``nproc`` is 1 or less (each job's
+    follow-ups right after it)."""
+    if nproc <= 1:
+        first = []
+        later = []
+        for k, job in enumerate(jobs):
+            first.append(fn(job))
+            later.append([fn(j) for j in then(k, first[-1])])
+        return first, later
+    if _POOL is None or _POOL.nproc != nproc or _POOL.capacity < slots:
+        start(nproc, slots)   # as in ``run``
+    p = pool(nproc, slots)
+    if slots:
+        p.flags[0:slots] = bytes(slots)
+        p.starts[0:slots] = [0.0] * slots
+    try:
+        futures = {p.executor.submit(fn, job): k for k, job in enumerate(jobs)}
+        first, queued = [None] * len(jobs), [[] for _ in jobs]
+        for future in as_completed(futures):
+            k = futures[future]
+            first[k] = future.result()
+            queued[k] = [p.executor.submit(fn, j) for j in then(k, first[k])]
+        return first, [[f.result() for f in fs] for fs in queued]
     except BrokenProcessPool as e:
         shutdown()
         raise CampError(WORKER_DIED_HINT) from e

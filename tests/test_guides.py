@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 from conftest import SMALL, cached_scene
 
 import camp_warp as cw
@@ -51,6 +52,31 @@ def test_a_free_straight_edge_is_the_guide_that_ompl_simplifies_to():
     assert any(g.iterations > 0 and g.path is not None for g in blocked)
 
 
+@pytest.mark.parametrize("processes", [1, 2])
+def test_a_scene_whose_scouts_find_no_arm_path_runs_no_other_search(processes):
+    # Wall traversal seed 61 has no arm path (none found in 225,000 iterations at margin 0).
+    hopeless = cw.make_scene("wall_traversal", 61)
+    options = dataclasses.replace(SMALL, n_guides=5, guide_iterations=300, guide_processes=processes,
+                                  guide_scouts=2)
+    scouted = plan_guides([hopeless], options)[0]
+    assert all(g.path is None for g in scouted)
+    # The scouts: the two smallest margins, the last two searches.
+    assert all(g.iterations > 0 for g in scouted[-2:]) and all(g.iterations == 0 for g in scouted[:-2])
+    unscouted = plan_guides([hopeless], dataclasses.replace(options, guide_scouts=0))[0]
+    assert all(g.path is None and g.iterations > 0 for g in unscouted)
+    # Where the scout finds a path, every search runs, and gives the guide it gives without a scout.
+    sc = cached_scene("wall_traversal", 0)
+    both = plan_guides([hopeless, sc], options)
+    alone = plan_guides([sc], dataclasses.replace(options, guide_scouts=0))[0]
+    assert [g.iterations for g in both[0]] == [g.iterations for g in scouted]
+    assert sum(g.path is not None for g in alone) >= 2
+    for g, h in zip(both[1], alone):
+        assert g.iterations == h.iterations
+        assert (g.path is None) == (h.path is None)
+        if g.path is not None:
+            np.testing.assert_array_equal(g.path, h.path)
+
+
 def test_finger_axis_is_the_straight_fingers_direction(robot):
     axis = finger_axis(robot)
     q = np.zeros((1, robot.n))
@@ -94,14 +120,14 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
 
 def test_guide_enough_stops_a_scenes_searches_once_enough_have_found_a_path():
     """In one process the searches after the guide_enough-th success are skipped (the same first paths as without
-    the rule); over worker processes none starts once its scene has enough, so of 16 quick searches of an easy
-    scene most are skipped."""
+    the rule; the scouts, the searches of the smallest margins, come first); over worker processes none starts once its
+    scene has enough, so of 16 quick searches of an easy scene most are skipped."""
     sc = cached_scene("wall_traversal", 10)
     base = dataclasses.replace(SMALL, n_guides=6, guide_processes=1)
     every = plan_guides([sc], base)[0]
     assert sum(g.path is not None for g in every) >= 3
     some = plan_guides([sc], dataclasses.replace(base, guide_enough=2))[0]
-    first = [k for k, g in enumerate(every) if g.path is not None][:2]
+    first = sorted([k for k in [4, 5, 0, 1, 2, 3] if every[k].path is not None][:2])
     assert [k for k, g in enumerate(some) if g.path is not None] == first
     for k in first:
         np.testing.assert_array_equal(some[k].path, every[k].path)
@@ -115,7 +141,7 @@ def test_guide_budget_ends_each_search_after_that_many_iterations():
     """A counted limit besides the time limit: the searches that need more iterations end without a path, the
     others find the same path as without the budget."""
     sc = cached_scene("wall_traversal", 10)
-    free = dataclasses.replace(SMALL, guide_iterations=None, n_guides=3)
+    free = dataclasses.replace(SMALL, guide_iterations=None, n_guides=3, guide_scouts=0)   # each search its own
     wide = plan_guides([sc], dataclasses.replace(free, guide_budget=3000))[0]
     tight = plan_guides([sc], dataclasses.replace(free, guide_budget=3))[0]
     assert all(g.path is not None for g in wide) and max(g.iterations for g in wide) > 4

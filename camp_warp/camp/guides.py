@@ -273,7 +273,9 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
 
     The straight retreats from each scene's start and goal (margin-independent IK) are solved first, once per end,
     in the same workers; each search then cuts them to its own margin. ``deadline`` (``time.time()``, which every
-    process shares) ends every search that is still running.
+    process shares) ends every search that is still running. With ``guide_scouts`` each scene's searches of the
+    smallest margins run first, and its other searches only where one of them found a path (queued as soon as its
+    scouts are in).
     """
     margins = guide_margins(options)
     ends = [(s, q, k == 0) for s in scenes for k, q in enumerate((s.q_start, s.q_goal))]
@@ -292,18 +294,55 @@ def plan_guides(scenes: list[Scene], options: PlanOptions, deadline: float | Non
              float(margins[g]), (lines[2 * i], lines[2 * i + 1]), deadline,
              (i * n + g, i * n, (i + 1) * n) if early else None, clear[i])
             for i, s in enumerate(scenes) for g in range(n)]
-    if options.guide_enough is not None and nproc <= 1:   # one process: a scene's searches after enough are skipped
-        results, found = [], [0] * len(scenes)
-        for k, job in enumerate(jobs):
-            skip = found[k // n] >= options.guide_enough
-            results.append(GuideResult(None, 0.0, 0.0, job[2], os.getpid(), time.time()) if skip else _worker(job))
-            found[k // n] += results[-1].path is not None
+
+    def skipped(k: int) -> GuideResult:
+        return GuideResult(None, 0.0, 0.0, jobs[k][2], os.getpid(), time.time())
+
+    found = [0] * len(scenes)
+
+    def here(k: int) -> GuideResult:
+        """Search k in this process; with guide_enough, a scene's searches after enough have found a path are
+        skipped."""
+        if options.guide_enough is not None and found[k // n] >= options.guide_enough:
+            return skipped(k)
+        result = _worker(jobs[k])
+        found[k // n] += result.path is not None
+        return result
+
+    slots = len(scenes) * n if early else 0
+    k = min(options.guide_scouts, n)
+    if k in (0, n):
+        results = [here(j) for j in range(len(jobs))] if nproc <= 1 else workers.run(nproc, _worker, jobs, slots)
+        return [results[i * n: (i + 1) * n] for i in range(len(scenes))]
+    # The scouts (the searches of the smallest margins) first; a scene's other searches only where one found a path.
+    scouts, others = list(range(n - k, n)), list(range(n - k))
+    scouting = [i * n + g for i in range(len(scenes)) for g in scouts]
+
+    results: dict[int, GuideResult] = {}
+    queued: set[int] = set()
+
+    def then(j: int, result: GuideResult) -> list:
+        """Scout j's result in: its scene's other searches, the first time one of its scouts has found a path."""
+        results[scouting[j]] = result
+        i = scouting[j] // n
+        if result.path is None or i in queued:
+            return []
+        queued.add(i)
+        return [jobs[i * n + g] for g in others]
+
+    if nproc <= 1:
+        for j in range(len(scouting)):
+            then(j, here(scouting[j]))
+        for i in sorted(queued):
+            for g in others:
+                results[i * n + g] = here(i * n + g)
     else:
-        results = workers.run(nproc, _worker, jobs, slots=len(scenes) * n if early else 0)
-    out, k = [], 0
-    for _ in scenes:
-        out.append(results[k: k + options.n_guides])
-        k += options.n_guides
+        _, later = workers.run_then(nproc, _worker, [jobs[j] for j in scouting], then, slots)
+        for j, found_later in enumerate(later):
+            i = scouting[j] // n
+            for g, result in zip(others, found_later):
+                results[i * n + g] = result
+    out = [[results.get(i * n + g) or skipped(i * n + g) for g in range(n)] for i in range(len(scenes))]
     return out
 
 
