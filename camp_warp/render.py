@@ -44,6 +44,8 @@ _PROCESS_SECONDS_PER_FRAME = 1.0
 _VIEW_KEYS = ("lookat", "distance", "azimuth", "elevation")
 _SIDE_ANGLE = 60.0    # [deg] default views look this far off the line from the robot's base to the obstacles
 _ELEVATION = 25.0     # [deg] and from this far above the horizon
+_SEE_THROUGH = 5      # the geom group of translucent obstacles in the rendering model
+_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # (a plain int: compared with an enum, NumPy would go pixel by pixel)
 # The rendering process: ``_render_job`` on a folder written by ``_render_elsewhere``.
 _JOB = f"""\
 import sys
@@ -136,6 +138,8 @@ def _render_model(scene: Scene, width: int, height: int) -> mujoco.MjModel:
                                  pos=[0.0, 0.0, 3.0], dir=[0.3, 0.2, -1.0], diffuse=[0.6, 0.6, 0.6],
                                  castshadow=False)
     model = spec.compile()
+    # Translucent world geoms (the obstacles) in a group of their own, which a segmentation pass can look through.
+    model.geom_group[(model.geom_bodyid == 0) & (model.geom_rgba[:, 3] < 1.0)] = _SEE_THROUGH
     scene._cache[key] = model
     return model
 
@@ -185,16 +189,127 @@ def _side_azimuth(base: np.ndarray, obstacles: np.ndarray) -> float:
     return math.degrees(math.atan2(toward[1], toward[0])) + _SIDE_ANGLE
 
 
+def hand_geoms(model: mujoco.MjModel, robot: Robot) -> np.ndarray:
+    """Geom ids of the rendering model that belong to the hand: the palm's body and every body a hand joint moves."""
+    hand = robot.body_dofs[:, robot.n_arm:].any(axis=1)
+    hand[robot.sites[robot.palm_site][0]] = True
+    names = [robot.body_names[b] for b in np.flatnonzero(hand)]
+    ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name) for name in names]
+    return np.flatnonzero(np.isin(model.geom_bodyid, [i for i in ids if i >= 0]))
+
+
+def _geom_boxes(model: mujoco.MjModel, geoms: np.ndarray, qpos: np.ndarray) -> np.ndarray:
+    """(F, 2, 3) world axis-aligned bounds (low, high) of ``geoms`` in each configuration."""
+    data = mujoco.MjData(model)
+    center, half = model.geom_aabb[geoms, :3], model.geom_aabb[geoms, 3:]
+    out = np.empty((len(qpos), 2, 3))
+    for i, qp in enumerate(qpos):
+        data.qpos[:] = qp
+        mujoco.mj_kinematics(model, data)
+        rot = data.geom_xmat[geoms].reshape(-1, 3, 3)
+        c = data.geom_xpos[geoms] + np.einsum("gij,gj->gi", rot, center)
+        r = np.einsum("gij,gj->gi", np.abs(rot), half)
+        out[i] = (c - r).min(axis=0), (c + r).max(axis=0)
+    return out
+
+
+def _half_fov(model: mujoco.MjModel, width: int, height: int) -> float:
+    half_fovy = math.radians(model.vis.global_.fovy) / 2
+    return min(half_fovy, math.atan(math.tan(half_fovy) * width / height))
+
+
+def hand_coverage(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, view: dict, width: int,
+                  height: int) -> np.ndarray:
+    """(F,) the fraction of each frame's pixels that show the hand, from MuJoCo's segmentation rendering: pixels
+    where the hand is the nearest geom, or is seen through translucent obstacles only (as the frames show it).
+    ``view`` may hold several views per frame (``{"frames": [...]}`` of k x F views for qpos tiled k times)."""
+    hand = hand_geoms(model, robot)
+    seen = _render(model, qpos, view, width, height, segment=True)
+    clear = np.isin(seen[:, 0], np.concatenate([hand, np.flatnonzero(model.geom_group == _SEE_THROUGH)]))
+    return (clear & np.isin(seen[:, 1], hand)).mean(axis=(1, 2))
+
+
+MIN_HAND = 0.05        # the hand covers at least this fraction of every frame of a framed view ...
+_CHOICE_PIXELS = 80    # ... judged on frames this wide (a small render of each candidate view), ...
+_CHOICE_FRAMES = 6     # ... on at most this many of the frames (the first, the last and between) ...
+_CHOICE_BATCH = 4      # ... and this many candidates a render call
+_FOLLOW = (1.4, 1.0)   # a following camera's distances: the hand's bounding sphere spans 1 / _FOLLOW of the view
+
+
+def _framed_view(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, width: int, height: int) -> dict:
+    """The default free camera: one that frames the hand, chosen by how much of every frame the hand covers.
+
+    Candidates, in order: views of the hand's whole motion (the bounding box of the hand's geoms over every frame)
+    from the scene-wide view's side and three others; cameras that follow the hand (each frame looks at that
+    frame's hand from a fixed distance) from the same sides, from behind the palm along the fingers of the last
+    frame (where a hand that reached into a box or a slot came in) and from above; the same closer; the
+    scene-wide view. They are judged in that order on small renders of a few frames: the first whose hand covers
+    ``MIN_HAND`` (and a margin) of every frame is taken, else the one whose worst frame is best. A hand behind an
+    opaque geom (the arm, say) covers nothing there; one seen through translucent obstacles counts, as the frames
+    show it (``hand_coverage``).
+    """
+    whole = _default_view(model, robot, qpos, width, height)
+    hand = hand_geoms(model, robot)
+    boxes = _geom_boxes(model, hand, qpos)
+    half_fov = _half_fov(model, width, height)
+    lo, hi = boxes[:, 0].min(axis=0), boxes[:, 1].max(axis=0)
+    motion = max(float(np.linalg.norm(hi - lo)) / 2, 0.02)
+    own = max(float(np.linalg.norm(boxes[:, 1] - boxes[:, 0], axis=1).max()) / 2, 0.02)
+    sides = [whole["azimuth"] + a for a in (0.0, 90.0, -90.0, 180.0)]
+    level = whole["elevation"]
+    # Along the fingers at the last frame, from behind the palm: where a hand that reached into something came in.
+    from camp_warp.camp.guides import finger_axis
+
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos[-1]
+    mujoco.mj_kinematics(model, data)
+    palm = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, robot.body_names[robot.sites[robot.palm_site][0]])
+    ahead = data.xmat[palm].reshape(3, 3) @ finger_axis(robot)
+    along = math.degrees(math.atan2(ahead[1], ahead[0]))
+    steep = math.degrees(math.asin(float(np.clip(ahead[2], -1.0, 1.0))))
+    approach = [(along + da, float(np.clip(steep + de, -85.0, 85.0))) for da, de in
+                ((30.0, -20.0), (-30.0, -20.0), (30.0, 20.0), (-30.0, 20.0))]
+    tiers = [
+        [{"lookat": ((lo + hi) / 2).tolist(), "distance": 1.1 * motion / math.sin(half_fov), "azimuth": a,
+          "elevation": level} for a in sides],
+        *[[{"frames": [{"lookat": ((b[0] + b[1]) / 2).tolist(), "distance": near * own / math.sin(half_fov),
+                        "azimuth": a, "elevation": e} for b in boxes]}
+           for a, e in [(a, level) for a in sides] + approach + [(a, -60.0) for a in sides]] for near in _FOLLOW],
+        [whole],
+    ]
+    w = min(width, _CHOICE_PIXELS)
+    h = max(1, round(height * w / width))
+    judged = np.unique(np.linspace(0, len(qpos) - 1, min(len(qpos), _CHOICE_FRAMES)).round().astype(int))
+    # In this process a few candidates a render call, stopping at the first good one; where every call starts a
+    # rendering process, all of them in one call.
+    ordered = [c for tier in tiers for c in tier]
+    step = _CHOICE_BATCH if _renders_here() else len(ordered)
+    best, best_worst = whole, -1.0
+    for k in range(0, len(ordered), step):
+        some = ordered[k: k + step]
+        # Frame by frame, every candidate's view of it: each frame posed once.
+        views = [c["frames"][j] if "frames" in c else c for j in judged for c in some]
+        covered = hand_coverage(model, robot, np.repeat(qpos[judged], len(some), axis=0), {"frames": views}, w, h)
+        worst = covered.reshape(len(judged), len(some)).min(axis=0)
+        good = np.flatnonzero(worst >= MIN_HAND * 1.2)
+        if len(good):
+            return some[int(good[0])]
+        if worst.max() > best_worst:
+            best, best_worst = some[int(np.argmax(worst))], float(worst.max())
+    return best
+
+
 def _camera(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, camera, width: int, height: int) -> dict:
-    """The camera as plain data: ``{"name": ...}`` for a model camera, else a free camera's view."""
+    """The camera as plain data: ``{"name": ...}`` for a model camera, else a free camera's view (or a view per
+    frame: ``{"frames": [...]}``)."""
     if isinstance(camera, str):
         if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, camera) < 0:
             names = [model.camera(i).name for i in range(model.ncam)]
             raise InputError(f"unknown camera {camera!r}; the scene's cameras are {names}")
         return {"name": camera}
-    view = _default_view(model, robot, qpos, width, height)
     if camera is None:
-        return view
+        return _framed_view(model, robot, qpos, width, height)
+    view = _default_view(model, robot, qpos, width, height)
     if isinstance(camera, mujoco.MjvCamera):
         return {"lookat": list(map(float, camera.lookat)), "distance": float(camera.distance),
                 "azimuth": float(camera.azimuth), "elevation": float(camera.elevation)}
@@ -245,34 +360,76 @@ class _NoContext(Exception):
     """No OpenGL context could be made with one backend."""
 
 
-def _render_here(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int) -> np.ndarray:
-    """Frames (F, height, width, 3) uint8 through ``mujoco.Renderer`` in this process."""
+def _free_camera(view: dict) -> mujoco.MjvCamera:
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = view["lookat"]
+    cam.distance, cam.azimuth, cam.elevation = view["distance"], view["azimuth"], view["elevation"]
+    return cam
+
+
+_RENDERERS: dict = {}   # (model, width, height) -> mujoco.Renderer: its OpenGL context made once
+_RENDERERS_KEPT = 2
+
+
+def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """A kept ``mujoco.Renderer`` of ``model`` at this size (the last ``_RENDERERS_KEPT`` are kept)."""
+    key = (id(model), width, height)
+    if key in _RENDERERS and _RENDERERS[key][0] is model:
+        return _RENDERERS[key][1]
     try:
         renderer = mujoco.Renderer(model, height, width)
     except Exception as e:   # each backend fails its own way (ImportError, FatalError, AttributeError, ...)
         raise _NoContext(f"{type(e).__name__}: {e}") from e
-    with renderer:
-        data = mujoco.MjData(model)
-        cam = camera.get("name")
-        if cam is None:
-            cam = mujoco.MjvCamera()
-            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-            cam.lookat[:] = camera["lookat"]
-            cam.distance, cam.azimuth, cam.elevation = camera["distance"], camera["azimuth"], camera["elevation"]
-        # Every geom group: robots whose collision geoms sit in a hidden group (Menagerie's use group 3) show too.
-        option = mujoco.MjvOption()
-        option.geomgroup[:] = 1
+    while len(_RENDERERS) >= _RENDERERS_KEPT:
+        _RENDERERS.pop(next(iter(_RENDERERS)))[1].close()
+    _RENDERERS[key] = (model, renderer)
+    return renderer
+
+
+def _render_here(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int,
+                 segment: bool = False) -> np.ndarray:
+    """Frames (F, height, width, 3) uint8 through ``mujoco.Renderer`` in this process; with ``segment``, two
+    segmentation images per frame (F, 2, height, width) int32: the geom id seen at each pixel (-1 where no geom is),
+    and the same with the translucent obstacles left out (what the frames show through them). ``camera`` is one
+    view for every frame or ``{"frames": [view, ...]}``, a view per frame; rows of ``qpos`` equal to the one before
+    are posed once."""
+    renderer = _renderer(model, width, height)
+    if segment:
+        renderer.enable_segmentation_rendering()
+    else:
+        renderer.disable_segmentation_rendering()
+    data = mujoco.MjData(model)
+    views = camera.get("frames") or [camera] * len(qpos)
+    cams = [view["name"] if "name" in view else _free_camera(view) for view in views]
+    # Every geom group: robots whose collision geoms sit in a hidden group (Menagerie's use group 3) show too.
+    option = mujoco.MjvOption()
+    option.geomgroup[:] = 1
+    through = mujoco.MjvOption()
+    through.geomgroup[:] = 1
+    through.geomgroup[_SEE_THROUGH] = 0
+    if segment:
+        frames = np.empty((len(qpos), 2, height, width), np.int32)
+        seen = np.empty((height, width, 2), np.int32)
+    else:
         frames = np.empty((len(qpos), height, width, 3), np.uint8)
-        for i, qp in enumerate(qpos):
+    for i, qp in enumerate(qpos):
+        if i == 0 or not np.array_equal(qp, qpos[i - 1]):
             data.qpos[:] = qp
             mujoco.mj_forward(model, data)
-            renderer.update_scene(data, camera=cam, scene_option=option)
+        if not segment:
+            renderer.update_scene(data, camera=cams[i], scene_option=option)
             renderer.render(out=frames[i])
+            continue
+        for k, opt in enumerate((option, through)):
+            renderer.update_scene(data, camera=cams[i], scene_option=opt)
+            renderer.render(out=seen)
+            frames[i, k] = np.where(seen[..., 1] == _GEOM, seen[..., 0], -1)
     return frames
 
 
 def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int,
-                      height: int) -> np.ndarray:
+                      height: int, segment: bool = False) -> np.ndarray:
     """``_render_here`` in a fresh Python process whose mujoco is imported with ``MUJOCO_GL=backend``."""
     env = dict(os.environ, MUJOCO_GL=backend)
     if backend in ("egl", "osmesa"):
@@ -282,7 +439,8 @@ def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, cam
         work = Path(tmp)
         mujoco.mj_saveModel(model, str(work / "model.mjb"), None)
         np.save(work / "qpos.npy", qpos)
-        (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height}))
+        (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height,
+                                                   "segment": segment}))
         limit = _PROCESS_SECONDS + _PROCESS_SECONDS_PER_FRAME * len(qpos) * max(1.0, width * height / (640 * 480))
         try:
             proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
@@ -303,7 +461,8 @@ def _render_job(work: str) -> int:
     job = json.loads((work / "job.json").read_text())
     model = mujoco.MjModel.from_binary_path(str(work / "model.mjb"))
     try:
-        frames = _render_here(model, np.load(work / "qpos.npy"), job["camera"], job["width"], job["height"])
+        frames = _render_here(model, np.load(work / "qpos.npy"), job["camera"], job["width"], job["height"],
+                              job.get("segment", False))
     except _NoContext as e:
         print(e, file=sys.stderr)
         return _CONTEXT_FAILED
@@ -311,17 +470,28 @@ def _render_job(work: str) -> int:
     return 0
 
 
-def _render(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int) -> np.ndarray:
-    """Frames (F, height, width, 3) uint8 with the first backend that works."""
+def _backend_order() -> list[str]:
     candidates = _candidates()
-    order = [b for b in _working if b in candidates] + [b for b in candidates if b not in _working]
+    return [b for b in _working if b in candidates] + [b for b in candidates if b not in _working]
+
+
+def _renders_here() -> bool:
+    """Whether ``_render`` renders in this process (not in a rendering process started per call)."""
+    order = _backend_order()
+    return bool(order) and (order[0] == _imported_backend() or order[0] == "default")
+
+
+def _render(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int,
+            segment: bool = False) -> np.ndarray:
+    """Frames (F, height, width, 3) uint8 (with ``segment``, ``_render_here``'s segmentation) with the first backend that works."""
+    order = _backend_order()
     failures = []
     for backend in order:
         try:
             if backend == _imported_backend() or backend == "default":
-                frames = _render_here(model, qpos, camera, width, height)
+                frames = _render_here(model, qpos, camera, width, height, segment)
             else:
-                frames = _render_elsewhere(backend, model, qpos, camera, width, height)
+                frames = _render_elsewhere(backend, model, qpos, camera, width, height, segment)
         except _NoContext as e:
             failures.append(f"MUJOCO_GL={backend}: {e}")
             continue
@@ -346,14 +516,28 @@ def gl_backend() -> str | None:
 # Public functions
 
 
-def _frames(scene: Scene, trajectory, n_frames: int, width: int, height: int, camera) -> np.ndarray:
+def _shot(scene: Scene, trajectory, n_frames: int, width: int, height: int, camera):
+    """The rendering model, the frames' qpos and the camera of a trajectory's frames."""
     n_frames = _count("n_frames", n_frames)
     width, height = _count("width", width), _count("height", height)
     q, time = _joint_path(scene.robot, trajectory)
     model = _render_model(scene, width, height)
     qpos = _qpos(model, scene.robot, _resample(q, time, n_frames))
-    view = _camera(model, scene.robot, qpos, camera, width, height)
+    return model, qpos, _camera(model, scene.robot, qpos, camera, width, height)
+
+
+def _frames(scene: Scene, trajectory, n_frames: int, width: int, height: int, camera) -> np.ndarray:
+    model, qpos, view = _shot(scene, trajectory, n_frames, width, height, camera)
     return _render(model, qpos, view, width, height)
+
+
+def frame_coverage(scene: Scene, trajectory, n_frames: int = 8, width: int = 640, height: int = 480,
+                   camera=None) -> np.ndarray:
+    """(n_frames,) the fraction of each of ``render_frames``' frames (same arguments) that shows the hand (its
+    palm and fingers), from MuJoCo's segmentation rendering of the same view: what the default camera is chosen
+    by (at least ``MIN_HAND`` wherever a view can give it). A hand hidden behind an obstacle covers nothing."""
+    model, qpos, view = _shot(scene, trajectory, n_frames, width, height, camera)
+    return hand_coverage(model, scene.robot, qpos, view, width, height)
 
 
 def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: int = 640, height: int = 480,
@@ -367,9 +551,12 @@ def render_frames(scene: Scene, trajectory, out_dir, n_frames: int = 8, width: i
         out_dir: folder for ``frame_000.png``, ``frame_001.png``, ...; created if missing.
         n_frames: pictures at evenly spaced times from start to end, interpolated linearly between waypoints.
         width, height: image size in pixels.
-        camera: None for a free camera that frames the robot and the obstacles; a camera name of the scene's
-            MJCF; a ``mujoco.MjvCamera``; or a mapping with some of ``lookat``, ``distance``, ``azimuth``,
-            ``elevation`` that overrides the default view (MuJoCo's free-camera conventions, degrees).
+        camera: None for a free camera that frames the hand (its whole motion, or following it, from the side
+            where it is seen best: at least ``MIN_HAND`` of every frame where a view gives that, see
+            ``frame_coverage``); a camera name of the scene's MJCF; a ``mujoco.MjvCamera``; or a mapping with some
+            of ``lookat``, ``distance``, ``azimuth``, ``elevation`` that overrides the scene-wide view (every
+            obstacle and the robot in every frame; ``{}`` gives it as it is; MuJoCo's free-camera conventions,
+            degrees).
 
     Returns:
         The paths of the PNG files, in time order. Frames that an earlier call wrote to ``out_dir``

@@ -5,7 +5,7 @@ from PIL import Image
 import camp_warp as cw
 from conftest import cached_scene
 from camp_warp.export import save_trajectory
-from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
+from camp_warp.render import MIN_HAND, frame_coverage, gl_backend, plot_traces, render_animation, render_frames
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NO_GL = ("no OpenGL backend for MuJoCo's offscreen renderer: install the Debian packages libegl1, libegl-mesa0 "
@@ -134,3 +134,16 @@ def test_bad_trajectories_and_paths_are_refused_before_drawing(tmp_path, scene, 
         with pytest.raises(cw.InputError, match="named with its format's suffix"):
             plot_traces(scene, line, path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["folder"]
+
+
+@pytest.mark.parametrize("task, seed", [("wall_traversal", 0), ("ball_in_box_pregrasp", 3)])
+def test_the_default_camera_frames_the_hand_in_every_frame(task, seed, gl):
+    # MuJoCo's segmentation rendering of the frames' own view: the hand (palm and fingers) covers at least
+    # MIN_HAND of every frame, the last one (the hand in the box, behind the wall) included, where the scene-wide
+    # view shows it at under 1 %.
+    sc = cached_scene(task, seed)
+    line = np.linspace(sc.q_start, sc.q_goal, 20)
+    framed = frame_coverage(sc, line, n_frames=6, width=240, height=180)
+    assert framed.shape == (6,) and framed.min() >= MIN_HAND, framed
+    wide = frame_coverage(sc, line, n_frames=6, width=240, height=180, camera={})
+    assert wide.max() < 0.01, wide
