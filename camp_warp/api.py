@@ -8,7 +8,7 @@ from typing import Sequence
 
 import numpy as np
 
-from camp_warp import budget, checks, workers
+from camp_warp import budget, checks
 from camp_warp.baselines import BaselineOptions
 from camp_warp.device import resolve_device
 from camp_warp.errors import InputError

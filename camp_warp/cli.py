@@ -328,6 +328,9 @@ def _robot(args) -> int:
     import camp_warp as cw
     from camp_warp import checks
     from camp_warp.assemble import assemble
+    from camp_warp.errors import CampError
+    from camp_warp.render import render_covers
+    from camp_warp.tightness import cover_tightness
 
     out = checks.path("--out", args.out)
     spec = assemble(args.arm, args.hand, args.mount, args.pos, args.quat, args.prefix)
@@ -338,13 +341,18 @@ def _robot(args) -> int:
     print(f"wrote {out}: arm {list(robot.joint_names[: robot.n_arm])}, hand {list(robot.joint_names[robot.n_arm:])}")
     print(f"covers: {robot.ncapsule} capsules, {robot.npair} self pairs checked"
           + (f", {len(robot.excluded_pairs)} excluded" if robot.excluded_pairs else ""))
-    from camp_warp.tightness import cover_tightness
-
     rows = sorted(cover_tightness(robot), key=lambda r: r.bound - r.overshoot)
     print(f"tightness (MuJoCo's distance from the covers' surface to their geoms): {sum(r.within for r in rows)} of "
           f"{len(rows)} geoms within max(3 mm, 10 % of their smallest extent)"
           + "".join(f"; {r.geom} +{1000 * r.overshoot:.1f} mm (bound {1000 * r.bound:.1f})" for r in rows[:3]
                     if not r.within))
+    if not args.no_picture:
+        picture = checks.path("--picture", args.picture) if args.picture else out.with_suffix(".covers.png")
+        try:
+            render_covers(robot, picture)
+            print(f"covers drawn over the robot: {picture}")
+        except CampError as e:   # no OpenGL here: the model is written all the same
+            print(f"no picture of the covers: {str(e).splitlines()[0]}")
     for line in robot.assumed_limits:
         print(f"assumed: {line}")
     if robot.assumed_limits:
@@ -516,7 +524,8 @@ def _parser() -> argparse.ArgumentParser:
                                      "puts the hand's base at --pos/--quat in the frame of --mount, and writes one "
                                      "MJCF that records which joints are the arm's and which the hand's, so that "
                                      "load_robot(OUT) needs no joint lists. Reports the joints, the limits it had to "
-                                     "assume, the capsule covers and the self pairs.")
+                                     "assume, the capsule covers, their tightness and the self pairs, and draws the "
+                                     "covers over the robot (a PNG).")
     rob.add_argument("arm", help="the arm's MJCF or URDF")
     rob.add_argument("hand", help="the hand's MJCF or URDF")
     rob.add_argument("--mount", default=None, help="the arm's site or body the hand goes on (default: its last body)")
@@ -526,6 +535,9 @@ def _parser() -> argparse.ArgumentParser:
                      help="the hand's orientation in the mount's frame (default 1 0 0 0)")
     rob.add_argument("--prefix", default="hand/", help="put before the hand's names (default hand/)")
     rob.add_argument("--out", default="robot.xml", help="the MJCF to write (default robot.xml)")
+    rob.add_argument("--picture", default=None,
+                     help="a PNG of the capsule covers over the robot (default: OUT's name with .covers.png)")
+    rob.add_argument("--no-picture", action="store_true", help="no picture of the covers")
     rob.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
     bench = sub.add_parser("bench", help="run a benchmark script: camp-warp bench NAME [its arguments]",

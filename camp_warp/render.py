@@ -1,23 +1,14 @@
 """Pictures of a trajectory in its scene: MuJoCo frames (PNG) and animations (GIF), and a matplotlib plot of the
 wrist and fingertip traces over the obstacles (the paper's Fig. 5).
 
-Frames go through MuJoCo's offscreen renderer (``mujoco.Renderer``), which needs an OpenGL backend chosen by the
-``MUJOCO_GL`` environment variable when ``mujoco`` is first imported. A set ``MUJOCO_GL`` is respected; when it is
-unset, ``egl`` and then ``osmesa`` are tried (headless). ``camp_warp`` imports ``mujoco`` itself, so when the
-backend that ``mujoco`` picked at import is not the one wanted, the frames are rendered in a fresh Python process
-started with the wanted ``MUJOCO_GL``. The trace plot needs no OpenGL.
+Frames go through MuJoCo's offscreen renderer (``camp_warp.gl``: the OpenGL backend that works here, in this process
+or a fresh one); the default camera is chosen by MuJoCo's segmentation rendering so that it frames the hand. The
+trace plot needs no OpenGL.
 """
 
 from __future__ import annotations
 
-import functools
-import json
 import math
-import os
-import platform
-import subprocess
-import sys
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -26,39 +17,15 @@ import numpy as np
 
 from camp_warp import checks
 from camp_warp.collision import forward_kinematics, site_positions
-from camp_warp.errors import CampError, InputError
+from camp_warp.errors import InputError
 from camp_warp.export import Trajectory, in_robot_order
+from camp_warp.gl import SEE_THROUGH, gl_backend, render_images, renders_here  # noqa: F401 (gl_backend: public here)
 from camp_warp.types import Robot, Scene
 
-_GL_HELP = (
-    "Headless rendering needs MUJOCO_GL=egl (Debian packages libegl1, libegl-mesa0 and libgl1-mesa-dri, or an "
-    "NVIDIA driver) or MUJOCO_GL=osmesa (Debian package libosmesa6). Set it in the environment before Python "
-    "starts, e.g. `MUJOCO_GL=egl python script.py`: MuJoCo reads it when mujoco is first imported"
-)
 _FLOOR = "camp_render_floor"
-_CONTEXT_FAILED = 3   # exit status of the rendering process when no OpenGL context could be made
-# A rendering process that has not finished after this (a driver that hangs making its context) is stopped and its
-# backend counts as one that cannot render: [s], and [s] more per frame of 640 x 480 pixels (larger frames more).
-_PROCESS_SECONDS = 120.0
-_PROCESS_SECONDS_PER_FRAME = 1.0
 _VIEW_KEYS = ("lookat", "distance", "azimuth", "elevation")
 _SIDE_ANGLE = 60.0    # [deg] default views look this far off the line from the robot's base to the obstacles
 _ELEVATION = 25.0     # [deg] and from this far above the horizon
-_SEE_THROUGH = 5      # the geom group of translucent obstacles in the rendering model
-_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)   # (a plain int: compared with an enum, NumPy would go pixel by pixel)
-# The rendering process: ``_render_job`` on a folder written by ``_render_elsewhere``.
-_JOB = f"""\
-import sys
-try:
-    import mujoco
-except Exception as e:   # with some backends a missing system library already breaks the import
-    print(f"import mujoco: {{type(e).__name__}}: {{e}}", file=sys.stderr)
-    sys.exit({_CONTEXT_FAILED})
-from camp_warp.render import _render_job
-sys.exit(_render_job(sys.argv[1]))
-"""
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # Trajectory input
 
@@ -115,20 +82,27 @@ def _render_model(scene: Scene, width: int, height: int) -> mujoco.MjModel:
     key = f"render_model:{width}x{height}"
     if key in scene._cache:
         return scene._cache[key]
-    spec = scene.spec()
+    model = _compiled_for_pictures(scene.spec(), scene.robot, scene.obstacles, width, height)
+    scene._cache[key] = model
+    return model
+
+
+def _compiled_for_pictures(spec: mujoco.MjSpec, robot: Robot, obstacles, width: int, height: int) -> mujoco.MjModel:
+    """``spec`` with a sky, a floor (drawn only, where the obstacles have no plane), a light (where it has none) and
+    an offscreen buffer of the image size, compiled."""
     spec.visual.global_.offwidth = max(width, spec.visual.global_.offwidth)
     spec.visual.global_.offheight = max(height, spec.visual.global_.offheight)
     spec.add_texture(name="camp_render_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT, rgb1=[0.93, 0.95, 0.98], rgb2=[0.72, 0.78, 0.86],
                      width=256, height=1536)
-    if not any(o.type == "plane" for o in scene.obstacles):
+    if not any(o.type == "plane" for o in obstacles):
         spec.add_texture(name="camp_render_grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                          builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.86, 0.87, 0.88],
                          rgb2=[0.78, 0.79, 0.81], width=256, height=256)
         mat = spec.add_material(name="camp_render_grid", texrepeat=[4, 4], texuniform=True)
         mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "camp_render_grid"
-        reach = [float(np.abs(o.pos[:2]).max() + np.linalg.norm(o.size)) for o in scene.obstacles]
-        half = 1.2 * max([scene.robot.model.stat.extent, *reach])
+        reach = [float(np.abs(o.pos[:2]).max() + np.linalg.norm(o.size)) for o in obstacles]
+        half = 1.2 * max([robot.model.stat.extent, *reach])
         floor = spec.worldbody.add_geom(name=_FLOOR, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[half, half, 0.05],
                                         material="camp_render_grid")
         floor.contype = 0      # drawn only: the floor takes no part in any contact
@@ -139,8 +113,7 @@ def _render_model(scene: Scene, width: int, height: int) -> mujoco.MjModel:
                                  castshadow=False)
     model = spec.compile()
     # Translucent world geoms (the obstacles) in a group of their own, which a segmentation pass can look through.
-    model.geom_group[(model.geom_bodyid == 0) & (model.geom_rgba[:, 3] < 1.0)] = _SEE_THROUGH
-    scene._cache[key] = model
+    model.geom_group[(model.geom_bodyid == 0) & (model.geom_rgba[:, 3] < 1.0)] = SEE_THROUGH
     return model
 
 
@@ -224,8 +197,8 @@ def hand_coverage(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, view: d
     where the hand is the nearest geom, or is seen through translucent obstacles only (as the frames show it).
     ``view`` may hold several views per frame (``{"frames": [...]}`` of k x F views for qpos tiled k times)."""
     hand = hand_geoms(model, robot)
-    seen = _render(model, qpos, view, width, height, segment=True)
-    clear = np.isin(seen[:, 0], np.concatenate([hand, np.flatnonzero(model.geom_group == _SEE_THROUGH)]))
+    seen = render_images(model, qpos, view, width, height, segment=True)
+    clear = np.isin(seen[:, 0], np.concatenate([hand, np.flatnonzero(model.geom_group == SEE_THROUGH)]))
     return (clear & np.isin(seen[:, 1], hand)).mean(axis=(1, 2))
 
 
@@ -283,7 +256,7 @@ def _framed_view(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, width: i
     # In this process a few candidates a render call, stopping at the first good one; where every call starts a
     # rendering process, all of them in one call.
     ordered = [c for tier in tiers for c in tier]
-    step = _CHOICE_BATCH if _renders_here() else len(ordered)
+    step = _CHOICE_BATCH if renders_here() else len(ordered)
     best, best_worst = whole, -1.0
     for k in range(0, len(ordered), step):
         some = ordered[k: k + step]
@@ -334,185 +307,6 @@ def _camera(model: mujoco.MjModel, robot: Robot, qpos: np.ndarray, camera, width
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# OpenGL backends
-
-
-def _imported_backend() -> str | None:
-    """The backend whose context ``mujoco.Renderer`` makes in this process (fixed when mujoco was imported)."""
-    cls = getattr(mujoco, "GLContext", None)
-    module = getattr(cls, "__module__", "")
-    return module.rsplit(".", 1)[-1] if module.startswith("mujoco.") and "gl_context" not in module else None
-
-
-def _candidates() -> list[str]:
-    wanted = os.environ.get("MUJOCO_GL", "").strip().lower()
-    if wanted:
-        return [wanted]
-    if platform.system() == "Linux":
-        return ["egl", "osmesa"]
-    return [_imported_backend() or "default"]   # macOS and Windows: MuJoCo's own default works headless
-
-
-_working: list[str] = []   # the backend that last rendered, tried first next time
-
-
-class _NoContext(Exception):
-    """No OpenGL context could be made with one backend."""
-
-
-def _free_camera(view: dict) -> mujoco.MjvCamera:
-    cam = mujoco.MjvCamera()
-    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-    cam.lookat[:] = view["lookat"]
-    cam.distance, cam.azimuth, cam.elevation = view["distance"], view["azimuth"], view["elevation"]
-    return cam
-
-
-_RENDERERS: dict = {}   # (model, width, height) -> mujoco.Renderer: its OpenGL context made once
-_RENDERERS_KEPT = 2
-
-
-def _renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
-    """A kept ``mujoco.Renderer`` of ``model`` at this size (the last ``_RENDERERS_KEPT`` are kept)."""
-    key = (id(model), width, height)
-    if key in _RENDERERS and _RENDERERS[key][0] is model:
-        return _RENDERERS[key][1]
-    try:
-        renderer = mujoco.Renderer(model, height, width)
-    except Exception as e:   # each backend fails its own way (ImportError, FatalError, AttributeError, ...)
-        raise _NoContext(f"{type(e).__name__}: {e}") from e
-    while len(_RENDERERS) >= _RENDERERS_KEPT:
-        _RENDERERS.pop(next(iter(_RENDERERS)))[1].close()
-    _RENDERERS[key] = (model, renderer)
-    return renderer
-
-
-def _render_here(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int,
-                 segment: bool = False) -> np.ndarray:
-    """Frames (F, height, width, 3) uint8 through ``mujoco.Renderer`` in this process; with ``segment``, two
-    segmentation images per frame (F, 2, height, width) int32: the geom id seen at each pixel (-1 where no geom is),
-    and the same with the translucent obstacles left out (what the frames show through them). ``camera`` is one
-    view for every frame or ``{"frames": [view, ...]}``, a view per frame; rows of ``qpos`` equal to the one before
-    are posed once."""
-    renderer = _renderer(model, width, height)
-    if segment:
-        renderer.enable_segmentation_rendering()
-    else:
-        renderer.disable_segmentation_rendering()
-    data = mujoco.MjData(model)
-    views = camera.get("frames") or [camera] * len(qpos)
-    cams = [view["name"] if "name" in view else _free_camera(view) for view in views]
-    # Every geom group: robots whose collision geoms sit in a hidden group (Menagerie's use group 3) show too.
-    option = mujoco.MjvOption()
-    option.geomgroup[:] = 1
-    through = mujoco.MjvOption()
-    through.geomgroup[:] = 1
-    through.geomgroup[_SEE_THROUGH] = 0
-    if segment:
-        frames = np.empty((len(qpos), 2, height, width), np.int32)
-        seen = np.empty((height, width, 2), np.int32)
-    else:
-        frames = np.empty((len(qpos), height, width, 3), np.uint8)
-    for i, qp in enumerate(qpos):
-        if i == 0 or not np.array_equal(qp, qpos[i - 1]):
-            data.qpos[:] = qp
-            mujoco.mj_forward(model, data)
-        if not segment:
-            renderer.update_scene(data, camera=cams[i], scene_option=option)
-            renderer.render(out=frames[i])
-            continue
-        for k, opt in enumerate((option, through)):
-            renderer.update_scene(data, camera=cams[i], scene_option=opt)
-            renderer.render(out=seen)
-            frames[i, k] = np.where(seen[..., 1] == _GEOM, seen[..., 0], -1)
-    return frames
-
-
-def _render_elsewhere(backend: str, model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int,
-                      height: int, segment: bool = False) -> np.ndarray:
-    """``_render_here`` in a fresh Python process whose mujoco is imported with ``MUJOCO_GL=backend``."""
-    env = dict(os.environ, MUJOCO_GL=backend)
-    if backend in ("egl", "osmesa"):
-        env["PYOPENGL_PLATFORM"] = backend
-    env["PYTHONPATH"] = os.pathsep.join([p for p in sys.path if p] + [env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
-    with tempfile.TemporaryDirectory(prefix="camp_render_") as tmp:
-        work = Path(tmp)
-        mujoco.mj_saveModel(model, str(work / "model.mjb"), None)
-        np.save(work / "qpos.npy", qpos)
-        (work / "job.json").write_text(json.dumps({"camera": camera, "width": width, "height": height,
-                                                   "segment": segment}))
-        limit = _PROCESS_SECONDS + _PROCESS_SECONDS_PER_FRAME * len(qpos) * max(1.0, width * height / (640 * 480))
-        try:
-            proc = subprocess.run([sys.executable, "-c", _JOB, str(work)], env=env, capture_output=True, text=True,
-                                  check=False, timeout=limit)
-        except subprocess.TimeoutExpired:
-            raise _NoContext(f"the rendering process did not finish within {limit:g} s and was stopped") from None
-        if proc.returncode == _CONTEXT_FAILED:
-            raise _NoContext(proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else "no message")
-        if proc.returncode != 0:
-            raise CampError(f"rendering with MUJOCO_GL={backend} in a separate process failed "
-                            f"(exit status {proc.returncode}):\n{proc.stderr[-4000:]}")
-        return np.load(work / "frames.npy")
-
-
-def _render_job(work: str) -> int:
-    """Entry point of the rendering process: reads a job written by ``_render_elsewhere``, writes its frames."""
-    work = Path(work)
-    job = json.loads((work / "job.json").read_text())
-    model = mujoco.MjModel.from_binary_path(str(work / "model.mjb"))
-    try:
-        frames = _render_here(model, np.load(work / "qpos.npy"), job["camera"], job["width"], job["height"],
-                              job.get("segment", False))
-    except _NoContext as e:
-        print(e, file=sys.stderr)
-        return _CONTEXT_FAILED
-    np.save(work / "frames.npy", frames)
-    return 0
-
-
-def _backend_order() -> list[str]:
-    candidates = _candidates()
-    return [b for b in _working if b in candidates] + [b for b in candidates if b not in _working]
-
-
-def _renders_here() -> bool:
-    """Whether ``_render`` renders in this process (not in a rendering process started per call)."""
-    order = _backend_order()
-    return bool(order) and (order[0] == _imported_backend() or order[0] == "default")
-
-
-def _render(model: mujoco.MjModel, qpos: np.ndarray, camera: dict, width: int, height: int,
-            segment: bool = False) -> np.ndarray:
-    """Frames (F, height, width, 3) uint8 (with ``segment``, ``_render_here``'s segmentation) with the first backend that works."""
-    order = _backend_order()
-    failures = []
-    for backend in order:
-        try:
-            if backend == _imported_backend() or backend == "default":
-                frames = _render_here(model, qpos, camera, width, height, segment)
-            else:
-                frames = _render_elsewhere(backend, model, qpos, camera, width, height, segment)
-        except _NoContext as e:
-            failures.append(f"MUJOCO_GL={backend}: {e}")
-            continue
-        _working[:] = [backend]
-        return frames
-    only = " (MUJOCO_GL is set, so no other backend was tried)" if os.environ.get("MUJOCO_GL", "").strip() else ""
-    raise CampError("no OpenGL backend could render (" + "; ".join(failures) + ")" + only + ". " + _GL_HELP)
-
-
-@functools.lru_cache(maxsize=1)
-def gl_backend() -> str | None:
-    """The ``MUJOCO_GL`` backend that rendering uses here, or None when none works (probed once per process)."""
-    model = mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
-    try:
-        _render(model, model.qpos0[None], {"lookat": [0, 0, 0], "distance": 1, "azimuth": 0, "elevation": 0}, 8, 8)
-    except CampError:
-        return None
-    return _working[0]
-
-
-# ---------------------------------------------------------------------------------------------------------------
 # Public functions
 
 
@@ -528,7 +322,57 @@ def _shot(scene: Scene, trajectory, n_frames: int, width: int, height: int, came
 
 def _frames(scene: Scene, trajectory, n_frames: int, width: int, height: int, camera) -> np.ndarray:
     model, qpos, view = _shot(scene, trajectory, n_frames, width, height, camera)
-    return _render(model, qpos, view, width, height)
+    return render_images(model, qpos, view, width, height)
+
+
+COVER_RGBA = (0.15, 0.55, 1.0, 0.35)   # the capsule covers in ``render_covers`` ...
+GEOM_RGBA = (0.85, 0.62, 0.38, 1.0)    # ... over the robot's own geoms
+
+
+def covers_model(robot: Robot, width: int, height: int) -> mujoco.MjModel:
+    """The robot's MJCF for ``render_covers``: its geoms in one colour, and a translucent capsule geom per cover
+    (named ``camp_cover_<i>``, in no contact) in the body it belongs to."""
+    spec = mujoco.MjSpec.from_string(robot.mjcf)
+    for g in spec.geoms:
+        g.material = ""
+        g.rgba = list(GEOM_RGBA)
+    for c in range(robot.ncapsule):
+        body = spec.body(robot.body_names[robot.capsule_body[c]])
+        geom = body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[float(robot.capsule_radius[c]), 0.0, 0.0],
+                             rgba=list(COVER_RGBA), contype=0, conaffinity=0)
+        geom.fromto = np.r_[robot.capsule_p0[c], robot.capsule_p1[c]].astype(float)
+        geom.name = f"camp_cover_{c}"
+    return _compiled_for_pictures(spec, robot, (), width, height)
+
+
+def render_covers(robot: Robot, path, q=None, width: int = 640, height: int = 480, camera=None) -> Path:
+    """A PNG of the robot with its capsule covers drawn over it, translucent: what the planner checks instead of
+    the robot's own geoms.
+
+    Args:
+        robot: the robot (``load_robot``).
+        path: the PNG file.
+        q: joint positions (n,) in ``robot.joint_names`` order (default: the model's reference pose, clipped into
+            the joint limits).
+        camera: as for ``render_frames``; None: a view of the whole robot.
+    """
+    from PIL import Image
+
+    width, height = _count("width", width), _count("height", height)
+    path = checks.path("path", path)
+    model = covers_model(robot, width, height)
+    if q is None:
+        q = np.clip(robot.model.qpos0[robot.qpos_adr], robot.lower, robot.upper)
+    q = np.asarray(q, float)
+    if q.shape != (robot.n,) or not np.isfinite(q).all():
+        raise InputError(f"q takes {robot.n} finite joint positions in robot.joint_names order; got shape {q.shape}")
+    qpos = _qpos(model, robot, q[None])
+    view = _default_view(model, robot, qpos, width, height) if camera is None else _camera(
+        model, robot, qpos, camera, width, height)
+    frame = render_images(model, qpos, view, width, height)[0]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    Image.fromarray(frame).save(path)
+    return path
 
 
 def frame_coverage(scene: Scene, trajectory, n_frames: int = 8, width: int = 640, height: int = 480,

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 import trimesh
 from conftest import GEN3_LEAP
+from PIL import Image
 
 import camp_warp as cw
 from camp_warp.assemble import assemble, read_model
 from camp_warp.errors import RobotModelError
+from camp_warp.render import gl_backend
 
 # A three-joint arm with a fixed flange link, its last link a mesh given by a package:// path, as vendors ship them.
 ARM_URDF = """<robot name="toy_arm">
@@ -144,6 +146,13 @@ def test_the_robot_command_writes_a_model_and_reports_it(toy, tmp_path):
     assert "self pairs checked" in run.stdout and "assumed" not in run.stdout
     assert "geoms within max(3 mm, 10 % of their smallest extent)" in run.stdout
     assert cw.load_robot(str(out)).n_hand == 4
+    # The picture of the covers, where OpenGL renders here; a line that says why not where it does not.
+    picture = out.with_suffix(".covers.png")
+    if gl_backend() is None:
+        assert "no picture of the covers" in run.stdout and not picture.exists()
+    else:
+        assert f"covers drawn over the robot: {picture}" in run.stdout
+        assert Image.open(picture).size == (640, 480)
 
 
 def test_menagerie_gen3_and_leap_assemble_and_say_what_they_assume(tmp_path):

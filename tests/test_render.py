@@ -5,7 +5,9 @@ from PIL import Image
 import camp_warp as cw
 from conftest import cached_scene
 from camp_warp.export import save_trajectory
-from camp_warp.render import MIN_HAND, frame_coverage, gl_backend, plot_traces, render_animation, render_frames
+from camp_warp.gl import render_images
+from camp_warp.render import (MIN_HAND, _default_view, _qpos, covers_model, frame_coverage, gl_backend, plot_traces,
+                              render_animation, render_covers, render_frames)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 NO_GL = ("no OpenGL backend for MuJoCo's offscreen renderer: install the Debian packages libegl1, libegl-mesa0 "
@@ -94,15 +96,15 @@ def test_failed_backend_says_how_to_set_mujoco_gl(tmp_path, scene, line, monkeyp
 
 
 def test_a_rendering_process_that_hangs_is_stopped_and_its_backend_given_up(monkeypatch):
-    from camp_warp import render
+    from camp_warp import gl
 
-    monkeypatch.setattr(render, "_JOB", "import time; time.sleep(60)")     # as a driver stuck making its context
-    monkeypatch.setattr(render, "_PROCESS_SECONDS", 1.0)
-    monkeypatch.setattr(render, "_PROCESS_SECONDS_PER_FRAME", 0.5)
-    model = render.mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
+    monkeypatch.setattr(gl, "_JOB", "import time; time.sleep(60)")     # as a driver stuck making its context
+    monkeypatch.setattr(gl, "_PROCESS_SECONDS", 1.0)
+    monkeypatch.setattr(gl, "_PROCESS_SECONDS_PER_FRAME", 0.5)
+    model = gl.mujoco.MjModel.from_xml_string("<mujoco><worldbody><geom size='0.1'/></worldbody></mujoco>")
     view = {"lookat": [0, 0, 0], "distance": 1, "azimuth": 0, "elevation": 0}
-    with pytest.raises(render._NoContext, match="did not finish within 2 s and was stopped"):
-        render._render_elsewhere("osmesa", model, model.qpos0[None].repeat(2, 0), view, 8, 8)
+    with pytest.raises(gl._NoContext, match="did not finish within 2 s and was stopped"):
+        gl._render_elsewhere("osmesa", model, model.qpos0[None].repeat(2, 0), view, 8, 8)
 
 
 def test_trace_plot_is_a_non_blank_png(tmp_path, scene, line):
@@ -147,3 +149,19 @@ def test_the_default_camera_frames_the_hand_in_every_frame(task, seed, gl):
     assert framed.shape == (6,) and framed.min() >= MIN_HAND, framed
     wide = frame_coverage(sc, line, n_frames=6, width=240, height=180, camera={})
     assert wide.max() < 0.01, wide
+
+
+def test_the_covers_are_drawn_over_the_robot(tmp_path, robot, gl):
+    path = render_covers(robot, tmp_path / "covers.png", width=320, height=240)
+    assert Image.open(path).size == (320, 240)
+    assert_not_blank(Image.open(path))
+    # MuJoCo's segmentation of the same view: most covers show, and over a good part of the picture.
+    model = covers_model(robot, 320, 240)
+    covers = np.array([model.geom(f"camp_cover_{c}").id for c in range(robot.ncapsule)])
+    q = np.clip(robot.model.qpos0[robot.qpos_adr], robot.lower, robot.upper)
+    qpos = _qpos(model, robot, q[None])
+    seen = render_images(model, qpos, _default_view(model, robot, qpos, 320, 240), 320, 240, segment=True)[0, 0]
+    shown = np.unique(seen[np.isin(seen, covers)])
+    assert len(shown) >= robot.ncapsule // 2 and np.isin(seen, covers).mean() > 0.01
+    with pytest.raises(cw.InputError, match="q takes 22 finite joint positions"):
+        render_covers(robot, tmp_path / "bad.png", q=np.zeros(3))
