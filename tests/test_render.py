@@ -51,13 +51,13 @@ def test_frames_are_pngs_of_the_requested_size(tmp_path, scene, line, gl):
     assert not np.array_equal(images[0], images[-1])   # the arm moved
     # Again into the same folder with fewer frames: the earlier call's frames go, other files stay.
     (tmp_path / "frames" / "notes.txt").write_text("kept")
-    again = render_frames(scene, line, tmp_path / "frames", n_frames=2, width=96, height=72)
+    again = render_frames(scene, line, tmp_path / "frames", n_frames=2, width=96, height=72, camera={})
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_000.png", "frame_001.png", "notes.txt"]
     assert [p.name for p in again] == ["frame_000.png", "frame_001.png"]
 
 
 def test_camera_mapping_changes_the_view(tmp_path, scene, line, gl):
-    default = render_frames(scene, line[:1], tmp_path / "a", n_frames=1, width=64, height=48)[0]
+    default = render_frames(scene, line[:1], tmp_path / "a", n_frames=1, width=64, height=48, camera={})[0]
     turned = render_frames(scene, line[:1], tmp_path / "b", n_frames=1, width=64, height=48,
                            camera={"azimuth": 0.0, "elevation": -60.0})[0]
     a, b = (np.asarray(Image.open(p).convert("RGB")) for p in (default, turned))
@@ -65,7 +65,7 @@ def test_camera_mapping_changes_the_view(tmp_path, scene, line, gl):
 
 
 def test_animation_has_the_frame_count(tmp_path, scene, line, gl):
-    path = render_animation(scene, line, tmp_path / "motion.gif", n_frames=5, width=64, height=48, fps=5)
+    path = render_animation(scene, line, tmp_path / "motion.gif", n_frames=5, width=64, height=48, fps=5, camera={})
     with Image.open(path) as im:
         assert im.format == "GIF" and im.size == (64, 48)
         assert im.n_frames == 5
