@@ -22,7 +22,7 @@ from dataclasses import replace
 from camp_warp import budget, workers
 from camp_warp.errors import CampError
 from camp_warp.methods import warm_here
-from camp_warp.multi_device import SHARD_HINT, collect, plan_shard, shards, warp_settings
+from camp_warp.multi_device import collect, gather, plan_shard, shards, warp_settings
 from camp_warp.types import PlanOptions, PlanResult, Scene
 
 
@@ -131,8 +131,6 @@ def lane_options(options: PlanOptions, count: int) -> PlanOptions:
 def _exchange(active: list[_Lane], jobs: list[tuple]) -> list[tuple]:
     """Sends each lane its job and gathers ``(outcome, error)`` per lane; a lane that dies fails its own job (and
     raises where it died before it started: a script that plans at import). An interrupt kills every lane."""
-    from multiprocessing.connection import wait
-
     outcomes: list = [None] * len(active)
     try:
         pending = {}
@@ -143,25 +141,13 @@ def _exchange(active: list[_Lane], jobs: list[tuple]) -> list[tuple]:
             except (BrokenPipeError, ConnectionResetError):
                 lane.proc.join()
                 outcomes[k] = (None, f"the lane process died (exit code {lane.proc.exitcode})")
-        while pending:
-            for conn in wait(list(pending)):
-                k = pending[conn]
-                lane = active[k]
-                try:
-                    tag, payload = conn.recv()
-                except EOFError:
-                    lane.proc.join()
-                    if not lane.started:
-                        raise CampError(f"the lane process on {lane.device} died while starting (exit code "
-                                        f"{lane.proc.exitcode}). {SHARD_HINT}") from None
-                    outcomes[k] = (None, f"the lane process died (exit code {lane.proc.exitcode})")
-                    del pending[conn]
-                    continue
-                if tag == "started":
-                    lane.started = True
-                else:
-                    outcomes[k] = payload
-                    del pending[conn]
+        started = [lane.started for lane in active]
+        try:
+            gather(pending, [lane.proc for lane in active], started, outcomes,
+                   [f"lane process on {lane.device}" for lane in active], "lane process")
+        finally:
+            for lane, said in zip(active, started):
+                lane.started = said
     except BaseException:
         shutdown(kill=True)
         raise

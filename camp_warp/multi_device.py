@@ -113,8 +113,6 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
     fails its own scenes only; one that dies before it starts (a script that plans at import) raises, with the
     fix. An interrupt (Ctrl-C) stops every worker at once.
     """
-    from multiprocessing.connection import wait
-
     scenes = list(scenes)
     check_inputs(scenes, options)
     names = resolve_devices(devices)
@@ -139,26 +137,8 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
             proc.start()
             send.close()
             children.append((proc, receive))
-        pending = {children[k][1]: k for k in range(len(parts))}
-        while pending:
-            for conn in wait(list(pending)):
-                k = pending[conn]
-                try:
-                    tag, payload = conn.recv()
-                except EOFError:   # the process ended without a result
-                    proc = children[k][0]
-                    proc.join()
-                    if not started[k]:
-                        raise CampError(f"the worker process for device {names[k]} died while starting (exit code "
-                                        f"{proc.exitcode}). {SHARD_HINT}") from None
-                    outcomes[k] = (None, f"the worker process died (exit code {proc.exitcode})")
-                    del pending[conn]
-                    continue
-                if tag == "started":
-                    started[k] = True
-                else:
-                    outcomes[k] = payload
-                    del pending[conn]
+        gather({children[k][1]: k for k in range(len(parts))}, [p for p, _ in children], started, outcomes,
+               [f"worker process for device {name}" for name in names], "worker process")
     finally:   # after the results, or on an error or interrupt: no worker outlives the call
         done = all(o is not None for o in outcomes)
         for proc, conn in children:
@@ -169,6 +149,33 @@ def plan_sharded(scenes: Sequence[Scene], options: PlanOptions, method: str, dev
                 proc.join()
             conn.close()
     return collect(len(scenes), parts, names, outcomes)
+
+
+def gather(pending: dict, procs: list, started: list[bool], outcomes: list, who: list[str], kind: str) -> None:
+    """Reads each process's ``("started", _)`` and ``("done", outcome)`` messages from ``pending`` (its receiving
+    end -> its index) into ``started`` and ``outcomes`` until every one has sent its outcome. One that ends without
+    an outcome fails its own entry, ``(None, "the <kind> died ...")``, or raises, naming ``who[k]``, where it had
+    not yet said that it started (a script that plans at import)."""
+    from multiprocessing.connection import wait
+
+    while pending:
+        for conn in wait(list(pending)):
+            k = pending[conn]
+            try:
+                tag, payload = conn.recv()
+            except EOFError:   # the process ended without a result
+                procs[k].join()
+                if not started[k]:
+                    raise CampError(f"the {who[k]} died while starting (exit code {procs[k].exitcode}). "
+                                    f"{SHARD_HINT}") from None
+                outcomes[k] = (None, f"the {kind} died (exit code {procs[k].exitcode})")
+                del pending[conn]
+                continue
+            if tag == "started":
+                started[k] = True
+            else:
+                outcomes[k] = payload
+                del pending[conn]
 
 
 def collect(n_scenes: int, parts: list[range], names: list[str], outcomes) -> list[PlanResult]:
