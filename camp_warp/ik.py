@@ -45,12 +45,12 @@ class IKResult:
     info: dict = field(default_factory=dict)
 
 
-PROBES_KEPT = 8   # obstacle-free kinematics probes kept per robot, by batch size (the guides' straight retreats)
+PROBES_KEPT = 8   # obstacle-free kinematics probes kept per robot, by batch size (short solves repeated)
 
 
 def _probe(robot: Robot, nb: int, scene: Scene | None, device: str | None) -> KinematicsProbe:
-    """The kinematics probe of a solve: without obstacles, one kept per robot, device and batch size (a retreat
-    solves one short IK per step); with a scene, a new one."""
+    """The kinematics probe of a solve: without obstacles, one kept per robot, device and batch size (a caller may
+    solve one short IK after another); with a scene, a new one."""
     if scene is not None:
         return KinematicsProbe(robot, nb, scene, device, exact_creases=False)
     kept = robot._cache.setdefault("ik_probes", {})

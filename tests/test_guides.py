@@ -118,6 +118,32 @@ def test_approach_path_leaves_a_tight_end_straight_along_the_fingers(robot):
     np.testing.assert_allclose(guide_margins(cw.PlanOptions(n_guides=3, guide_margin=0.004)), [0.004, 0.002, 0.0])
 
 
+def test_retreat_ik_matches_the_warp_kinematics_ik():
+    """The straight retreats' IK (MuJoCo's float64 kinematics, one configuration at a time) against the batched IK
+    on the Warp FK kernels (``solve_ik``, float32 kinematics) stepped the same way: the same steps, to float32
+    precision, on the tight goals of two tasks."""
+    from camp_warp.camp.guides import APPROACH_STEP, RETREAT_ITERATIONS, retreat_lines
+    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
+
+    robot = cached_scene("narrow_passage_traversal", 0).robot
+    na = robot.n_arm
+    active = np.r_[np.ones(na, bool), np.zeros(robot.n_hand, bool)]
+    palm, local = robot.sites[robot.palm_site]
+    for task in ("narrow_passage_traversal", "display_button_press"):
+        sc = cached_scene(task, 0)
+        line = retreat_lines([(sc, sc.q_goal)])[0]
+        assert len(line) > 10
+        kin = kinematics_numpy(robot, sc.q_goal[None], "cpu")
+        rot = kin["xmat"][0, palm]
+        p0, axis = kin["xpos"][0, palm] + rot @ local, rot @ finger_axis(robot)
+        keep = [AxisTarget(robot.body_names[palm], np.eye(3)[k], rot[:, k], weight=1.0) for k in (0, 2)]
+        q = sc.q_goal.copy()
+        for i in range(1, len(line)):
+            target = PointTarget(robot.palm_site, p0 - i * APPROACH_STEP * axis)
+            q = solve_ik(robot, q[None], [target], keep, active=active, iterations=RETREAT_ITERATIONS).q[0]
+            np.testing.assert_allclose(line[i], q[:na], atol=2e-5, err_msg=f"{task} step {i}")
+
+
 def test_guide_enough_stops_a_scenes_searches_once_enough_have_found_a_path():
     """In one process the searches after the guide_enough-th success are skipped (the same first paths as without
     the rule; the scouts, the searches of the smallest margins, come first); over worker processes none starts once its

@@ -18,6 +18,7 @@ import numpy as np
 from camp_warp import workers
 from camp_warp.checkers import Checker, arm_capsule_mask
 from camp_warp.collision import scene_obstacles
+from camp_warp.ik import _cross
 from camp_warp.inputs import scene_key
 from camp_warp.rrt_connect import RRTConnectSetup
 from camp_warp.types import PlanOptions, Scene
@@ -80,11 +81,10 @@ def retreat_line(scene: Scene, q_end: np.ndarray) -> np.ndarray:
 
 
 def retreat_lines(ends: list[tuple[Scene, np.ndarray]]) -> list[np.ndarray]:
-    """``retreat_line`` of many (scene, end) pairs of one robot at once: every IK step of every retreat still
-    going in one batch. Each row's arithmetic is its own, so a line does not depend on the others."""
+    """``retreat_line`` of many (scene, end) pairs of one robot. Each line is its own IK chain, solved on MuJoCo's
+    kinematics in float64 (``_RetreatIK``); the room of a line's steps is measured RETREAT_BLOCK steps at a time,
+    all lines in one batch."""
     from camp_warp.checkers import Checker
-    from camp_warp.collision import kinematics_numpy
-    from camp_warp.ik import AxisTarget, PointTarget, solve_ik
     from camp_warp.io import put_obstacles
 
     if not ends:
@@ -103,40 +103,120 @@ def retreat_lines(ends: list[tuple[Scene, np.ndarray]]) -> list[np.ndarray]:
     rows, scene_index = np.array(cluttered)[tight], index[tight]
     if not len(rows):
         return out
-    palm_body, local = robot.sites[robot.palm_site]
-    kin = kinematics_numpy(robot, q_end[rows], "cpu")
-    rot = kin["xmat"][:, palm_body]                                   # (R, 3, 3)
-    p0 = kin["xpos"][:, palm_body] + rot @ local
-    axis = rot @ finger_axis(robot)
-    body = robot.body_names[palm_body]
-    keep = [AxisTarget(body, np.eye(3)[k], rot[:, :, k], weight=1.0) for k in (0, 2)]
-    active = np.zeros(robot.n, bool)
-    active[:na] = True
+    ik = _RetreatIK(robot)
     straight = np.clip(np.zeros(robot.n_hand), robot.lower[na:], robot.upper[na:])
+    palm_body = robot.sites[robot.palm_site][0]
     hand = robot.body_dofs[robot.capsule_body][:, na:].any(axis=1) | (robot.capsule_body == palm_body)
-    q = q_end[rows].copy()
-    going = np.ones(len(rows), bool)
-    lines = [[q_end[r, :na].copy()] for r in rows]
-    for i in range(1, int(np.ceil(APPROACH_MAX / APPROACH_STEP)) + 1):
-        live = np.flatnonzero(going)
-        if not len(live):
+    lines = [ik.start(q_end[r]) for r in rows]
+    steps = int(np.ceil(APPROACH_MAX / APPROACH_STEP))
+    going, done = list(range(len(rows))), 0
+    while going and done < steps:
+        block = min(RETREAT_BLOCK, steps - done)
+        new = {j: ik.extend(lines[j], block) for j in going}   # each line's next steps, up to its IK's first miss
+        grown = [j for j in going if len(new[j])]
+        if not grown:
             break
-        target = PointTarget(robot.palm_site, p0[live] - i * APPROACH_STEP * axis[live])
-        axes = [AxisTarget(t.body, t.local_axis, t.direction[live], weight=t.weight) for t in keep]
-        res = solve_ik(robot, q[live], [target], axes, active=active, iterations=6, device="cpu")
-        nxt = res.q
-        ok = (res.error <= 1e-3) & (res.axis_error <= 1e-4) & (np.abs(nxt[:, :na] - q[live, :na]).max(axis=1) <= 0.1)
-        going[live[~ok]] = False
-        live, nxt = live[ok], nxt[ok]
-        for k, x in zip(live, nxt):
-            lines[k].append(x[:na].copy())
-        q[live] = nxt
-        if len(live):
-            room = check.clearance(np.c_[nxt[:, :na], np.tile(straight, (len(live), 1))], scene_index[live], hand)
-            going[live[room >= APPROACH_ROOM]] = False
+        q = np.concatenate([new[j] for j in grown])
+        room = check.clearance(np.c_[q, np.tile(straight, (len(q), 1))],
+                               np.repeat(scene_index[grown], [len(new[j]) for j in grown]), hand)
+        ends_at = np.cumsum([len(new[j]) for j in grown])
+        going = []
+        for j, stop in zip(grown, ends_at):
+            fit = np.flatnonzero(room[stop - len(new[j]): stop] >= APPROACH_ROOM)
+            lines[j].states += list(new[j][: fit[0] + 1] if len(fit) else new[j])
+            if len(new[j]) == block and not len(fit):
+                going.append(j)
+        done += block
     for r, line in zip(rows, lines):
-        out[r] = np.array(line)
+        out[r] = np.array(line.states)
     return out
+
+
+RETREAT_BLOCK = 8          # steps of a retreat solved before their room is measured
+RETREAT_ITERATIONS = 6     # Gauss-Newton iterations of each step's IK
+RETREAT_DAMPING = 1e-3
+
+
+class _RetreatIK:
+    """The retreats' IK on MuJoCo's float64 kinematics (``mj_kinematics``), one configuration at a time: the palm
+    site at its target and the palm's x and z axes held, the arm's joints only (the hand holds the end's posture),
+    damped Gauss-Newton with a 0.2 rad trust region and the joint limits, RETREAT_ITERATIONS per 5 mm step from the
+    step before.
+
+    A step is kept while it meets the palm's line within a millimetre and its axes within 1e-4 (1 - cos), and no
+    joint moves more than 0.1 rad; the capsule checks of the guide search see everything else."""
+
+    def __init__(self, robot):
+        import mujoco
+
+        self.robot, self.mujoco = robot, mujoco
+        self.data = mujoco.MjData(robot.model)
+        na = robot.n_arm
+        self.na = na
+        self.palm, self.local = robot.sites[robot.palm_site]
+        self.adr = robot.qpos_adr[:na]
+        self.jnt = robot.joint_ids[:na]
+        self.hinge = robot.model.jnt_type[self.jnt] == mujoco.mjtJoint.mjJNT_HINGE
+        self.moves = robot.body_dofs[self.palm, :na]
+        self.lo = np.maximum(robot.lower[:na], -2 * np.pi)
+        self.hi = np.minimum(robot.upper[:na], 2 * np.pi)
+        self.ahead = finger_axis(robot)
+        self.damping = RETREAT_DAMPING * np.eye(na)
+        self.arms = np.zeros((3, na, 3))   # what each joint turns: the palm point's lever, the x and the z axis
+
+    def _pose(self, x: np.ndarray):
+        d = self.data
+        d.qpos[self.adr] = x
+        self.mujoco.mj_kinematics(self.robot.model, d)
+        rot = d.xmat[self.palm].reshape(3, 3)
+        return d.xpos[self.palm] + rot @ self.local, rot
+
+    def start(self, q_end: np.ndarray) -> _Line:
+        p, rot = self._pose(q_end[: self.na])
+        return _Line([q_end[: self.na].copy()], p, rot @ self.ahead, rot.copy())
+
+    def extend(self, line: _Line, k: int) -> np.ndarray:
+        """(k', n_arm): the next k steps of ``line`` from its last state, k' < k where a step misses."""
+        d = self.data
+        q = line.states[-1]
+        out = []
+        for i in range(len(line.states), len(line.states) + k):
+            target = line.p0 - i * APPROACH_STEP * line.axis
+            x = q.copy()
+            for it in range(RETREAT_ITERATIONS + 1):
+                p, rot = self._pose(x)
+                r = np.concatenate([p - target, rot[:, 0] - line.rot[:, 0], rot[:, 2] - line.rot[:, 2]])
+                if it == RETREAT_ITERATIONS:
+                    break
+                # d/dq_k of the palm point and of the palm's axes: axis_k x (lever or axis) for a hinge.
+                axis = d.xaxis[self.jnt]
+                self.arms[0] = p - d.xanchor[self.jnt]
+                self.arms[1:] = rot[:, ::2].T[:, None]
+                turn = _cross(axis, self.arms)
+                turn *= self.hinge[:, None]
+                turn[0] += axis * ~self.hinge[:, None]                      # a slide moves the point along its axis
+                jac = turn.transpose(0, 2, 1).reshape(9, self.na) * self.moves
+                step = -np.linalg.solve(jac.T @ jac + self.damping, jac.T @ r)
+                step *= min(1.0, 0.2 / max(np.abs(step).max(), 1e-12))
+                x = np.clip(x + step, self.lo, self.hi)
+            error = np.linalg.norm(r[:3])
+            axis_error = max(1.0 - rot[:, 0] @ line.rot[:, 0], 1.0 - rot[:, 2] @ line.rot[:, 2])
+            if error > 1e-3 or axis_error > 1e-4 or np.abs(x - q).max() > 0.1:
+                break
+            out.append(x)
+            q = x
+        return np.array(out).reshape(len(out), self.na)
+
+
+@dataclass
+class _Line:
+    """A straight retreat being solved: its arm configurations so far, the palm's start and direction, and the
+    palm's orientation to hold."""
+
+    states: list
+    p0: np.ndarray
+    axis: np.ndarray
+    rot: np.ndarray
 
 
 def arm_checker(scene: Scene, hand: np.ndarray, margin: float = 0.0) -> Checker:
