@@ -104,12 +104,15 @@ def main(argv=None) -> None:
     record["warm_up_s"] = time.perf_counter() - t0
     # Cheapest first, so that a slow batch (a task whose guide searches run to their limits) cuts nothing else.
     for task in a.tasks if a.latency else ():
-        walls, valid = [], 0
+        walls, valid, stages = [], 0, []
         for s in fresh(task, a.latency):
             t1 = time.perf_counter()
-            valid += cw.plan(s, options, device=device).success
+            r = cw.plan(s, options, device=device)
             walls.append(time.perf_counter() - t1)
-        record["latency"][task] = {"median": statistics.median(walls), "walls": walls, "valid": valid}
+            valid += r.success
+            stages.append({k: round(v, 4) for k, v in r.stage_times.items()})
+        record["latency"][task] = {"median": statistics.median(walls), "walls": walls, "valid": valid,
+                                   "stages": stages}
         print("latency", task, record["latency"][task], flush=True)
         save()
     if a.sequential:
