@@ -298,8 +298,8 @@ class PlanOptions:
     #                                    2048 configurations) stop, and it is checked between stages; once it has
     #                                    passed, every scene of the call fails with a "time limit" failure
     seed: int = 0
-    # Scenes per chunk of a batch (None: a first chunk of CHUNK_FIRST = 8 where the batch has more than 16 scenes,
-    # then chunks of at most CHUNK_SCENES = 32, as equal as can be; a batch of up to 16 scenes is one chunk). While the device runs one chunk's later stages, the worker processes search the next
+    # Scenes per chunk of a batch (None: chunks of at most CHUNK_SCENES = 32, as equal as can be; a batch of up to 32
+    # scenes is one chunk). While the device runs one chunk's later stages, the worker processes search the next
     # chunk's arm guides. Speed only: a scene's result does not depend on its chunk (nor on its batch-mates).
     chunk_scenes: int | None = None
 

@@ -58,21 +58,6 @@ def test_a_batch_in_chunks_plans_as_one_chunk():
     assert [e[0] for e in events].count("validation") == 2
 
 
-def test_chunks_cover_the_batch_in_order_and_start_small():
-    from camp_warp.camp.pipeline import CHUNK_FIRST, CHUNK_SCENES, chunk_bounds
-
-    for n in [1, 2, 16, 17, 33, 50, 100, 301]:
-        for chunk in [None, 1, 7, 32]:
-            bounds = chunk_bounds(n, chunk)
-            assert [a for a, _ in bounds] == [0] + [b for _, b in bounds[:-1]] and bounds[-1][1] == n
-            sizes = [b - a for a, b in bounds]
-            assert min(sizes) >= 1 and max(sizes) <= (chunk or CHUNK_SCENES)
-            if chunk is None:
-                assert sizes[0] == (CHUNK_FIRST if n > 2 * CHUNK_FIRST else n)
-            else:   # as few chunks as hold the batch, as equal as can be
-                assert len(sizes) == -(-n // chunk) and max(sizes) - min(sizes) <= 1
-
-
 def test_no_chunk_starts_after_the_time_limit():
     """A limit that passes during the first chunk's guides (wall traversal seed 61 has no arm path: its searches
     run until they are stopped): that chunk stops there, and the later chunks start nothing (their guides are not

@@ -415,17 +415,11 @@ def _validate(run: _Run, keep: np.ndarray, cand_scene: np.ndarray, q_fine: np.nd
 
 
 CHUNK_SCENES = 32   # the largest chunk of a batch when PlanOptions.chunk_scenes is None
-CHUNK_FIRST = 8     # ... and its first chunk, where the batch has more than twice as many scenes
 
 
 def chunk_bounds(n: int, chunk: int | None = None) -> list[tuple[int, int]]:
-    """(start, stop) of each chunk of ``n`` scenes: as few chunks as hold at most ``chunk`` scenes each, as equal
-    in size as can be. With ``chunk`` None, at most CHUNK_SCENES each, and a batch of more than 2 CHUNK_FIRST
-    scenes starts with a chunk of CHUNK_FIRST: the device waits only for those scenes' guides, while the workers
-    search the next chunk's."""
-    if chunk is None and n > 2 * CHUNK_FIRST:
-        return [(0, CHUNK_FIRST)] + [(CHUNK_FIRST + a, CHUNK_FIRST + b)
-                                     for a, b in chunk_bounds(n - CHUNK_FIRST, CHUNK_SCENES)]
+    """(start, stop) of each chunk of ``n`` scenes: as few chunks as hold at most ``chunk`` (None: CHUNK_SCENES)
+    scenes each, as equal in size as can be."""
     parts = max(1, -(-n // (chunk or CHUNK_SCENES)))
     edges = [k * n // parts for k in range(parts + 1)]
     return list(zip(edges[:-1], edges[1:]))
