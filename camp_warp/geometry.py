@@ -57,3 +57,10 @@ def point_segment(p, a, b):
     dd = np.sum(d * d, -1)
     t = np.where(dd > 0, np.clip(np.sum((p - a) * d, -1) / np.where(dd > 0, dd, 1.0), 0, 1), 0.0)
     return np.linalg.norm(p - (a + t[..., None] * d), axis=-1)
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of (..., 3) arrays, by its own products and differences (the same bits, without its axis
+    handling)."""
+    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)

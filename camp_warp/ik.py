@@ -13,6 +13,7 @@ from typing import Sequence
 import numpy as np
 
 from camp_warp.collision import KinematicsProbe
+from camp_warp.geometry import cross
 from camp_warp.types import Robot, Scene
 
 
@@ -64,18 +65,11 @@ def _probe(robot: Robot, nb: int, scene: Scene | None, device: str | None) -> Ki
     return probe
 
 
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``np.cross`` of (..., 3) arrays, by its own products and differences (the same bits, without its axis
-    handling)."""
-    a0, a1, a2, b0, b1, b2 = a[..., 0], a[..., 1], a[..., 2], b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
-
-
 def _point_jacobian(kin, robot: Robot, body: int, p: np.ndarray) -> np.ndarray:
     """dp/dq (B, 3, n) for world points p (B, 3) fixed in ``body``."""
     qtype = robot.model.jnt_type[robot.joint_ids]
     lever = p[:, None, :] - kin["janchor"]
-    v = np.where((qtype == 3)[None, :, None], _cross(kin["jaxis"], lever), kin["jaxis"])
+    v = np.where((qtype == 3)[None, :, None], cross(kin["jaxis"], lever), kin["jaxis"])
     v = v * robot.body_dofs[body][None, :, None]
     return np.transpose(v, (0, 2, 1))
 
@@ -134,7 +128,7 @@ def solve_ik(
             rows.append(t.weight * (v - d))
             # d(R u)/dq_k = axis_k x (R u) for hinges above the body, zero for slides.
             qtype = robot.model.jnt_type[robot.joint_ids]
-            dv = _cross(kin["jaxis"], v[:, None, :]) * ((qtype == 3) * robot.body_dofs[b])[None, :, None]
+            dv = cross(kin["jaxis"], v[:, None, :]) * ((qtype == 3) * robot.body_dofs[b])[None, :, None]
             jacs.append(t.weight * np.transpose(dv, (0, 2, 1)))
         clearance = np.full(nb, np.inf)
         penalties = []

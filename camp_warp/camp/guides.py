@@ -18,7 +18,7 @@ import numpy as np
 from camp_warp import workers
 from camp_warp.checkers import Checker, arm_capsule_mask
 from camp_warp.collision import scene_obstacles
-from camp_warp.ik import _cross
+from camp_warp.geometry import cross
 from camp_warp.inputs import scene_key
 from camp_warp.rrt_connect import RRTConnectSetup
 from camp_warp.types import PlanOptions, Scene
@@ -192,7 +192,7 @@ class _RetreatIK:
                 axis = d.xaxis[self.jnt]
                 self.arms[0] = p - d.xanchor[self.jnt]
                 self.arms[1:] = rot[:, ::2].T[:, None]
-                turn = _cross(axis, self.arms)
+                turn = cross(axis, self.arms)
                 turn *= self.hinge[:, None]
                 turn[0] += axis * ~self.hinge[:, None]                      # a slide moves the point along its axis
                 jac = turn.transpose(0, 2, 1).reshape(9, self.na) * self.moves
