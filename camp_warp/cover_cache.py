@@ -1,14 +1,14 @@
 """The robot's capsule covers and self pairs, kept on disk between loads.
 
 Fitting covers to mesh and box geoms and finding the self pairs that touch by construction take most of
-``load_robot``'s time on a robot with mesh collisions (Menagerie's Kinova Gen3 with the LEAP hand: 14.7 s on a
-2-core CPU). Both are pure functions of the model's content, so their results are cached under
-``$XDG_CACHE_HOME/camp_warp/covers`` (default ``~/.cache``), one file per geom cover and one per robot's self
-pairs (``CAMP_WARP_COVER_CACHE=DIR`` puts it in DIR instead, ``=0`` turns it off). A key is the SHA-256 of the
-inputs (a geom's type and size, or its mesh vertices; the kinematic tree, capsules, joint ranges, excludes and
-seed for the self pairs) and of the source of the code that computes them, so an edit of that code, or of a geom
-by 1 %, misses the cache. A cache that cannot be written (a read-only home) is skipped, and a file that cannot be
-read is computed again.
+``load_robot``'s time on a robot with mesh collisions (Menagerie's Kinova Gen3 with the LEAP hand: about 3.5 s on a
+2-core CPU, 0.5 s from the cache). Both are pure functions of the model's content, so their results are cached under
+``$XDG_CACHE_HOME/camp_warp/covers`` (default ``~/.cache``), one file per geom cover and one per robot's self pairs
+(``CAMP_WARP_COVER_CACHE=DIR`` puts it in DIR instead, ``=0`` turns it off). A key is the SHA-256 of the inputs (a
+geom's type and size, or its mesh vertices; the kinematic tree, capsules, joint ranges, excludes and seed for the
+self pairs) and of the source of the code that computes them, so an edit of that code, or of a geom by 1 %, misses
+the cache. A cache that cannot be written (a read-only home) is skipped, and a file that cannot be read is computed
+again.
 """
 
 from __future__ import annotations

@@ -307,13 +307,16 @@ def _self_pairs(model, body, p0, p1, radius, qpos_adr, lower, upper, rng, exclud
     qpos[:, qpos_adr] = rng.uniform(lo, hi, (SELF_PAIR_SAMPLES, len(qpos_adr)))
     w0, w1 = world_capsules_mujoco((body, p0, p1), model, qpos)
     # In chunks of samples, so that a robot of 255 capsules and 21,000 pairs needs tens of MB, not 4 GB; each
-    # distance is the same computation as all at once.
-    always = np.ones(len(ii), bool)
+    # distance is the same computation as all at once. A pair apart in one sample is kept whatever the others say,
+    # so each chunk measures only the pairs that touched in every sample before it.
+    touching = np.arange(len(ii))
     for k in range(0, SELF_PAIR_SAMPLES, _PAIR_CHUNK):
-        _, _, dist = segment_segment(w0[k: k + _PAIR_CHUNK, ii], w1[k: k + _PAIR_CHUNK, ii],
-                                     w0[k: k + _PAIR_CHUNK, jj], w1[k: k + _PAIR_CHUNK, jj])
-        always &= np.all(dist - radius[ii] - radius[jj] <= 0.0, axis=0)
-    return np.stack([ii[~always], jj[~always]], axis=1).astype(np.int32)
+        i, j = ii[touching], jj[touching]
+        _, _, dist = segment_segment(w0[k: k + _PAIR_CHUNK, i], w1[k: k + _PAIR_CHUNK, i],
+                                     w0[k: k + _PAIR_CHUNK, j], w1[k: k + _PAIR_CHUNK, j])
+        touching = touching[np.all(dist - radius[i] - radius[j] <= 0.0, axis=0)]
+    apart = ~np.isin(np.arange(len(ii)), touching)
+    return np.stack([ii[apart], jj[apart]], axis=1).astype(np.int32)
 
 
 def _named_excludes(model, pairs) -> frozenset[tuple[int, int]]:

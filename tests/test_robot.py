@@ -88,6 +88,23 @@ def test_self_pairs_rules(robot):
     assert all(robot.capsule_body[a] != robot.capsule_body[b] for a, b in robot.self_pairs)
 
 
+def test_self_pairs_measured_chunk_by_chunk_are_those_of_all_samples_at_once(robot, monkeypatch):
+    """The self-pair search drops a pair from the later chunks of samples once it is apart in one; what it keeps is
+    what measuring every pair in every sample at once keeps."""
+    import camp_warp.robot as robot_module
+
+    def pairs(padding):
+        return robot_module._self_pairs(robot.model, robot.capsule_body, robot.capsule_p0, robot.capsule_p1,
+                                        robot.capsule_radius + padding, robot.qpos_adr, robot.lower, robot.upper,
+                                        np.random.default_rng(7))
+
+    chunked, thin = pairs(0.02), pairs(0.0)
+    monkeypatch.setattr(robot_module, "_PAIR_CHUNK", robot_module.SELF_PAIR_SAMPLES)
+    np.testing.assert_array_equal(chunked, pairs(0.02), strict=True)
+    np.testing.assert_array_equal(thin, pairs(0.0), strict=True)
+    assert 0 < len(chunked) < len(thin)        # 2 cm fatter, some pairs touch in every sample
+
+
 def test_menagerie_robot_loads(menagerie_robot):
     r = menagerie_robot
     assert r.n == 22 and r.n_arm == 6 and r.n_hand == 16
