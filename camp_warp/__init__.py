@@ -11,6 +11,7 @@ from camp_warp.types import Obstacle, PlanOptions, PlanResult, Robot, Scene, Val
 from camp_warp.validation import validate, validate_batch
 from camp_warp.export import Trajectory, load_trajectory, save_trajectory
 from camp_warp.timing import TimedTrajectory, load_joint_trajectory, save_joint_trajectory, time_parameterize
+from camp_warp.obstacles import convex_parts
 from camp_warp.scene_file import load_scene, save_scene
 from camp_warp.render import gl_backend, plot_traces, render_animation, render_frames
 
@@ -33,6 +34,7 @@ __all__ = [
     "Trajectory",
     "ValidationOptions",
     "ValidationReport",
+    "convex_parts",
     "forward_kinematics",
     "gl_backend",
     "load_joint_trajectory",

@@ -23,7 +23,7 @@ class Obstacle:
     ``size`` by type: box (hx, hy, hz) half-extents; sphere (r, 0, 0); capsule (r, half_length, 0) along local z;
     cylinder (r, half_height, 0) along local z; plane (0, 0, 0), the half-space below local z = 0 is solid;
     mesh: ``vertices`` (V, 3) and ``faces`` (F, 3) in the local frame, convex (MuJoCo collides a mesh as its convex
-    hull, so a non-convex mesh is rejected: split it into convex parts, one obstacle each).
+    hull, so a non-convex mesh is rejected: ``convex_parts`` splits it into convex parts, one obstacle each).
     """
 
     type: str
@@ -97,10 +97,10 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
     hull = mesh.convex_hull
     _, per_edge = np.unique(np.sort(mesh.edges, axis=1), axis=0, return_counts=True)
     if np.any(per_edge > 2) and np.all(per_edge % 2 == 0):   # closed, but solids meet along an edge
-        raise InputError(
+        raise NotConvex(
             f"mesh obstacle {o.name!r} is not convex: {int(np.sum(per_edge > 2))} edge(s) belong to more than "
             "two faces, as where two solids touch along an edge. MuJoCo collides meshes as their convex hulls, so "
-            "pass one mesh obstacle per convex part")
+            "pass one mesh obstacle per convex part (camp_warp.convex_parts(obstacle) splits it)")
     if not mesh.is_watertight:
         raise InputError(f"mesh obstacle {o.name!r} is not closed (some edges belong to one face only): MuJoCo "
                          "collides a mesh as a solid, so give it a closed surface (trimesh: mesh.fill_holes())")
@@ -111,16 +111,51 @@ def mesh_planes(o: Obstacle) -> np.ndarray:
         raise InputError(f"mesh obstacle {o.name!r}: its faces are wound inward (volume {mesh.volume:.4g} m^3); "
                          "reverse the order of each face's vertices (trimesh: mesh.invert())")
     if abs(mesh.volume - hull.volume) > 1e-3 * hull.volume:
-        raise InputError(
+        raise NotConvex(
             f"mesh obstacle {o.name!r} is not convex (volume {mesh.volume:.4g} vs its convex hull {hull.volume:.4g} "
-            "m^3): MuJoCo collides meshes as their convex hulls, so split it into convex parts (for example with "
-            "trimesh's convex_decomposition) and pass one mesh obstacle per part")
+            "m^3): MuJoCo collides meshes as their convex hulls, so split it into convex parts "
+            "(camp_warp.convex_parts(obstacle); a scene file does it itself) and pass one mesh obstacle per part")
     n = hull.face_normals
     d = np.einsum("ij,ij->i", n, hull.vertices[hull.faces[:, 0]])
     planes = np.c_[n, d]
     # Merge coplanar triangles: one plane per face of the polytope.
     _, keep = np.unique(np.round(planes, 9), axis=0, return_index=True)
     return planes[np.sort(keep)]
+
+
+class NotConvex(InputError):
+    """A closed, consistently wound mesh obstacle that is not convex: what ``convex_parts`` splits."""
+
+
+def convex_parts(o: Obstacle, threshold: float = 0.05, seed: int = 0) -> tuple[Obstacle, ...]:
+    """The obstacle as convex obstacles: itself where it is convex (or not a mesh), else the parts of CoACD's
+    approximate convex decomposition (Wei et al. 2022), each a convex mesh obstacle in the obstacle's frame, named
+    ``name[k]``.
+
+    Every part is the convex hull of a piece of the mesh, so together they hold the whole solid; ``threshold`` is
+    CoACD's concavity bound (smaller: tighter parts, more of them), and ``seed`` makes the split reproducible. A
+    mesh that is not closed, not consistently wound or flat is refused as ``check_obstacle`` refuses it.
+    """
+    if o.type != "mesh":
+        return (o,)
+    try:
+        check_obstacle(o)
+        return (o,)
+    except NotConvex:
+        pass
+    import coacd
+
+    threshold = checks.real("convex_parts: threshold", threshold, strict=True)
+    if not threshold <= 1.0:
+        raise InputError(f"convex_parts: threshold must be in (0, 1], CoACD's concavity bound; got {threshold!r}")
+    coacd.set_log_level("error")
+    pieces = coacd.run_coacd(coacd.Mesh(np.asarray(o.vertices, float), np.asarray(o.faces, np.int64)),
+                             threshold=threshold, seed=checks.seed(seed, "convex_parts: seed"))
+    parts = tuple(Obstacle("mesh", o.pos, o.quat, np.zeros(3), f"{o.name}[{k}]", o.rgba, vertices=np.asarray(v, float),
+                           faces=np.asarray(f, np.int64)) for k, (v, f) in enumerate(pieces))
+    for part in parts:
+        check_obstacle(part)
+    return parts
 
 
 _OBSTACLE_GEOMS = {

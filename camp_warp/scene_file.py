@@ -34,7 +34,7 @@ Example (TOML; JSON takes the same keys)::
 
     [[obstacles]]
     type = "mesh"
-    file = "bracket.stl"           # read by trimesh; must be convex (split non-convex parts)
+    file = "bracket.stl"           # read by trimesh; a non-convex mesh becomes its convex parts (CoACD)
     pos = [0.5, 0.2, 0.1]
     scale = 0.001                  # optional (mm -> m)
 
@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import datetime
 import json
+import logging
 import os
 import struct
 import zlib
@@ -61,7 +62,7 @@ from camp_warp import checks
 from camp_warp.errors import CampError, InputError, JointNameError
 from camp_warp.export import write_atomically
 from camp_warp.io import check_scene
-from camp_warp.obstacles import OBSTACLE_TYPES, Obstacle, check_obstacle
+from camp_warp.obstacles import OBSTACLE_TYPES, Obstacle, check_obstacle, convex_parts
 from camp_warp.types import Robot, Scene
 
 IK_SEEDS = 32              # IK restarts per target set
@@ -176,7 +177,7 @@ SIZES = {"box": (3, "hx, hy, hz half-extents"), "sphere": (1, "the radius"), "ca
          "cylinder": (2, "radius, half-height"), "plane": (0, "nothing")}
 
 
-def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
+def _obstacle(i: int, spec: dict, base: Path) -> tuple[Obstacle, ...]:
     if not isinstance(spec, dict):
         raise InputError(f"obstacle {i} must be a table ([[obstacles]] with type = ...), got {spec!r}")
     where = f"obstacle {i} ({spec.get('name', spec.get('type', '?'))})"
@@ -209,6 +210,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
         scale = checks.real(f"{where} scale", spec.get("scale", 1.0), strict=True)
         v = np.asarray(mesh.vertices, float) * scale
         o = Obstacle("mesh", pos, quat, np.zeros(3), name, rgba, vertices=v, faces=np.asarray(mesh.faces, int))
+        return convex_parts(o)   # a non-convex mesh as its convex parts (name[k]), which MuJoCo collides exactly
     elif kind in SIZES:
         n, what = SIZES[kind]
         given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
@@ -220,7 +222,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> Obstacle:
     else:
         raise InputError(f"{where}: type {kind!r} is not supported; supported: {OBSTACLE_TYPES}")
     check_obstacle(o)
-    return o
+    return (o,)
 
 
 def _posture(robot: Robot, where: str, spec: dict, key: str, n: int, default) -> np.ndarray:
@@ -336,7 +338,11 @@ def _load_scene(path: Path, robot: Robot | None) -> Scene:
     if not isinstance(listed, list):
         raise InputError(f"scene file {path}: obstacles must be a list of tables ([[obstacles]] in TOML), got "
                          f"{type(listed).__name__}")
-    obstacles = tuple(_obstacle(i, o, base) for i, o in enumerate(listed))
+    given = [_obstacle(i, o, base) for i, o in enumerate(listed)]
+    obstacles = tuple(part for parts in given for part in parts)
+    # Said, never silent: which meshes became how many convex parts.
+    split = {str(o.get("name", f"mesh_{i}")): len(parts) for i, (o, parts) in enumerate(zip(listed, given))
+             if o.get("type") == "mesh" and parts[0].name != str(o.get("name", f"mesh_{i}"))}
     q_start = _configuration(robot, "start", data.get("start"), obstacles, task, seed)
     q_goal = _configuration(robot, "goal", data.get("goal"), obstacles, task, seed)
     witness = q_start.copy() if "witness" not in data else \
@@ -344,10 +350,19 @@ def _load_scene(path: Path, robot: Robot | None) -> Scene:
     info = data.get("info", {})
     if not isinstance(info, dict):
         raise InputError(f"scene file {path}: info must be a table of notes on the scene, got {type(info).__name__}")
-    if "file" in info:
-        raise InputError(f"scene file {path}: info.file is where a loaded scene was read from, set on loading; give "
-                         f"the note another name")
+    for key in ("file", "convex_parts"):
+        if key in info:
+            raise InputError(f"scene file {path}: info.{key} is set on loading ({_SET_ON_LOADING[key]}); give the "
+                             f"note another name")
+    if split:
+        info = {**info, "convex_parts": split}
+        logging.getLogger("camp_warp").info("scene file %s: non-convex meshes split into convex parts: %s", path,
+                                            split)
     return Scene(task, seed, robot, obstacles, q_start, q_goal, witness, {**info, "file": str(path)})
+
+
+_SET_ON_LOADING = {"file": "where the scene was read from",
+                   "convex_parts": "how many convex parts each non-convex mesh was split into"}
 
 
 def _plain(where: str, value):

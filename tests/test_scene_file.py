@@ -9,6 +9,7 @@ import trimesh
 
 import camp_warp as cw
 from conftest import cached_scene
+from camp_warp.obstacles import check_obstacle
 from camp_warp.scene_file import load_scene, save_scene
 
 
@@ -168,14 +169,44 @@ def test_files_that_are_not_a_scene_text_say_so(tmp_path):
             load_scene(tmp_path / "s.json")
 
 
-def test_non_convex_mesh_is_rejected(tmp_path):
-    a = trimesh.creation.box(extents=(0.2, 0.05, 0.05))
-    b = trimesh.creation.box(extents=(0.05, 0.2, 0.05))
-    trimesh.boolean.union([a, b]).export(tmp_path / "cross.stl") if trimesh.boolean.engines_available else \
-        trimesh.util.concatenate([a, b]).export(tmp_path / "cross.stl")
-    (tmp_path / "s.toml").write_text('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nfile = "cross.stl"\n')
-    with pytest.raises(cw.InputError, match="not convex"):
-        load_scene(tmp_path / "s.toml")
+def test_a_non_convex_mesh_loads_as_convex_parts_that_hold_it(tmp_path):
+    """A ring (not convex) in a scene file becomes CoACD's convex parts, named ring[k] and recorded in the scene's
+    info: every part convex, together holding every point of the solid (sampled, to 10 um), the ring's hole free;
+    the same parts every time, and a convex mesh stays itself."""
+    ring = trimesh.creation.annulus(r_min=0.03, r_max=0.06, height=0.04, sections=32)
+    ring.export(tmp_path / "ring.stl")
+    (tmp_path / "s.toml").write_text('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nname = "ring"\n'
+                                     'file = "ring.stl"\npos = [0.0, -0.6, 0.3]\n')
+    with pytest.raises(cw.InputError, match="'ring' is not convex"):
+        check_obstacle(cw.Obstacle("mesh", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), "ring",
+                                   vertices=np.array(ring.vertices), faces=np.array(ring.faces)))
+    s = load_scene(tmp_path / "s.toml")
+    parts = s.obstacles
+    assert len(parts) >= 4 and [o.name for o in parts] == [f"ring[{k}]" for k in range(len(parts))]
+    assert s.info["convex_parts"] == {"ring": len(parts)}
+    planes = [check_obstacle(o) for o in parts]                  # each convex: its face planes
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.06, 0.06, (20000, 3)) * [1, 1, 0.33]
+    r = np.linalg.norm(pts[:, :2], axis=1)
+    # Inside the 32-gon ring for sure: off the hole's polygon (inside the circle of r_min) and inside the outer one.
+    solid = pts[(r > 0.03) & (r < 0.06 * np.cos(np.pi / 32))]
+    assert len(solid) > 2000
+    outside = np.full(len(solid), np.inf)      # how far each point lies outside the nearest part [m]
+    for p in planes:
+        outside = np.minimum(outside, np.max(solid @ p[:, :3].T - p[:, 3], axis=1))
+    assert outside.max() < 1e-5                  # CoACD's cuts, to float rounding (2 um measured)
+    hole = np.array([[0.0, 0.0, 0.0], [0.015, 0.0, 0.0], [0.0, -0.015, 0.01]])
+    assert not any(np.all(hole @ p[:, :3].T <= p[:, 3], axis=1).any() for p in planes)
+    again = load_scene(tmp_path / "s.toml").obstacles
+    for o, o2 in zip(parts, again, strict=True):
+        np.testing.assert_array_equal(o.vertices, o2.vertices)
+    # The parts are where the ring is: the planner and MuJoCo measure the same distances to them.
+    q = s.q_start
+    assert cw.world_distance(s, q, device="cpu").min() > 0
+    block = cw.Obstacle("mesh", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), "block",
+                        vertices=np.array(trimesh.creation.box(extents=(0.1, 0.1, 0.1)).vertices),
+                        faces=np.array(trimesh.creation.box(extents=(0.1, 0.1, 0.1)).faces))
+    assert cw.convex_parts(block) == (block,)
 
 
 def test_sizes_as_save_scene_writes_them_load_back(tmp_path):
