@@ -352,8 +352,8 @@ def _load_scene(path: Path, robot: Robot | None) -> Scene:
         raise InputError(f"scene file {path}: info must be a table of notes on the scene, got {type(info).__name__}")
     for key in ("file", "convex_parts"):
         if key in info:
-            raise InputError(f"scene file {path}: info.{key} is set on loading ({_SET_ON_LOADING[key]}); give the "
-                             f"note another name")
+            raise InputError(f"scene file {path}: info.{key} is {_SET_ON_LOADING[key]}, set on loading; give the note "
+                             f"another name")
     if split:
         info = {**info, "convex_parts": split}
         logging.getLogger("camp_warp").info("scene file %s: non-convex meshes split into convex parts: %s", path,
@@ -361,8 +361,8 @@ def _load_scene(path: Path, robot: Robot | None) -> Scene:
     return Scene(task, seed, robot, obstacles, q_start, q_goal, witness, {**info, "file": str(path)})
 
 
-_SET_ON_LOADING = {"file": "where the scene was read from",
-                   "convex_parts": "how many convex parts each non-convex mesh was split into"}
+_SET_ON_LOADING = {"file": "where a loaded scene was read from",
+                   "convex_parts": "how many convex parts each non-convex mesh of a loaded scene became"}
 
 
 def _plain(where: str, value):

@@ -63,6 +63,11 @@ def test_notes_a_scene_file_cannot_hold_are_refused_not_dropped(tmp_path):
                                                     "goal": {"q": scene.q_goal.tolist()}, "info": {"file": "x"}}))
     with pytest.raises(cw.InputError, match="info.file is where a loaded scene was read from"):
         load_scene(tmp_path / "file.json")
+    (tmp_path / "parts.json").write_text(json.dumps({"start": {"q": scene.q_start.tolist()},
+                                                     "goal": {"q": scene.q_goal.tolist()},
+                                                     "info": {"convex_parts": {"x": 2}}}))
+    with pytest.raises(cw.InputError, match="info.convex_parts is how many convex parts"):
+        load_scene(tmp_path / "parts.json")
 
 
 def test_toml_notes_and_a_scene_without_its_own_witness_save_back(tmp_path):
