@@ -1,6 +1,6 @@
 """Obstacles: the primitive and mesh obstacle type, the checks every obstacle passes before it is used, and its
 MuJoCo geom. Below ``types`` (which re-exports ``Obstacle``): it imports nothing of camp_warp but ``errors`` and
-``checks``."""
+``checks`` (and ``cover_cache``, within ``convex_parts``, which keeps its splits on disk)."""
 
 from __future__ import annotations
 
@@ -134,7 +134,9 @@ def convex_parts(o: Obstacle, threshold: float = 0.05, seed: int = 0) -> tuple[O
 
     Every part is the convex hull of a piece of the mesh, so together they hold the whole solid; ``threshold`` is
     CoACD's concavity bound (smaller: tighter parts, more of them), and ``seed`` makes the split reproducible. A
-    mesh that is not closed, not consistently wound or flat is refused as ``check_obstacle`` refuses it.
+    split is kept in the cover cache (``cover_cache``: ``$XDG_CACHE_HOME/camp_warp/covers``), keyed by the mesh,
+    the settings and CoACD's version. A mesh that is not closed, not consistently wound or flat is refused as
+    ``check_obstacle`` refuses it.
     """
     if o.type != "mesh":
         return (o,)
@@ -143,19 +145,45 @@ def convex_parts(o: Obstacle, threshold: float = 0.05, seed: int = 0) -> tuple[O
         return (o,)
     except NotConvex:
         pass
-    import coacd
-
     threshold = checks.real("convex_parts: threshold", threshold, strict=True)
     if not threshold <= 1.0:
         raise InputError(f"convex_parts: threshold must be in (0, 1], CoACD's concavity bound; got {threshold!r}")
-    coacd.set_log_level("error")
-    pieces = coacd.run_coacd(coacd.Mesh(np.asarray(o.vertices, float), np.asarray(o.faces, np.int64)),
-                             threshold=threshold, seed=checks.seed(seed, "convex_parts: seed"))
-    parts = tuple(Obstacle("mesh", o.pos, o.quat, np.zeros(3), f"{o.name}[{k}]", o.rgba, vertices=np.asarray(v, float),
-                           faces=np.asarray(f, np.int64)) for k, (v, f) in enumerate(pieces))
+    from camp_warp import cover_cache
+
+    seed = checks.seed(seed, "convex_parts: seed")
+    vertices, faces = np.asarray(o.vertices, float), np.asarray(o.faces, np.int64)
+    # Kept on disk beside the robots' covers (a split takes seconds), keyed by the mesh, the settings and CoACD's
+    # version ("convex_parts 1": this function's format; a change of what it stores raises the number).
+    entry = cover_cache.key("convex_parts 1", vertices, faces, threshold, seed, _coacd_version())
+    hit = cover_cache.load("convex", entry)
+    if hit is not None:
+        counts = np.cumsum(np.r_[0, hit["nvert"]]), np.cumsum(np.r_[0, hit["nface"]])
+        pieces = [(hit["vertices"][counts[0][i]: counts[0][i + 1]], hit["faces"][counts[1][i]: counts[1][i + 1]])
+                  for i in range(len(hit["nvert"]))]
+    else:
+        import coacd
+
+        coacd.set_log_level("error")
+        pieces = [(np.asarray(v, float), np.asarray(f, np.int64))
+                  for v, f in coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=threshold, seed=seed)]
+        cover_cache.store("convex", entry, {"vertices": np.concatenate([v for v, _ in pieces]).reshape(-1, 3),
+                                        "faces": np.concatenate([f for _, f in pieces]).reshape(-1, 3),
+                                        "nvert": np.array([len(v) for v, _ in pieces]),
+                                        "nface": np.array([len(f) for _, f in pieces])})
+    parts = tuple(Obstacle("mesh", o.pos, o.quat, np.zeros(3), f"{o.name}[{k}]", o.rgba, vertices=v, faces=f)
+                  for k, (v, f) in enumerate(pieces))
     for part in parts:
         check_obstacle(part)
     return parts
+
+
+def _coacd_version() -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version("coacd")
+    except metadata.PackageNotFoundError:
+        return None
 
 
 _OBSTACLE_GEOMS = {

@@ -174,10 +174,10 @@ def test_files_that_are_not_a_scene_text_say_so(tmp_path):
             load_scene(tmp_path / "s.json")
 
 
-def test_a_non_convex_mesh_loads_as_convex_parts_that_hold_it(tmp_path):
+def test_a_non_convex_mesh_loads_as_convex_parts_that_hold_it(tmp_path, monkeypatch):
     """A ring (not convex) in a scene file becomes CoACD's convex parts, named ring[k] and recorded in the scene's
     info: every part convex, together holding every point of the solid (sampled, to 10 um), the ring's hole free;
-    the same parts every time, and a convex mesh stays itself."""
+    the same parts from the cache and from CoACD again, and a convex mesh stays itself."""
     ring = trimesh.creation.annulus(r_min=0.03, r_max=0.06, height=0.04, sections=32)
     ring.export(tmp_path / "ring.stl")
     (tmp_path / "s.toml").write_text('[start]\n[goal]\n[[obstacles]]\ntype = "mesh"\nname = "ring"\n'
@@ -185,6 +185,7 @@ def test_a_non_convex_mesh_loads_as_convex_parts_that_hold_it(tmp_path):
     with pytest.raises(cw.InputError, match="'ring' is not convex"):
         check_obstacle(cw.Obstacle("mesh", np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3), "ring",
                                    vertices=np.array(ring.vertices), faces=np.array(ring.faces)))
+    monkeypatch.setenv("CAMP_WARP_COVER_CACHE", str(tmp_path / "cache"))
     s = load_scene(tmp_path / "s.toml")
     parts = s.obstacles
     assert len(parts) >= 4 and [o.name for o in parts] == [f"ring[{k}]" for k in range(len(parts))]
@@ -202,9 +203,15 @@ def test_a_non_convex_mesh_loads_as_convex_parts_that_hold_it(tmp_path):
     assert outside.max() < 1e-5                  # CoACD's cuts, to float rounding (2 um measured)
     hole = np.array([[0.0, 0.0, 0.0], [0.015, 0.0, 0.0], [0.0, -0.015, 0.01]])
     assert not any(np.all(hole @ p[:, :3].T <= p[:, 3], axis=1).any() for p in planes)
-    again = load_scene(tmp_path / "s.toml").obstacles
-    for o, o2 in zip(parts, again, strict=True):
-        np.testing.assert_array_equal(o.vertices, o2.vertices)
+    # The split is kept in the cover cache, and CoACD gives the same parts again without it.
+    assert len(list((tmp_path / "cache").glob("convex-*.npz"))) == 1
+    cached = load_scene(tmp_path / "s.toml").obstacles
+    monkeypatch.setenv("CAMP_WARP_COVER_CACHE", "0")
+    fresh = load_scene(tmp_path / "s.toml").obstacles
+    for o, o2, o3 in zip(parts, cached, fresh, strict=True):
+        for a in ("vertices", "faces"):
+            np.testing.assert_array_equal(getattr(o, a), getattr(o2, a))
+            np.testing.assert_array_equal(getattr(o, a), getattr(o3, a))
     # The parts are where the ring is: the planner and MuJoCo measure the same distances to them.
     q = s.q_start
     assert cw.world_distance(s, q, device="cpu").min() > 0
