@@ -699,3 +699,22 @@ def test_batch_targets_records_growth_and_plots_it(tmp_path):
     assert plot.returncode == 0, plot.stderr[-3000:]
     with Image.open(tmp_path / "growth.png") as im:
         assert im.size[0] > 500 and im.size[1] > 200
+
+
+def test_success_against_compares_two_versions_on_the_scenes_both_planned(tmp_path):
+    """success_against.py --compare: S.R. over the seeds both runs hold, N.T.L. over the scenes both solved."""
+    import success_against
+
+    def record(label, rows):
+        path = tmp_path / f"{label}.json"
+        path.write_text(json.dumps({"label": label, "card": "cpu", "seeds": [0, 3], "options": {"time_limit": 60.0},
+                                    "tasks": {"wall_traversal": {"wall_s": 1.0, "scenes": [
+                                        {"seed": s, "success": ntl is not None, "failure": None, "ntl": ntl}
+                                        for s, ntl in rows]}}}))
+        return str(path)
+
+    a = record("old", [(0, 1.2), (1, None), (2, 1.4), (3, 1.0)])
+    b = record("new", [(0, 1.3), (1, 1.1), (2, 1.4)])          # seed 3 missing: left out of both
+    success_against.compare([a, b], str(tmp_path / "c.md"))
+    row = [line for line in (tmp_path / "c.md").read_text().splitlines() if line.startswith("| wall_traversal")]
+    assert row == ["| wall_traversal | 67 % | 100 % | +33 | 1.300 | 1.350 | +3.8 % |"]
