@@ -177,7 +177,7 @@ SIZES = {"box": (3, "hx, hy, hz half-extents"), "sphere": (1, "the radius"), "ca
          "cylinder": (2, "radius, half-height"), "plane": (0, "nothing")}
 
 
-def _obstacle(i: int, spec: dict, base: Path) -> tuple[Obstacle, ...]:
+def _obstacle(i: int, spec: dict, base: Path) -> tuple[str, tuple[Obstacle, ...]]:
     if not isinstance(spec, dict):
         raise InputError(f"obstacle {i} must be a table ([[obstacles]] with type = ...), got {spec!r}")
     where = f"obstacle {i} ({spec.get('name', spec.get('type', '?'))})"
@@ -210,7 +210,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> tuple[Obstacle, ...]:
         scale = checks.real(f"{where} scale", spec.get("scale", 1.0), strict=True)
         v = np.asarray(mesh.vertices, float) * scale
         o = Obstacle("mesh", pos, quat, np.zeros(3), name, rgba, vertices=v, faces=np.asarray(mesh.faces, int))
-        return convex_parts(o)   # a non-convex mesh as its convex parts (name[k]), which MuJoCo collides exactly
+        return name, convex_parts(o)   # a non-convex mesh as its convex parts (name[k]), which MuJoCo collides exactly
     elif kind in SIZES:
         n, what = SIZES[kind]
         given = _numbers(f"{where} size", spec.get("size", [] if kind == "plane" else None))
@@ -222,7 +222,7 @@ def _obstacle(i: int, spec: dict, base: Path) -> tuple[Obstacle, ...]:
     else:
         raise InputError(f"{where}: type {kind!r} is not supported; supported: {OBSTACLE_TYPES}")
     check_obstacle(o)
-    return (o,)
+    return name, (o,)
 
 
 def _posture(robot: Robot, where: str, spec: dict, key: str, n: int, default) -> np.ndarray:
@@ -339,10 +339,9 @@ def _load_scene(path: Path, robot: Robot | None) -> Scene:
         raise InputError(f"scene file {path}: obstacles must be a list of tables ([[obstacles]] in TOML), got "
                          f"{type(listed).__name__}")
     given = [_obstacle(i, o, base) for i, o in enumerate(listed)]
-    obstacles = tuple(part for parts in given for part in parts)
+    obstacles = tuple(part for _, parts in given for part in parts)
     # Said, never silent: which meshes became how many convex parts.
-    split = {str(o.get("name", f"mesh_{i}")): len(parts) for i, (o, parts) in enumerate(zip(listed, given))
-             if o.get("type") == "mesh" and parts[0].name != str(o.get("name", f"mesh_{i}"))}
+    split = {name: len(parts) for name, parts in given if parts[0].name != name}
     q_start = _configuration(robot, "start", data.get("start"), obstacles, task, seed)
     q_goal = _configuration(robot, "goal", data.get("goal"), obstacles, task, seed)
     witness = q_start.copy() if "witness" not in data else \
